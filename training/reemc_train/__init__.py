@@ -1,0 +1,1 @@
+"""REEM-C walking: the paper's MDP, two physics backends (MJX, native MuJoCo), PPO, export, eval."""

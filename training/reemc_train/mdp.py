@@ -1,0 +1,406 @@
+"""The paper's MDP, defined once: pure JAX functions over a robot-state structure.
+
+Both physics backends (MJX for the GPU run, native MuJoCo for CPU) turn their physics state into a
+`RobotState` and call these functions; nothing here knows which backend produced the state. All
+functions work on a single environment; the backends `jax.vmap` them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+# ----------------------------------------------------------------------------------------------
+# Configuration
+
+
+@dataclasses.dataclass(frozen=True)
+class GaitClock:
+    """Singh et al. 2022 periodic clock: one cycle = two steps, each double + single support."""
+
+    double_support_s: float = 0.35
+    single_support_s: float = 0.75
+
+    @property
+    def cycle_s(self) -> float:
+        return 2.0 * (self.double_support_s + self.single_support_s)
+
+
+# The paper's timing makes 1.1 s steps: 1.0 m/s would need 1.1 m steps, beyond the ~0.63 m a
+# 0.86 m leg at 0.80 m base height can reach (2 * sqrt(0.86^2 - 0.80^2)). The shipped
+# configuration shortens the cycle so every commanded speed is kinematically reachable
+# (0.5 s steps -> 0.5 m at 1.0 m/s); the paper's clock stays selectable as `PAPER_CLOCK`.
+PAPER_CLOCK = GaitClock(0.35, 0.75)
+WALK_CLOCK = GaitClock(0.10, 0.40)
+
+
+@dataclasses.dataclass(frozen=True)
+class RewardWeights:
+    """The paper's 17 terms (shared/reference/paper_*.tex §2.2), weights as published."""
+
+    lin_vel_tracking: float = 3.0
+    yaw_rate_tracking: float = 3.0
+    lin_vel_z: float = -2.0
+    ang_vel_xy: float = -0.1
+    orientation: float = -10.0
+    torque: float = -0.0002
+    action_rate: float = -0.01
+    stand_still: float = -0.5
+    termination: float = -1.0
+    stance_contact: float = 0.02
+    swing_velocity: float = 0.2
+    contact_force: float = -0.01
+    gait_phase: float = 1.0
+    joint_vel_rate: float = -0.001
+    pose: float = -0.4
+    head_over_base: float = -2.0
+    base_height: float = -100.0
+
+
+@dataclasses.dataclass(frozen=True)
+class DomainRandomization:
+    enabled: bool = True
+    friction: tuple[float, float] = (0.5, 1.25)
+    mass_scale: tuple[float, float] = (0.9, 1.1)  # every link
+    base_mass_add_kg: tuple[float, float] = (-3.0, 5.0)  # payload / lumping error
+    kp_scale: tuple[float, float] = (0.9, 1.1)
+    kd_scale: tuple[float, float] = (0.8, 1.2)
+    latency_substeps: tuple[int, int] = (0, 1)  # 0-5 ms before a new target acts
+    push_interval_s: tuple[float, float] = (4.0, 8.0)
+    push_velocity: float = 0.4  # m/s kick of the base in xy
+    noise_gyro: float = 0.05
+    noise_gravity: float = 0.02
+    noise_q: float = 0.01
+    noise_qd: float = 0.3
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvConfig:
+    clock: GaitClock = WALK_CLOCK
+    rewards: RewardWeights = RewardWeights()
+    dr: DomainRandomization = DomainRandomization()
+    # command ranges (paper): vx, vy, yaw rate; scaling in the observation
+    cmd_lower: tuple[float, float, float] = (-0.3, -0.3, -0.5)
+    cmd_upper: tuple[float, float, float] = (1.0, 0.3, 0.5)
+    cmd_obs_scale: tuple[float, float, float] = (2.0, 2.0, 0.25)
+    yaw_rate_obs_scale: float = 0.25
+    cmd_zero_prob: float = 0.1  # share of episodes/segments with a zero command
+    cmd_axis_zero_prob: float = 0.25  # each axis zeroed independently
+    cmd_resample_s: float = 10.0
+    episode_s: float = 20.0
+    tracking_sigma: float = 0.25
+    base_height_target: float = 0.8
+    min_base_height: float = 0.7
+    max_tilt_rad: float = 0.8
+    joint_limit_margin: float = 0.05
+    min_feet_distance: float = 0.08  # lateral, heading frame: below, the feet would collide
+    max_contact_force: float = 1500.0
+    stand_still_threshold: float = 0.1
+    init_joint_noise: float = 0.05
+    # action = default + scale * tanh(loc); per joint role (yaw, roll, pitch, knee, ankle p, ankle r)
+    action_scale: tuple[float, ...] = (0.25, 0.25, 0.5, 0.6, 0.4, 0.25) * 2
+
+
+OBS_SEGMENTS: tuple[tuple[str, int], ...] = (
+    ("yaw_rate", 1),
+    ("projected_gravity", 3),
+    ("command", 3),
+    ("joint_pos", 12),
+    ("joint_vel", 12),
+    ("last_action", 12),
+    ("clock", 2),
+)
+OBS_SIZE = sum(n for _, n in OBS_SEGMENTS)
+
+
+class RobotConsts(NamedTuple):
+    """Robot facts the MDP needs (from `robot.Robot`), as arrays."""
+
+    default_q: jax.Array
+    lower: jax.Array
+    upper: jax.Array
+    action_scale: jax.Array
+    mass: float
+    dt: float
+
+
+class RobotState(NamedTuple):
+    """What the MDP sees of the physics after a control period (one environment)."""
+
+    base_pos: jax.Array  # (3,) world
+    base_quat: jax.Array  # (4,) w x y z, base in world
+    base_linvel: jax.Array  # (3,) world
+    gyro: jax.Array  # (3,) base frame
+    q: jax.Array  # (12,) policy order
+    qd: jax.Array  # (12,)
+    tau: jax.Array  # (12,) actuator torques
+    foot_force: jax.Array  # (2,) ground normal force on left, right sole (N, >= 0)
+    foot_linvel: jax.Array  # (2, 3) world
+    foot_pos: jax.Array  # (2, 3) world
+    head_pos: jax.Array  # (3,) world
+
+
+class MdpState(NamedTuple):
+    """The MDP's own memory between control periods (one environment)."""
+
+    command: jax.Array  # (3,)
+    tick: jax.Array  # int32, control ticks since the episode began
+    last_action: jax.Array  # (12,) a = tanh(loc)
+    last_qd: jax.Array  # (12,)
+    last_last_qd: jax.Array  # (12,)
+    last_contact: jax.Array  # (2,) bool, measured
+    next_push_tick: jax.Array  # int32
+    rng: jax.Array
+
+
+# ----------------------------------------------------------------------------------------------
+# Geometry helpers
+
+
+def quat_rotate_inverse(quat_wxyz: jax.Array, v: jax.Array) -> jax.Array:
+    """R(q)^T v: a world vector expressed in the body frame."""
+    w, xyz = quat_wxyz[0], quat_wxyz[1:]
+    t = 2.0 * jnp.cross(xyz, v)
+    return v - w * t + jnp.cross(xyz, t)
+
+
+def quat_rotate(quat_wxyz: jax.Array, v: jax.Array) -> jax.Array:
+    w, xyz = quat_wxyz[0], quat_wxyz[1:]
+    t = 2.0 * jnp.cross(xyz, v)
+    return v + w * t + jnp.cross(xyz, t)
+
+
+def projected_gravity(quat_wxyz: jax.Array) -> jax.Array:
+    return quat_rotate_inverse(quat_wxyz, jnp.array([0.0, 0.0, -1.0]))
+
+
+def roll_pitch(quat_wxyz: jax.Array) -> tuple[jax.Array, jax.Array]:
+    w, x, y, z = quat_wxyz
+    roll = jnp.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = jnp.arcsin(jnp.clip(2 * (w * y - z * x), -1.0, 1.0))
+    return roll, pitch
+
+
+def yaw(quat_wxyz: jax.Array) -> jax.Array:
+    w, x, y, z = quat_wxyz
+    return jnp.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+
+
+def heading_frame(quat_wxyz: jax.Array, v_world: jax.Array) -> jax.Array:
+    """A world vector's xy in the yaw-only (heading) frame of the base."""
+    psi = yaw(quat_wxyz)
+    c, s = jnp.cos(psi), jnp.sin(psi)
+    return jnp.array([c * v_world[0] + s * v_world[1], -s * v_world[0] + c * v_world[1]])
+
+
+# ----------------------------------------------------------------------------------------------
+# Gait clock
+
+
+def clock_phase(clock: GaitClock, tick: jax.Array, dt: float) -> jax.Array:
+    """phi in [0, 1): ticks since the episode began, in cycles."""
+    return jnp.mod(tick * dt / clock.cycle_s, 1.0)
+
+
+def clock_inputs(phase: jax.Array) -> jax.Array:
+    return jnp.stack([jnp.sin(2 * jnp.pi * phase), jnp.cos(2 * jnp.pi * phase)])
+
+
+def desired_stance(clock: GaitClock, phase: jax.Array) -> jax.Array:
+    """(left, right) should be on the ground: [0,d) both, [d,.5) left swings, [.5,.5+d) both,
+    [.5+d,1) right swings; d = double support share of the cycle."""
+    d = clock.double_support_s / clock.cycle_s
+    left_swing = (phase >= d) & (phase < 0.5)
+    right_swing = phase >= 0.5 + d
+    return jnp.stack([~left_swing, ~right_swing])
+
+
+# ----------------------------------------------------------------------------------------------
+# Commands
+
+
+def sample_command(cfg: EnvConfig, rng: jax.Array) -> jax.Array:
+    k1, k2, k3 = jax.random.split(rng, 3)
+    lo, hi = jnp.array(cfg.cmd_lower), jnp.array(cfg.cmd_upper)
+    cmd = jax.random.uniform(k1, (3,), minval=lo, maxval=hi)
+    cmd = jnp.where(jax.random.uniform(k2, (3,)) < cfg.cmd_axis_zero_prob, 0.0, cmd)
+    return jnp.where(jax.random.uniform(k3) < cfg.cmd_zero_prob, jnp.zeros(3), cmd)
+
+
+# ----------------------------------------------------------------------------------------------
+# Observation
+
+
+def observation(
+    cfg: EnvConfig, rc: RobotConsts, rs: RobotState, ms: MdpState, noise_rng: jax.Array | None
+) -> jax.Array:
+    """The 45-dim observation, in the contract's segment order and scaling."""
+    gyro, grav, q, qd = rs.gyro, projected_gravity(rs.base_quat), rs.q, rs.qd
+    if noise_rng is not None and cfg.dr.enabled:
+        k = jax.random.split(noise_rng, 4)
+        gyro = gyro + cfg.dr.noise_gyro * jax.random.normal(k[0], (3,))
+        grav = grav + cfg.dr.noise_gravity * jax.random.normal(k[1], (3,))
+        q = q + cfg.dr.noise_q * jax.random.normal(k[2], q.shape)
+        qd = qd + cfg.dr.noise_qd * jax.random.normal(k[3], qd.shape)
+    phase = clock_phase(cfg.clock, ms.tick, rc.dt)
+    return jnp.concatenate(
+        [
+            cfg.yaw_rate_obs_scale * gyro[2:3],
+            grav,
+            ms.command * jnp.array(cfg.cmd_obs_scale),
+            q - rc.default_q,
+            qd,
+            ms.last_action,
+            clock_inputs(phase),
+        ]
+    )
+
+
+def action_to_target(rc: RobotConsts, action: jax.Array) -> jax.Array:
+    """a = tanh(loc) in [-1, 1] -> joint position target, clamped to the joint range."""
+    return jnp.clip(rc.default_q + rc.action_scale * action, rc.lower, rc.upper)
+
+
+# ----------------------------------------------------------------------------------------------
+# Termination and rewards
+
+
+def terminated(cfg: EnvConfig, rc: RobotConsts, rs: RobotState) -> jax.Array:
+    grav = projected_gravity(rs.base_quat)
+    too_low = rs.base_pos[2] < cfg.min_base_height
+    tilted = grav[2] > -jnp.cos(cfg.max_tilt_rad)
+    limits = jnp.any(
+        (rs.q < rc.lower - cfg.joint_limit_margin) | (rs.q > rc.upper + cfg.joint_limit_margin)
+    )
+    sep = heading_frame(rs.base_quat, rs.foot_pos[0] - rs.foot_pos[1])[1]
+    crossed = sep < cfg.min_feet_distance
+    bad = ~jnp.all(jnp.isfinite(rs.q)) | ~jnp.all(jnp.isfinite(rs.base_pos))
+    return too_low | tilted | limits | crossed | bad
+
+
+def contact(rs: RobotState, rc: RobotConsts) -> jax.Array:
+    """Measured foot contact: more than 5 % of body weight on the sole."""
+    return rs.foot_force > 0.05 * rc.mass * 9.81
+
+
+def reward_terms(
+    cfg: EnvConfig,
+    rc: RobotConsts,
+    rs: RobotState,
+    ms: MdpState,
+    action: jax.Array,
+    done: jax.Array,
+) -> dict[str, jax.Array]:
+    """Each of the paper's 17 terms, already multiplied by its weight. `ms` is the state the
+    action was chosen in (its command, clock tick and previous action)."""
+    w = cfg.rewards
+    cmd = ms.command
+    v_xy = heading_frame(rs.base_quat, rs.base_linvel)
+    yaw_rate_world = quat_rotate(rs.base_quat, rs.gyro)[2]
+    roll, pitch = roll_pitch(rs.base_quat)
+    # the clock phase this action was meant for: the tick after the observation
+    phase = clock_phase(cfg.clock, ms.tick + 1, rc.dt)
+    stance = desired_stance(cfg.clock, phase)
+    sign = jnp.where(stance, 1.0, -1.0)
+    force_n = jnp.clip(rs.foot_force / (rc.mass * 9.81), 0.0, 1.0)
+    speed2 = jnp.minimum(jnp.sum(rs.foot_linvel**2, axis=-1), 1.0)
+    now_contact = contact(rs, rc)
+    changed = jnp.any(now_contact != ms.last_contact)
+    matches = jnp.all(now_contact == stance)
+    standing_cmd = jnp.linalg.norm(cmd) < cfg.stand_still_threshold
+    dq = rs.q - rc.default_q
+    qd1, qd2 = ms.last_qd, ms.last_last_qd
+    return {
+        "lin_vel_tracking": w.lin_vel_tracking
+        * jnp.exp(-jnp.sum((cmd[:2] - v_xy) ** 2) / cfg.tracking_sigma),
+        "yaw_rate_tracking": w.yaw_rate_tracking
+        * jnp.exp(-((cmd[2] - yaw_rate_world) ** 2) / cfg.tracking_sigma),
+        "lin_vel_z": w.lin_vel_z * rs.base_linvel[2] ** 2,
+        "ang_vel_xy": w.ang_vel_xy * (rs.gyro[0] ** 2 + rs.gyro[1] ** 2),
+        "orientation": w.orientation * (roll**2 + pitch**2),
+        "torque": w.torque * (jnp.sqrt(jnp.sum(rs.tau**2)) + jnp.sum(jnp.abs(rs.tau))),
+        "action_rate": w.action_rate * jnp.sum((action - ms.last_action) ** 2),
+        "stand_still": w.stand_still * standing_cmd * jnp.sum(jnp.abs(dq)),
+        "termination": w.termination * done,
+        "stance_contact": w.stance_contact * jnp.sum(sign * force_n),
+        "swing_velocity": w.swing_velocity * jnp.sum(-sign * speed2),
+        "contact_force": w.contact_force
+        * jnp.sum(jnp.maximum(rs.foot_force - cfg.max_contact_force, 0.0)),
+        "gait_phase": w.gait_phase * (changed & matches),
+        "joint_vel_rate": w.joint_vel_rate
+        * (jnp.sum((rs.qd - qd1) ** 2) + jnp.sum((rs.qd - 2 * qd1 + qd2) ** 2)),
+        "pose": w.pose * jnp.sum(dq**2),
+        "head_over_base": w.head_over_base * jnp.sum((rs.base_pos[:2] - rs.head_pos[:2]) ** 2),
+        "base_height": w.base_height * (rs.base_pos[2] - cfg.base_height_target) ** 2,
+    }
+
+
+REWARD_NAMES = tuple(f.name for f in dataclasses.fields(RewardWeights))
+
+
+# ----------------------------------------------------------------------------------------------
+# Episode logic shared by both backends
+
+
+def reset_mdp(cfg: EnvConfig, rc: RobotConsts, rs: RobotState, rng: jax.Array) -> MdpState:
+    k_cmd, k_push, k_next = jax.random.split(rng, 3)
+    return MdpState(
+        command=sample_command(cfg, k_cmd),
+        tick=jnp.zeros((), jnp.int32),
+        last_action=jnp.zeros_like(rc.default_q),
+        last_qd=rs.qd,
+        last_last_qd=rs.qd,
+        last_contact=contact(rs, rc),
+        next_push_tick=_next_push(cfg, rc, jnp.zeros((), jnp.int32), k_push),
+        rng=k_next,
+    )
+
+
+def _next_push(cfg: EnvConfig, rc: RobotConsts, tick: jax.Array, rng: jax.Array) -> jax.Array:
+    lo, hi = cfg.dr.push_interval_s
+    gap = jax.random.uniform(rng, minval=lo / rc.dt, maxval=hi / rc.dt)
+    return tick + gap.astype(jnp.int32)
+
+
+class StepOut(NamedTuple):
+    ms: MdpState
+    obs: jax.Array
+    reward: jax.Array
+    terms: dict[str, jax.Array]
+    done: jax.Array  # terminated (falls etc.)
+    truncated: jax.Array  # episode time limit
+    push: jax.Array  # (2,) base xy velocity kick to apply before the next period (0 if none)
+
+
+def step_mdp(
+    cfg: EnvConfig, rc: RobotConsts, rs: RobotState, ms: MdpState, action: jax.Array
+) -> StepOut:
+    """After the physics ran one control period with `action`: rewards, termination, the next
+    MDP state and observation. Resets are the backend's job (it owns the physics state)."""
+    done = terminated(cfg, rc, rs)
+    terms = reward_terms(cfg, rc, rs, ms, action, done)
+    reward = sum(terms.values())
+    tick = ms.tick + 1
+    rng, k_cmd, k_noise, k_push, k_dir = jax.random.split(ms.rng, 5)
+    resample = jnp.mod(tick, int(round(cfg.cmd_resample_s / rc.dt))) == 0
+    command = jnp.where(resample, sample_command(cfg, k_cmd), ms.command)
+    do_push = cfg.dr.enabled & (tick >= ms.next_push_tick)
+    ang = jax.random.uniform(k_dir, minval=0.0, maxval=2 * jnp.pi)
+    push = do_push * cfg.dr.push_velocity * jnp.array([jnp.cos(ang), jnp.sin(ang)])
+    next_push = jnp.where(do_push, _next_push(cfg, rc, tick, k_push), ms.next_push_tick)
+    new_ms = MdpState(
+        command=command,
+        tick=tick,
+        last_action=action,
+        last_qd=rs.qd,
+        last_last_qd=ms.last_qd,
+        last_contact=contact(rs, rc),
+        next_push_tick=next_push,
+        rng=rng,
+    )
+    obs = observation(cfg, rc, rs, new_ms, k_noise)
+    truncated = tick >= int(round(cfg.episode_s / rc.dt))
+    return StepOut(new_ms, obs, reward, terms, done, truncated & ~done, push)

@@ -1,0 +1,70 @@
+"""Facts about the robot, derived from the MJCF (never restated by hand)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+from sim_bridge.model import MODEL_PATH, STAND_KEY, leg_joint_names, load_model, model_sha256
+
+
+@dataclass(frozen=True)
+class Robot:
+    model: mujoco.MjModel
+    joint_names: tuple[str, ...]  # policy order = actuator order
+    qpos_adr: np.ndarray  # (12,) index of each joint in qpos
+    qvel_adr: np.ndarray  # (12,) index of each joint in qvel
+    lower: np.ndarray
+    upper: np.ndarray
+    default_q: np.ndarray  # keyframe "stand"
+    init_qpos: np.ndarray  # full keyframe qpos
+    kp: np.ndarray
+    kd: np.ndarray
+    effort_limit: np.ndarray
+    mass: float
+    sensor: dict[str, slice]  # sensor name -> slice of sensordata
+    mjcf_sha256: str
+    control_substeps: int
+    control_period_s: float
+
+    @property
+    def nu(self) -> int:
+        return len(self.joint_names)
+
+
+CONTROL_PERIOD_S = 0.02  # 50 Hz, the policy rate
+
+
+def load_robot() -> Robot:
+    m = load_model()
+    names = leg_joint_names(m)
+    jids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in names]
+    key = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, STAND_KEY)
+    qadr = np.array([m.jnt_qposadr[j] for j in jids])
+    vadr = np.array([m.jnt_dofadr[j] for j in jids])
+    sensors = {}
+    for s in range(m.nsensor):
+        n = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_SENSOR, s)
+        a = m.sensor_adr[s]
+        sensors[n] = slice(int(a), int(a + m.sensor_dim[s]))
+    substeps = int(round(CONTROL_PERIOD_S / m.opt.timestep))
+    assert abs(substeps * m.opt.timestep - CONTROL_PERIOD_S) < 1e-9
+    return Robot(
+        model=m,
+        joint_names=tuple(names),
+        qpos_adr=qadr,
+        qvel_adr=vadr,
+        lower=m.jnt_range[jids, 0].copy(),
+        upper=m.jnt_range[jids, 1].copy(),
+        default_q=m.key_qpos[key][qadr].copy(),
+        init_qpos=m.key_qpos[key].copy(),
+        kp=m.actuator_gainprm[:, 0].copy(),
+        kd=-m.actuator_biasprm[:, 2].copy(),
+        effort_limit=m.actuator_forcerange[:, 1].copy(),
+        mass=float(m.body_subtreemass[1]),
+        sensor=sensors,
+        mjcf_sha256=model_sha256(MODEL_PATH),
+        control_substeps=substeps,
+        control_period_s=CONTROL_PERIOD_S,
+    )

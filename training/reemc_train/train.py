@@ -1,0 +1,221 @@
+"""Train the REEM-C walking policy.
+
+    reemc-train --profile cpu   --run training/runs/reemc_walk_v1 --steps 60e6   # 2-core CPU
+    reemc-train --profile gpu   --run out/gpu_run                                 # one GPU (MJX)
+    reemc-train --profile smoke --run /tmp/smoke                                  # CI-sized
+
+The run folder holds config.json, metrics.csv (one row per PPO iteration, every reward term),
+checkpoint.pkl (resumed automatically when present) and curves.png. `--export DIR` writes the
+policy contract at the end.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import json
+import math
+import os
+import platform
+import subprocess
+import time
+from pathlib import Path
+from typing import Any
+
+from reemc_train import mdp
+from reemc_train.ppo_native import PPOConfig, TrainState
+
+PROFILES: dict[str, dict[str, Any]] = {
+    # the paper: Brax PPO on MJX, 8192 envs, 200M steps, 4x128 policy and value networks
+    "gpu": {"backend": "mjx", "num_envs": 8192, "steps": 200e6, "num_minibatches": 32,
+            "unroll_length": 20, "num_updates_per_batch": 4},
+    # 2 cores: native MuJoCo physics, Brax PPO losses
+    "cpu": {"backend": "native", "num_envs": 1024, "steps": 60e6, "num_minibatches": 4,
+            "unroll_length": 20, "num_updates_per_batch": 4},
+    "smoke": {"backend": "native", "num_envs": 64, "steps": 64 * 20 * 8, "num_minibatches": 4,
+              "unroll_length": 20, "num_updates_per_batch": 4},
+}
+
+
+def git_commit() -> str:
+    try:
+        return subprocess.check_output(
+            ["git", "rev-parse", "HEAD"], cwd=Path(__file__).parent, text=True
+        ).strip()
+    except Exception:
+        return "unknown"
+
+
+def hardware() -> str:
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{cpu}, {os.cpu_count()} cores"
+
+
+class MetricsLog:
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.fields: list[str] | None = None
+        if path.exists():
+            with open(path) as f:
+                self.fields = next(csv.reader(f), None)
+
+    def write(self, row: dict[str, float]) -> None:
+        new = self.fields is None
+        if new:
+            self.fields = list(row)
+        with open(self.path, "a", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=self.fields, extrasaction="ignore")
+            if new:
+                w.writeheader()
+            w.writerow(row)
+
+
+def plot_curves(metrics_csv: Path, out_png: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    with open(metrics_csv) as f:
+        rows = list(csv.DictReader(f))
+    if not rows:
+        return
+    x = [float(r["env_steps"]) / 1e6 for r in rows]
+
+    def col(k: str) -> list[float]:
+        return [float(r[k]) if r.get(k) not in (None, "") else math.nan for r in rows]
+
+    fig, ax = plt.subplots(2, 2, figsize=(13, 8))
+    ax[0, 0].plot(x, col("episode_return"))
+    ax[0, 0].set_title("episode return")
+    ax[0, 1].plot(x, col("episode_length"))
+    ax[0, 1].set_title("episode length (control steps)")
+    ax[1, 0].plot(x, col("fall_share"))
+    ax[1, 0].set_title("share of episode ends that are falls")
+    for n in mdp.REWARD_NAMES:
+        ax[1, 1].plot(x, col(f"reward/{n}"), label=n)
+    ax[1, 1].set_title("reward terms (weighted, mean per step)")
+    ax[1, 1].legend(fontsize=6, ncol=2)
+    for a in ax.flat:
+        a.set_xlabel("env steps (M)")
+        a.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out_png, dpi=90)
+    plt.close(fig)
+
+
+def config_dict(env_cfg: mdp.EnvConfig, ppo_cfg: PPOConfig, prof: dict[str, Any]) -> dict[str, Any]:
+    return {"env": dataclasses.asdict(env_cfg), "ppo": dataclasses.asdict(ppo_cfg), "profile": prof}
+
+
+def env_config_from_dict(d: dict[str, Any]) -> mdp.EnvConfig:
+    d = dict(d)
+    d["clock"] = mdp.GaitClock(**d["clock"])
+    d["rewards"] = mdp.RewardWeights(**d["rewards"])
+    d["dr"] = mdp.DomainRandomization(**{k: tuple(v) if isinstance(v, list) else v
+                                         for k, v in d["dr"].items()})
+    return mdp.EnvConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
+
+
+def run_native(run: Path, env_cfg: mdp.EnvConfig, ppo_cfg: PPOConfig, steps: int, seed: int,
+               checkpoint_every: int, quiet: bool, deadline: float | None) -> TrainState:
+    from tqdm import tqdm
+
+    from reemc_train.backend_native import NativeEnv
+    from reemc_train.ppo_native import load_checkpoint, save_checkpoint, train
+    from reemc_train.robot import load_robot
+
+    robot = load_robot()
+    ckpt = run / "checkpoint.pkl"
+    resume = None
+    if ckpt.exists():
+        resume, _ = load_checkpoint(ckpt)
+        print(f"resuming {ckpt}: {resume.env_steps:,} steps, iteration {resume.iteration}")
+    env = NativeEnv(robot, env_cfg, ppo_cfg.num_envs, seed=seed + (resume.iteration if resume else 0),
+                    nthread=ppo_cfg.nthread)
+    log = MetricsLog(run / "metrics.csv")
+    meta = {"config": config_dict(env_cfg, ppo_cfg, {"backend": "native"}), "hardware": hardware(),
+            "mjcf_sha256": robot.mjcf_sha256}
+    bar = tqdm(total=steps, initial=resume.env_steps if resume else 0, unit="step",
+               unit_scale=True, disable=quiet, smoothing=0.1)
+
+    def on_iter(ts: TrainState, m: dict[str, float]) -> None:
+        log.write(m)
+        bar.update(int(ts.env_steps - bar.n))
+        bar.set_postfix(ret=f"{m['episode_return']:.1f}", len=f"{m['episode_length']:.0f}",
+                        sps=f"{m['sps']:.0f}")
+        if ts.iteration % checkpoint_every == 0 or ts.env_steps >= steps:
+            save_checkpoint(ckpt, ts, meta)
+            plot_curves(run / "metrics.csv", run / "curves.png")
+
+    ts = train(env, ppo_cfg, steps, seed=seed, resume=resume, on_iteration=on_iter,
+               deadline=deadline)
+    save_checkpoint(ckpt, ts, meta)
+    plot_curves(run / "metrics.csv", run / "curves.png")
+    bar.close()
+    return ts
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--profile", choices=sorted(PROFILES), default="cpu")
+    p.add_argument("--run", type=Path, required=True, help="run folder (resumed if it has a checkpoint)")
+    p.add_argument("--steps", type=float, help="total env steps (default: the profile's)")
+    p.add_argument("--num-envs", type=int)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--clock", choices=["walk", "paper"], default="walk",
+                   help="gait timing: walk (0.1/0.4 s, default) or the paper's 0.35/0.75 s")
+    p.add_argument("--no-dr", action="store_true", help="train without domain randomisation")
+    p.add_argument("--checkpoint-every", type=int, default=10, help="iterations")
+    p.add_argument("--minutes", type=float, help="stop (and checkpoint) after this wall time")
+    p.add_argument("--export", type=Path, help="export the policy contract here at the end")
+    p.add_argument("--quiet", action="store_true")
+    a = p.parse_args(argv)
+
+    prof = dict(PROFILES[a.profile])
+    if a.num_envs:
+        prof["num_envs"] = a.num_envs
+    steps = int(a.steps if a.steps is not None else prof["steps"])
+    run: Path = a.run
+    run.mkdir(parents=True, exist_ok=True)
+    cfg_file = run / "config.json"
+    if cfg_file.exists():  # a resumed run keeps its own configuration
+        saved = json.loads(cfg_file.read_text())
+        env_cfg = env_config_from_dict(saved["env"])
+        ppo_cfg = PPOConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in saved["ppo"].items()})
+        prof = saved["profile"]
+    else:
+        env_cfg = mdp.EnvConfig(
+            clock=mdp.WALK_CLOCK if a.clock == "walk" else mdp.PAPER_CLOCK,
+            dr=mdp.DomainRandomization(enabled=not a.no_dr),
+        )
+        ppo_cfg = PPOConfig(num_envs=prof["num_envs"], unroll_length=prof["unroll_length"],
+                            num_minibatches=prof["num_minibatches"],
+                            num_updates_per_batch=prof["num_updates_per_batch"])
+        cfg_file.write_text(json.dumps(config_dict(env_cfg, ppo_cfg, prof), indent=1))
+
+    deadline = time.time() + 60 * a.minutes if a.minutes else None
+    t0 = time.time()
+    if prof["backend"] == "native":
+        run_native(run, env_cfg, ppo_cfg, steps, a.seed, a.checkpoint_every, a.quiet, deadline)
+    else:
+        from reemc_train.backend_mjx import train_mjx
+
+        train_mjx(run, env_cfg, ppo_cfg, steps, a.seed, prof, deadline)
+    print(f"training done in {time.time() - t0:.0f} s")
+    if a.export:
+        from reemc_train.export import export_from_run
+
+        export_from_run(run, a.export)
+
+
+if __name__ == "__main__":
+    main()
