@@ -19,96 +19,25 @@ from mujoco import rollout
 
 from reemc_train import mdp
 from reemc_train.robot import Robot
-
-STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
-
-
-def robot_consts(robot: Robot, cfg: mdp.EnvConfig) -> mdp.RobotConsts:
-    return mdp.RobotConsts(
-        default_q=jnp.asarray(robot.default_q, jnp.float32),
-        lower=jnp.asarray(robot.lower, jnp.float32),
-        upper=jnp.asarray(robot.upper, jnp.float32),
-        action_scale=jnp.asarray(cfg.action_scale, jnp.float32),
-        mass=robot.mass,
-        dt=robot.control_period_s,
-    )
+from reemc_train.robot_state import (
+    StateLayout,
+    robot_consts,
+    robot_state_at_rest,
+    robot_state_from_arrays,
+)
 
 
-class StateLayout:
-    """Where each quantity sits in a FULLPHYSICS state vector and in sensordata."""
-
-    def __init__(self, robot: Robot) -> None:
-        m = robot.model
-        self.nstate = mujoco.mj_stateSize(m, STATE_SPEC)
-        assert self.nstate == 1 + m.nq + m.nv + m.na, "unexpected state layout"
-        self.qpos0 = 1
-        self.qvel0 = 1 + m.nq
-        self.q = self.qpos0 + robot.qpos_adr
-        self.qd = self.qvel0 + robot.qvel_adr
-        s = robot.sensor
-        self.sens = {k: (v.start, v.stop) for k, v in s.items()}
-        self.tau = np.array([s[f"{n}_torque"].start for n in robot.joint_names])
-
-
-def robot_state_from_arrays(
-    lay: StateLayout, state: jax.Array, sens: jax.Array
-) -> mdp.RobotState:
-    """One env: FULLPHYSICS state + sensordata -> RobotState."""
-
-    def sd(name: str) -> jax.Array:
-        a, b = lay.sens[name]
-        return sens[a:b]
-
-    return mdp.RobotState(
-        base_pos=state[lay.qpos0 : lay.qpos0 + 3],
-        base_quat=state[lay.qpos0 + 3 : lay.qpos0 + 7],
-        base_linvel=state[lay.qvel0 : lay.qvel0 + 3],
-        gyro=sd("imu_gyro"),
-        q=state[lay.q],
-        qd=state[lay.qd],
-        tau=sens[lay.tau],
-        # MuJoCo's force sensor reports what the sole exerts on its parent: -z when loaded
-        foot_force=jnp.maximum(-jnp.stack([sd("left_foot_force")[2], sd("right_foot_force")[2]]), 0.0),
-        foot_linvel=jnp.stack([sd("left_foot_linvel"), sd("right_foot_linvel")]),
-        foot_pos=jnp.stack([sd("left_foot_pos"), sd("right_foot_pos")]),
-        head_pos=sd("head_pos"),
-    )
-
-
-def robot_state_at_rest(lay: StateLayout, robot: Robot, state: jax.Array) -> mdp.RobotState:
-    """A freshly reset env (at rest on both feet): what the observation and MDP memory need,
-    without running the physics forward."""
-    z3 = jnp.zeros(3)
-    nu = robot.nu
-    return mdp.RobotState(
-        base_pos=state[lay.qpos0 : lay.qpos0 + 3],
-        base_quat=state[lay.qpos0 + 3 : lay.qpos0 + 7],
-        base_linvel=z3,
-        gyro=z3,
-        q=state[lay.q],
-        qd=jnp.zeros(nu),
-        tau=jnp.zeros(nu),
-        foot_force=jnp.full((2,), robot.mass * 9.81 / 2),
-        foot_linvel=jnp.zeros((2, 3)),
-        foot_pos=jnp.zeros((2, 3)) + jnp.array([[0.0, 0.1, 0.0], [0.0, -0.1, 0.0]]),
-        head_pos=state[lay.qpos0 : lay.qpos0 + 3],
-    )
-
-
-def randomize_model(robot: Robot, cfg: mdp.EnvConfig, rng: np.random.Generator) -> mujoco.MjModel:
-    """A physics variant: friction, link masses, payload, servo gains (DomainRandomization)."""
+def randomize_model(robot: Robot, cfg: mdp.EnvConfig, key: jax.Array) -> mujoco.MjModel:
+    """A model variant with one draw of `mdp.sample_physics` applied."""
     m = copy.deepcopy(robot.model)
-    dr = cfg.dr
-    if not dr.enabled:
+    if not cfg.dr.enabled:
         return m
-    m.pair_friction[:, :2] = rng.uniform(*dr.friction)
-    scale = rng.uniform(*dr.mass_scale, size=m.nbody)
-    scale[0] = 1.0
-    m.body_mass[:] = robot.model.body_mass * scale
-    m.body_inertia[:] = robot.model.body_inertia * scale[:, None]
-    m.body_mass[1] += rng.uniform(*dr.base_mass_add_kg)
-    kp = robot.kp * rng.uniform(*dr.kp_scale, size=robot.nu)
-    kd = robot.kd * rng.uniform(*dr.kd_scale, size=robot.nu)
+    ps = jax.tree.map(np.asarray, mdp.sample_physics(cfg, m.nbody, robot.nu, key))
+    m.pair_friction[:, :2] = ps.friction
+    m.body_mass[:] = robot.model.body_mass * ps.mass_scale
+    m.body_inertia[:] = robot.model.body_inertia * ps.mass_scale[:, None]
+    m.body_mass[1] += ps.base_mass_add
+    kp, kd = robot.kp * ps.kp_scale, robot.kd * ps.kd_scale
     m.actuator_gainprm[:, 0] = kp
     m.actuator_biasprm[:, 1] = -kp
     m.actuator_biasprm[:, 2] = -kd
@@ -149,9 +78,10 @@ class NativeEnv:
 
     # ------------------------------------------------------------------------------------------
     def redraw_variants(self) -> None:
-        self.variants = [
-            randomize_model(self.robot, self.cfg, self.np_rng) for _ in range(self.n_variants)
-        ]
+        keys = jax.random.split(
+            jax.random.PRNGKey(int(self.np_rng.integers(2**31))), self.n_variants
+        )
+        self.variants = [randomize_model(self.robot, self.cfg, k) for k in keys]
         self.models = [self.variants[i % self.n_variants] for i in range(self.n)]
 
     def _build_fns(self) -> None:
@@ -212,8 +142,14 @@ class NativeEnv:
         self.prev_target = target
         st, sd = self._st, self._sd
         self.roller.rollout(
-            self.models, self.datas, self.state, self.control, nstep=self.sub,
-            state=st, sensordata=sd, skip_checks=True,
+            self.models,
+            self.datas,
+            self.state,
+            self.control,
+            nstep=self.sub,
+            state=st,
+            sensordata=sd,
+            skip_checks=True,
         )
         self.state = st[:, -1].copy()
         self.state[:, 0] = 0.0  # time is not part of the MDP; keep it from growing
@@ -226,7 +162,9 @@ class NativeEnv:
         if np.any(ended):
             rms, robs = self._fresh(ended)
             m = jnp.asarray(ended)
-            ms = jax.tree.map(lambda a, b: jnp.where(m.reshape((-1,) + (1,) * (a.ndim - 1)), b, a), ms, rms)
+            ms = jax.tree.map(
+                lambda a, b: jnp.where(m.reshape((-1,) + (1,) * (a.ndim - 1)), b, a), ms, rms
+            )
             obs = jnp.where(m[:, None], robs, obs)
         self.ms, self.obs = ms, obs
         return obs, out

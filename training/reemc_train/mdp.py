@@ -100,7 +100,7 @@ class EnvConfig:
     max_contact_force: float = 1500.0
     stand_still_threshold: float = 0.1
     init_joint_noise: float = 0.05
-    # action = default + scale * tanh(loc); per joint role (yaw, roll, pitch, knee, ankle p, ankle r)
+    # action = default + scale * tanh(loc); per joint (hip yaw, roll, pitch, knee, ankle p, r)
     action_scale: tuple[float, ...] = (0.25, 0.25, 0.5, 0.6, 0.4, 0.25) * 2
 
 
@@ -336,6 +336,33 @@ def reward_terms(
         "head_over_base": w.head_over_base * jnp.sum((rs.base_pos[:2] - rs.head_pos[:2]) ** 2),
         "base_height": w.base_height * (rs.base_pos[2] - cfg.base_height_target) ** 2,
     }
+
+
+class PhysicsSample(NamedTuple):
+    """One draw of the randomised physics parameters; each backend applies it to its model."""
+
+    friction: jax.Array  # () floor-foot sliding friction
+    mass_scale: jax.Array  # (nbody,) body 0 (world) stays 1
+    base_mass_add: jax.Array  # () kg on base_link
+    kp_scale: jax.Array  # (nu,)
+    kd_scale: jax.Array  # (nu,)
+
+
+def sample_physics(cfg: EnvConfig, nbody: int, nu: int, rng: jax.Array) -> PhysicsSample:
+    dr = cfg.dr
+    k = jax.random.split(rng, 5)
+
+    def u(key: jax.Array, rng_: tuple[float, float], shape: tuple[int, ...] = ()) -> jax.Array:
+        return jax.random.uniform(key, shape, minval=rng_[0], maxval=rng_[1])
+
+    mass_scale = u(k[1], dr.mass_scale, (nbody,)).at[0].set(1.0)
+    return PhysicsSample(
+        friction=u(k[0], dr.friction),
+        mass_scale=mass_scale,
+        base_mass_add=u(k[2], dr.base_mass_add_kg),
+        kp_scale=u(k[3], dr.kp_scale, (nu,)),
+        kd_scale=u(k[4], dr.kd_scale, (nu,)),
+    )
 
 
 REWARD_NAMES = tuple(f.name for f in dataclasses.fields(RewardWeights))

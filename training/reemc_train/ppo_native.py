@@ -111,7 +111,9 @@ def train(
         )
         ts = TrainState(
             params=params,
-            normalizer=running_statistics.init_state(specs.Array((obs_size,), jnp.dtype("float32"))),
+            normalizer=running_statistics.init_state(
+                specs.Array((obs_size,), jnp.dtype("float32"))
+            ),
             opt_state=optimizer.init(params),
             env_steps=0,
             iteration=0,
@@ -138,7 +140,9 @@ def train(
         return make_policy((normalizer, policy_params))(obs, key)
 
     @jax.jit
-    def update(ts_params: Any, normalizer: Any, opt_state: Any, data: types.Transition, key: jax.Array):
+    def update(
+        ts_params: Any, normalizer: Any, opt_state: Any, data: types.Transition, key: jax.Array
+    ):
         normalizer = running_statistics.update(normalizer, data.observation)
 
         def minibatch(carry: Any, mb: types.Transition):
@@ -157,9 +161,7 @@ def train(
                 ),
                 data,
             )
-            (params, opt_state, _), m = jax.lax.scan(
-                minibatch, (params, opt_state, kmb), shuffled
-            )
+            (params, opt_state, _), m = jax.lax.scan(minibatch, (params, opt_state, kmb), shuffled)
             return (params, opt_state, key), m
 
         (params, opt_state, _), metrics = jax.lax.scan(
@@ -184,8 +186,18 @@ def train(
             te = time.time()
             next_obs, out = env.step(action)
             t_env += time.time() - te
-            rows.append((obs, extras["raw_action"], out.reward, out.done, out.truncated, next_obs,
-                         extras["log_prob"], extras["distribution_params"]))
+            rows.append(
+                (
+                    obs,
+                    extras["raw_action"],
+                    out.reward,
+                    out.done,
+                    out.truncated,
+                    next_obs,
+                    extras["log_prob"],
+                    extras["distribution_params"],
+                )
+            )
             for n in mdp.REWARD_NAMES:
                 term_sums[n] += float(jnp.mean(out.terms[n]))
             r = np.asarray(out.reward)
@@ -214,12 +226,21 @@ def train(
             },
         )
         tu = time.time()
-        params, normalizer, opt_state, lm = update(ts.params, ts.normalizer, ts.opt_state, data, k_upd)
+        params, normalizer, opt_state, lm = update(
+            ts.params, ts.normalizer, ts.opt_state, data, k_upd
+        )
         jax.block_until_ready(params)
         t_upd = time.time() - tu
         dt = time.time() - t0
-        ts = TrainState(params, normalizer, opt_state, ts.env_steps + steps_per_iter,
-                        ts.iteration + 1, ts.wall_s + dt, key)
+        ts = TrainState(
+            params,
+            normalizer,
+            opt_state,
+            ts.env_steps + steps_per_iter,
+            ts.iteration + 1,
+            ts.wall_s + dt,
+            key,
+        )
         if cfg.redraw_variants_every and ts.iteration % cfg.redraw_variants_every == 0:
             env.redraw_variants()
         metrics = {

@@ -28,13 +28,31 @@ from reemc_train.ppo_native import PPOConfig, TrainState
 
 PROFILES: dict[str, dict[str, Any]] = {
     # the paper: Brax PPO on MJX, 8192 envs, 200M steps, 4x128 policy and value networks
-    "gpu": {"backend": "mjx", "num_envs": 8192, "steps": 200e6, "num_minibatches": 32,
-            "unroll_length": 20, "num_updates_per_batch": 4},
+    "gpu": {
+        "backend": "mjx",
+        "num_envs": 8192,
+        "steps": 200e6,
+        "num_minibatches": 32,
+        "unroll_length": 20,
+        "num_updates_per_batch": 4,
+    },
     # 2 cores: native MuJoCo physics, Brax PPO losses
-    "cpu": {"backend": "native", "num_envs": 1024, "steps": 60e6, "num_minibatches": 4,
-            "unroll_length": 20, "num_updates_per_batch": 4},
-    "smoke": {"backend": "native", "num_envs": 64, "steps": 64 * 20 * 8, "num_minibatches": 4,
-              "unroll_length": 20, "num_updates_per_batch": 4},
+    "cpu": {
+        "backend": "native",
+        "num_envs": 1024,
+        "steps": 60e6,
+        "num_minibatches": 4,
+        "unroll_length": 20,
+        "num_updates_per_batch": 4,
+    },
+    "smoke": {
+        "backend": "native",
+        "num_envs": 64,
+        "steps": 64 * 20 * 8,
+        "num_minibatches": 4,
+        "unroll_length": 20,
+        "num_updates_per_batch": 4,
+    },
 }
 
 
@@ -120,13 +138,22 @@ def env_config_from_dict(d: dict[str, Any]) -> mdp.EnvConfig:
     d = dict(d)
     d["clock"] = mdp.GaitClock(**d["clock"])
     d["rewards"] = mdp.RewardWeights(**d["rewards"])
-    d["dr"] = mdp.DomainRandomization(**{k: tuple(v) if isinstance(v, list) else v
-                                         for k, v in d["dr"].items()})
+    d["dr"] = mdp.DomainRandomization(
+        **{k: tuple(v) if isinstance(v, list) else v for k, v in d["dr"].items()}
+    )
     return mdp.EnvConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
 
 
-def run_native(run: Path, env_cfg: mdp.EnvConfig, ppo_cfg: PPOConfig, steps: int, seed: int,
-               checkpoint_every: int, quiet: bool, deadline: float | None) -> TrainState:
+def run_native(
+    run: Path,
+    env_cfg: mdp.EnvConfig,
+    ppo_cfg: PPOConfig,
+    steps: int,
+    seed: int,
+    checkpoint_every: int,
+    quiet: bool,
+    deadline: float | None,
+) -> TrainState:
     from tqdm import tqdm
 
     from reemc_train.backend_native import NativeEnv
@@ -139,25 +166,43 @@ def run_native(run: Path, env_cfg: mdp.EnvConfig, ppo_cfg: PPOConfig, steps: int
     if ckpt.exists():
         resume, _ = load_checkpoint(ckpt)
         print(f"resuming {ckpt}: {resume.env_steps:,} steps, iteration {resume.iteration}")
-    env = NativeEnv(robot, env_cfg, ppo_cfg.num_envs, seed=seed + (resume.iteration if resume else 0),
-                    nthread=ppo_cfg.nthread)
+    env = NativeEnv(
+        robot,
+        env_cfg,
+        ppo_cfg.num_envs,
+        seed=seed + (resume.iteration if resume else 0),
+        nthread=ppo_cfg.nthread,
+    )
     log = MetricsLog(run / "metrics.csv")
-    meta = {"config": config_dict(env_cfg, ppo_cfg, {"backend": "native"}), "hardware": hardware(),
-            "mjcf_sha256": robot.mjcf_sha256}
-    bar = tqdm(total=steps, initial=resume.env_steps if resume else 0, unit="step",
-               unit_scale=True, disable=quiet, smoothing=0.1)
+    meta = {
+        "config": config_dict(env_cfg, ppo_cfg, {"backend": "native"}),
+        "hardware": hardware(),
+        "mjcf_sha256": robot.mjcf_sha256,
+    }
+    bar = tqdm(
+        total=steps,
+        initial=resume.env_steps if resume else 0,
+        unit="step",
+        unit_scale=True,
+        disable=quiet,
+        smoothing=0.1,
+    )
 
     def on_iter(ts: TrainState, m: dict[str, float]) -> None:
         log.write(m)
         bar.update(int(ts.env_steps - bar.n))
-        bar.set_postfix(ret=f"{m['episode_return']:.1f}", len=f"{m['episode_length']:.0f}",
-                        sps=f"{m['sps']:.0f}")
+        bar.set_postfix(
+            ret=f"{m['episode_return']:.1f}",
+            len=f"{m['episode_length']:.0f}",
+            sps=f"{m['sps']:.0f}",
+        )
         if ts.iteration % checkpoint_every == 0 or ts.env_steps >= steps:
             save_checkpoint(ckpt, ts, meta)
             plot_curves(run / "metrics.csv", run / "curves.png")
 
-    ts = train(env, ppo_cfg, steps, seed=seed, resume=resume, on_iteration=on_iter,
-               deadline=deadline)
+    ts = train(
+        env, ppo_cfg, steps, seed=seed, resume=resume, on_iteration=on_iter, deadline=deadline
+    )
     save_checkpoint(ckpt, ts, meta)
     plot_curves(run / "metrics.csv", run / "curves.png")
     bar.close()
@@ -167,12 +212,18 @@ def run_native(run: Path, env_cfg: mdp.EnvConfig, ppo_cfg: PPOConfig, steps: int
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--profile", choices=sorted(PROFILES), default="cpu")
-    p.add_argument("--run", type=Path, required=True, help="run folder (resumed if it has a checkpoint)")
+    p.add_argument(
+        "--run", type=Path, required=True, help="run folder (resumed if it has a checkpoint)"
+    )
     p.add_argument("--steps", type=float, help="total env steps (default: the profile's)")
     p.add_argument("--num-envs", type=int)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--clock", choices=["walk", "paper"], default="walk",
-                   help="gait timing: walk (0.1/0.4 s, default) or the paper's 0.35/0.75 s")
+    p.add_argument(
+        "--clock",
+        choices=["walk", "paper"],
+        default="walk",
+        help="gait timing: walk (0.1/0.4 s, default) or the paper's 0.35/0.75 s",
+    )
     p.add_argument("--no-dr", action="store_true", help="train without domain randomisation")
     p.add_argument("--checkpoint-every", type=int, default=10, help="iterations")
     p.add_argument("--minutes", type=float, help="stop (and checkpoint) after this wall time")
@@ -190,16 +241,21 @@ def main(argv: list[str] | None = None) -> None:
     if cfg_file.exists():  # a resumed run keeps its own configuration
         saved = json.loads(cfg_file.read_text())
         env_cfg = env_config_from_dict(saved["env"])
-        ppo_cfg = PPOConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in saved["ppo"].items()})
+        ppo_cfg = PPOConfig(
+            **{k: tuple(v) if isinstance(v, list) else v for k, v in saved["ppo"].items()}
+        )
         prof = saved["profile"]
     else:
         env_cfg = mdp.EnvConfig(
             clock=mdp.WALK_CLOCK if a.clock == "walk" else mdp.PAPER_CLOCK,
             dr=mdp.DomainRandomization(enabled=not a.no_dr),
         )
-        ppo_cfg = PPOConfig(num_envs=prof["num_envs"], unroll_length=prof["unroll_length"],
-                            num_minibatches=prof["num_minibatches"],
-                            num_updates_per_batch=prof["num_updates_per_batch"])
+        ppo_cfg = PPOConfig(
+            num_envs=prof["num_envs"],
+            unroll_length=prof["unroll_length"],
+            num_minibatches=prof["num_minibatches"],
+            num_updates_per_batch=prof["num_updates_per_batch"],
+        )
         cfg_file.write_text(json.dumps(config_dict(env_cfg, ppo_cfg, prof), indent=1))
 
     deadline = time.time() + 60 * a.minutes if a.minutes else None
