@@ -21,8 +21,15 @@ from typing import Any
 from urllib.parse import unquote, urlparse
 
 from cyclonedds.builtin import BuiltinDataReader, BuiltinTopicDcpsPublication
-from cyclonedds.core import InstanceState, ReadCondition, SampleState, ViewState, WaitSet
+from cyclonedds.core import (
+    InstanceState,
+    ReadCondition,
+    SampleState,
+    ViewState,
+    WaitSet,
+)
 from cyclonedds.domain import DomainParticipant
+from cyclonedds.internal import InvalidSample
 from cyclonedds.pub import DataWriter
 from cyclonedds.qos import Policy, Qos
 from cyclonedds.sub import DataReader
@@ -107,8 +114,11 @@ def check_loopback_config(uri: str) -> list[str]:
             "network. Unset it to use the shipped loopback config, or set "
             "ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET to allow the network explicitly."
         )
-    bad = [ET.tostring(el, encoding="unicode").strip() for el in interfaces
-           if not _is_loopback_interface(el)]
+    bad = [
+        ET.tostring(el, encoding="unicode").strip()
+        for el in interfaces
+        if not _is_loopback_interface(el)
+    ]
     bad += [a for a in legacy if not (a.strip().startswith("127.") or a.strip() == "lo")]
     if bad:
         raise DdsConfigError(
@@ -134,7 +144,8 @@ def configure_cyclone(env: MutableMapping[str, str] | None = None) -> str:
     rng = env.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "").strip().upper()
     uri = env.get("CYCLONEDDS_URI", "").strip()
     if rng == "SUBNET":
-        return f"ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET: network allowed, CYCLONEDDS_URI={uri or '<Cyclone default>'}"
+        shown = uri or "<Cyclone default>"
+        return f"ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET: network allowed, CYCLONEDDS_URI={shown}"
     if not uri:
         env["CYCLONEDDS_URI"] = LOOPBACK_XML.as_uri()
         return f"loopback only (shipped {LOOPBACK_XML})"
@@ -241,7 +252,9 @@ class Reader:
     def take(self, timeout_s: float = 0.0, max_samples: int = 64) -> list[Any]:
         if timeout_s > 0.0:
             self._ws.wait(duration(microseconds=max(1, int(timeout_s * 1e6))))
-        return list(self.reader.take(N=max_samples, condition=self._cond))
+        samples = self.reader.take(N=max_samples, condition=self._cond)
+        # instance-state notifications (a writer went away) carry no data
+        return [s for s in samples if not isinstance(s, InvalidSample)]
 
     def matched_writers(self) -> int:
         return int(self.reader.get_subscription_matched_status().current_count)
@@ -265,7 +278,9 @@ class GraphAnnouncer:
         topic = Topic(dp, self.TOPIC, msgs.ParticipantEntitiesInfo)
         self.writer = DataWriter(dp, topic, qos=discovery_qos())
 
-    def announce(self, readers: Iterable[Any], writers: Iterable[Any]) -> msgs.ParticipantEntitiesInfo:
+    def announce(
+        self, readers: Iterable[Any], writers: Iterable[Any]
+    ) -> msgs.ParticipantEntitiesInfo:
         info = msgs.ParticipantEntitiesInfo(
             gid=gid_of(self.dp),
             node_entities_info_seq=[
@@ -289,6 +304,8 @@ def graph_nodes(dp: DomainParticipant, wait_s: float = 1.0) -> dict[str, list[st
     end = time.monotonic() + wait_s
     while time.monotonic() < end:
         for s in reader.take(N=64):
+            if isinstance(s, InvalidSample):
+                continue
             key = bytes(s.gid.data).hex()
             out[key] = [
                 (n.node_namespace.rstrip("/") + "/" + n.node_name) for n in s.node_entities_info_seq
@@ -304,8 +321,11 @@ def graph_nodes(dp: DomainParticipant, wait_s: float = 1.0) -> dict[str, list[st
 class RosoutHandler(logging.Handler):
     """Forwards log records to /rosout (rcl_interfaces/Log) so ROS tools see them."""
 
-    _LEVELS = ((logging.ERROR, msgs.LOG_ERROR), (logging.WARNING, msgs.LOG_WARN),
-               (logging.INFO, msgs.LOG_INFO))
+    _LEVELS = (
+        (logging.ERROR, msgs.LOG_ERROR),
+        (logging.WARNING, msgs.LOG_WARN),
+        (logging.INFO, msgs.LOG_INFO),
+    )
 
     def __init__(self, dp: DomainParticipant, node_name: str, level: int = logging.INFO) -> None:
         super().__init__(level)

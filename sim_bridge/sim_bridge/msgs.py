@@ -9,12 +9,20 @@ byte for byte against rosbags' ROS2_JAZZY typestore in `tests/test_msgs.py`.
 Reuse these classes (tests, tools, the bridge); never copy them.
 """
 
-
 from dataclasses import dataclass, field
 
 from cyclonedds.idl import IdlStruct
 from cyclonedds.idl.annotations import final
-from cyclonedds.idl.types import array, bounded_str, float32, float64, int32, sequence, uint8, uint32
+from cyclonedds.idl.types import (
+    array,
+    bounded_str,
+    float32,
+    float64,
+    int32,
+    sequence,
+    uint8,
+    uint32,
+)
 
 # --------------------------------------------------------------------------------------------
 # builtin_interfaces / std_msgs

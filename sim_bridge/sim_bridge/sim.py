@@ -249,10 +249,14 @@ def quat_rotate_inverse(q: FloatArray, v: FloatArray) -> FloatArray:
 class Sim:
     """The REEM-C physics, stepped one control period at a time. Not thread-safe."""
 
-    def __init__(self, config: SimConfig | None = None, model: mujoco.MjModel | None = None):
+    def __init__(
+        self, config: SimConfig | None = None, model: mujoco.MjModel | None = None
+    ) -> None:
         self.config = config or SimConfig()
-        self.model = model if model is not None else mujoco.MjModel.from_xml_path(
-            str(self.config.model_path)
+        self.model = (
+            model
+            if model is not None
+            else mujoco.MjModel.from_xml_path(str(self.config.model_path))
         )
         m = self.model
         self.data = mujoco.MjData(m)
@@ -296,9 +300,7 @@ class Sim:
         for s in _REQUIRED_SENSORS:
             self._sens[s] = self._sensor_slice(s)
         self._effort_slices = [self._sensor_slice(f"{n}_torque") for n in self.joint_names]
-        self._effort_idx = np.concatenate(
-            [np.arange(s.start, s.stop) for s in self._effort_slices]
-        )
+        self._effort_idx = np.concatenate([np.arange(s.start, s.stop) for s in self._effort_slices])
         imu_site = _name2id(m, mujoco.mjtObj.mjOBJ_SITE, "imu")
         self.imu_frame = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, m.site_bodyid[imu_site])
         self.sole_frames = {
@@ -315,7 +317,9 @@ class Sim:
         if self.config.floor_friction is not None:
             self.set_floor_friction(self.config.floor_friction)
 
-        self._push_bodies = [_name2id(m, mujoco.mjtObj.mjOBJ_BODY, p.body) for p in self.config.pushes]
+        self._push_bodies = [
+            _name2id(m, mujoco.mjtObj.mjOBJ_BODY, p.body) for p in self.config.pushes
+        ]
         self.targets = self.default_pose.copy()
         self._pending: deque[tuple[int, npt.NDArray[np.intp], FloatArray]] = deque()
         self.n_steps = 0

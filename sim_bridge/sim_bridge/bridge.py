@@ -1,0 +1,530 @@
+"""The DDS shell around `Sim`: ROS 2 topics in and out, lockstep and real-time loops.
+
+Physics lives in `sim_bridge.sim`; this module only converts snapshots to messages, validates
+incoming commands (through `Sim.set_targets_by_name`) and paces the loop.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from sim_bridge import msgs
+from sim_bridge.sim import CommandRejected, SensorSnapshot, Sim
+from sim_bridge.timing import Pacer
+
+log = logging.getLogger("sim_bridge")
+
+TickHook = Callable[[Sim], None]
+
+
+# --------------------------------------------------------------------------------------------
+# topics
+
+
+@dataclass
+class Topics:
+    """ROS topic names (all can be remapped)."""
+
+    joint_states: str = "/joint_states"
+    imu: str = "/imu/data"
+    joint_commands: str = "/joint_commands"
+    left_ft: str = "/left_ankle_ft"
+    right_ft: str = "/right_ankle_ft"
+    clock: str = "/clock"
+    ground_truth: str = "/sim/ground_truth"
+    reset: str = "/sim/reset"
+
+    def remap(self, rules: list[str]) -> Topics:
+        """Apply `from:=to` rules (from = a default name or a field name)."""
+        out = Topics(**asdict(self))
+        by_name = {v: k for k, v in asdict(self).items()}
+        for rule in rules:
+            if ":=" not in rule:
+                raise ValueError(f"remap {rule!r}: expected from:=to")
+            src, dst = (x.strip() for x in rule.split(":=", 1))
+            key = src if src in asdict(self) else by_name.get(src)
+            if key is None:
+                raise ValueError(f"remap {rule!r}: unknown topic {src!r}; known {list(by_name)}")
+            setattr(out, key, dst)
+        return out
+
+
+# --------------------------------------------------------------------------------------------
+# snapshot -> messages (pure)
+
+
+def _cov(std: float) -> list[float]:
+    v = std * std
+    return [v, 0.0, 0.0, 0.0, v, 0.0, 0.0, 0.0, v]
+
+
+@dataclass
+class Messages:
+    joint_states: msgs.JointState
+    imu: msgs.Imu
+    left_ft: msgs.WrenchStamped
+    right_ft: msgs.WrenchStamped
+    ground_truth: msgs.Odometry
+    clock: msgs.Clock
+
+
+def snapshot_to_messages(
+    snap: SensorSnapshot,
+    gyro_std: float = 0.0,
+    acc_std: float = 0.0,
+    orientation_std: float = 0.0,
+    world_frame: str = "world",
+) -> Messages:
+    stamp = msgs.time_from_ns(snap.time_ns)
+    j = snap.joints
+    js = msgs.JointState(
+        header=msgs.Header(stamp=stamp, frame_id=""),
+        name=list(j.names),
+        position=j.position.tolist(),
+        velocity=j.velocity.tolist(),
+        effort=j.effort.tolist(),
+    )
+    imu = msgs.Imu(
+        header=msgs.Header(stamp=stamp, frame_id=snap.imu.frame_id),
+        orientation=msgs.quat_from_wxyz(snap.imu.orientation_wxyz),
+        orientation_covariance=_cov(orientation_std),
+        angular_velocity=msgs.vec3(snap.imu.angular_velocity),
+        angular_velocity_covariance=_cov(gyro_std),
+        linear_acceleration=msgs.vec3(snap.imu.linear_acceleration),
+        linear_acceleration_covariance=_cov(acc_std),
+    )
+
+    def wrench(w: Any) -> msgs.WrenchStamped:
+        return msgs.WrenchStamped(
+            header=msgs.Header(stamp=stamp, frame_id=w.frame_id),
+            wrench=msgs.Wrench(force=msgs.vec3(w.force), torque=msgs.vec3(w.torque)),
+        )
+
+    gt = snap.ground_truth
+    p = gt.position
+    odom = msgs.Odometry(
+        header=msgs.Header(stamp=stamp, frame_id=world_frame),
+        child_frame_id=snap.imu.frame_id,
+        pose=msgs.PoseWithCovariance(
+            pose=msgs.Pose(
+                position=msgs.Point(x=float(p[0]), y=float(p[1]), z=float(p[2])),
+                orientation=msgs.quat_from_wxyz(gt.orientation_wxyz),
+            )
+        ),
+        twist=msgs.TwistWithCovariance(
+            twist=msgs.Twist(
+                linear=msgs.vec3(gt.linear_velocity_base),
+                angular=msgs.vec3(gt.angular_velocity_base),
+            )
+        ),
+    )
+    return Messages(
+        js, imu, wrench(snap.left_foot), wrench(snap.right_foot), odom, msgs.Clock(clock=stamp)
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# stats and rate-limited warnings
+
+
+@dataclass
+class BridgeStats:
+    mode: str = ""
+    ticks: int = 0
+    sim_time_s: float = 0.0
+    wall_time_s: float = 0.0
+    real_time_factor: float = 0.0
+    commands_accepted: int = 0
+    commands_dropped: int = 0  # fault injection
+    commands_rejected: dict[str, int] = field(default_factory=dict)
+    commands_clamped: int = 0
+    commands_stale: int = 0  # lockstep: stamp of an earlier tick
+    commands_future: int = 0  # lockstep: stamp ahead of the current tick
+    lockstep_timeouts: int = 0
+    lockstep_republished: int = 0
+    resets: int = 0
+    command_age_ms_mean: float = 0.0  # real-time: sim time from sensor stamp to application
+    command_age_ms_max: float = 0.0
+    late_ticks: int = 0
+    slips: int = 0
+    lateness_p50_ms: float = 0.0
+    lateness_p99_ms: float = 0.0
+    lateness_max_ms: float = 0.0
+
+    def to_json(self) -> str:
+        return json.dumps(asdict(self), indent=2, sort_keys=True)
+
+
+class RateLimitedWarning:
+    """Logs a warning per key at most once per `interval_s`, counting what it suppressed."""
+
+    def __init__(self, logger: logging.Logger, interval_s: float = 1.0) -> None:
+        self.logger = logger
+        self.interval = interval_s
+        self._last: dict[str, float] = {}
+        self._suppressed: dict[str, int] = {}
+
+    def warn(self, key: str, msg: str, *args: object) -> None:
+        now = time.monotonic()
+        last = self._last.get(key)
+        if last is not None and now - last < self.interval:
+            self._suppressed[key] = self._suppressed.get(key, 0) + 1
+            return
+        n = self._suppressed.pop(key, 0)
+        self._last[key] = now
+        suffix = f" (+{n} similar suppressed)" if n else ""
+        self.logger.warning(msg + suffix, *args)
+
+
+# --------------------------------------------------------------------------------------------
+# DDS I/O
+
+
+class BridgeIO:
+    """Writers and readers of the bridge's ROS 2 topics (one participant, one ROS node)."""
+
+    def __init__(
+        self,
+        domain_id: int,
+        topics: Topics,
+        node_name: str = "sim_bridge",
+        namespace: str = "/",
+        sensor_reliable: bool = False,
+        rosout: bool = True,
+    ) -> None:
+        from cyclonedds.pub import DataWriter
+        from cyclonedds.topic import Topic
+
+        from sim_bridge import dds
+
+        self.description = dds.configure_cyclone()
+        self.domain_id = domain_id
+        self.topics = topics
+        self.namespace = namespace
+        self.dp = dds.make_participant(domain_id)
+        sq = dds.sensor_qos(reliable=sensor_reliable)
+
+        def writer(ros_name: str, typ: type, qos: Any) -> Any:
+            return DataWriter(
+                self.dp, Topic(self.dp, dds.dds_topic_name(ros_name, namespace), typ), qos=qos
+            )
+
+        self.w_joint_states = writer(topics.joint_states, msgs.JointState, sq)
+        self.w_imu = writer(topics.imu, msgs.Imu, sq)
+        self.w_left_ft = writer(topics.left_ft, msgs.WrenchStamped, sq)
+        self.w_right_ft = writer(topics.right_ft, msgs.WrenchStamped, sq)
+        self.w_ground_truth = writer(topics.ground_truth, msgs.Odometry, sq)
+        self.w_clock = writer(topics.clock, msgs.Clock, dds.reliable_qos())
+        self.cmd_topic = dds.dds_topic_name(topics.joint_commands, namespace)
+        # reliable like the node's writer (DESIGN §4); a little history so that a command split
+        # over several partial messages is never overwritten before it is read
+        self.r_commands = dds.Reader(
+            self.dp, Topic(self.dp, self.cmd_topic, msgs.JointState), dds.reliable_qos(depth=16)
+        )
+        self.r_reset = dds.Reader(
+            self.dp,
+            Topic(self.dp, dds.dds_topic_name(topics.reset, namespace), msgs.String),
+            dds.reliable_qos(depth=4),
+        )
+        self.rosout: dds.RosoutHandler | None = None
+        writers = [
+            self.w_joint_states,
+            self.w_imu,
+            self.w_left_ft,
+            self.w_right_ft,
+            self.w_ground_truth,
+            self.w_clock,
+        ]
+        if rosout:
+            self.rosout = dds.RosoutHandler(self.dp, node_name)
+            self.rosout.setLevel(logging.INFO)
+            logging.getLogger("sim_bridge").addHandler(self.rosout)
+            writers.append(self.rosout.writer)
+        self.graph = dds.GraphAnnouncer(self.dp, node_name, namespace)
+        self.graph.announce(readers=[self.r_commands.reader, self.r_reset.reader], writers=writers)
+
+    def publish(self, m: Messages, clock: bool = True, ground_truth: bool = True) -> None:
+        if clock:
+            self.w_clock.write(m.clock)
+        self.w_joint_states.write(m.joint_states)
+        self.w_imu.write(m.imu)
+        self.w_left_ft.write(m.left_ft)
+        self.w_right_ft.write(m.right_ft)
+        if ground_truth:
+            self.w_ground_truth.write(m.ground_truth)
+
+    def take_commands(self, timeout_s: float = 0.0) -> list[msgs.JointState]:
+        return self.r_commands.take(timeout_s)
+
+    def take_resets(self) -> list[msgs.String]:
+        return self.r_reset.take(0.0)
+
+    def matched_command_writers(self) -> int:
+        return self.r_commands.matched_writers()
+
+    def matched_sensor_readers(self) -> int:
+        return int(self.w_joint_states.get_publication_matched_status().current_count)
+
+    def diagnose(self) -> str:
+        from sim_bridge import dds
+
+        return dds.diagnose_missing_writer(
+            self.dp, self.cmd_topic, msgs.JointState.__idl_typename__, True, self.domain_id
+        )
+
+    def close(self) -> None:
+        if self.rosout is not None:
+            logging.getLogger("sim_bridge").removeHandler(self.rosout)
+            self.rosout = None
+
+
+# --------------------------------------------------------------------------------------------
+# the loops
+
+
+@dataclass
+class BridgeOptions:
+    lockstep: bool = False
+    lockstep_timeout_s: float = 0.5
+    lockstep_republish_s: float = 0.1  # re-send tick k's sensors if no answer within this
+    wait_for_peer_s: float = 10.0  # lockstep: wait this long for a command writer first
+    rt_chunk_s: float = 0.005  # real-time: physics chunk between command polls
+    report_every_s: float = 5.0  # real-time: log the real-time factor this often (sim s)
+    publish_clock: bool = True
+    publish_ground_truth: bool = True
+    world_frame: str = "world"
+
+
+class Bridge:
+    def __init__(self, sim: Sim, io: BridgeIO, options: BridgeOptions | None = None) -> None:
+        self.sim = sim
+        self.io = io
+        self.opt = options or BridgeOptions()
+        self.stats = BridgeStats(mode="lockstep" if self.opt.lockstep else "realtime")
+        self.hooks: list[TickHook] = []
+        self.stop_event = threading.Event()
+        self._warn = RateLimitedWarning(log)
+        self._ages: list[float] = []
+        self._reset_seed = 0
+
+    # -- commands ------------------------------------------------------------------------------
+
+    def handle_command(self, cmd: msgs.JointState) -> bool:
+        """Validate and apply one command. Returns False if rejected."""
+        try:
+            out = self.sim.set_targets_by_name(cmd.name, cmd.position, cmd.velocity, cmd.effort)
+        except CommandRejected as e:
+            self.stats.commands_rejected[e.reason] = (
+                self.stats.commands_rejected.get(e.reason, 0) + 1
+            )
+            self._warn.warn(f"reject/{e.reason}", "rejected /joint_commands: %s", e)
+            return False
+        if out.dropped:
+            self.stats.commands_dropped += 1
+            return True
+        self.stats.commands_accepted += 1
+        if out.clamped:
+            self.stats.commands_clamped += 1
+            self._warn.warn(
+                "clamp", "targets outside the actuator range clamped for %s", list(out.clamped)
+            )
+        return True
+
+    def _handle_resets(self) -> None:
+        for r in self.io.take_resets():
+            try:
+                spec = json.loads(r.data) if r.data.strip() else {}
+                if not isinstance(spec, dict):
+                    raise ValueError("expected a JSON object")
+                seed = int(spec.get("seed", self._reset_seed))
+                pose = {str(k): float(v) for k, v in dict(spec.get("pose", {})).items()}
+                self.sim.reset(seed=seed, pose=pose or None)
+            except (ValueError, TypeError, CommandRejected) as e:
+                self._warn.warn("reset", "rejected /sim/reset %r: %s", r.data, e)
+                continue
+            self.stats.resets += 1
+            log.info("reset (seed %d, pose %s): sim time back to 0", seed, pose or "default")
+
+    def reset(self, seed: int = 0, **kw: Any) -> None:
+        self._reset_seed = seed
+        self.sim.reset(seed=seed, **kw)
+
+    # -- publishing ----------------------------------------------------------------------------
+
+    def publish(self, snap: SensorSnapshot) -> None:
+        n = self.sim.config.noise
+        m = snapshot_to_messages(
+            snap, n.gyro_std, n.acc_std, n.orientation_std, self.opt.world_frame
+        )
+        self.io.publish(m, clock=self.opt.publish_clock, ground_truth=self.opt.publish_ground_truth)
+
+    def _after_tick(self) -> None:
+        self.stats.ticks += 1
+        for h in self.hooks:
+            h(self.sim)
+
+    # -- lockstep ------------------------------------------------------------------------------
+
+    def wait_for_peer(self) -> bool:
+        end = time.monotonic() + self.opt.wait_for_peer_s
+        while time.monotonic() < end and not self.stop_event.is_set():
+            if self.io.matched_command_writers() > 0 and self.io.matched_sensor_readers() > 0:
+                return True
+            time.sleep(0.01)
+        ok = self.io.matched_command_writers() > 0
+        if not ok:
+            log.warning("lockstep: %s", self.io.diagnose())
+        return ok
+
+    def run_lockstep(
+        self, max_ticks: int | None = None, duration_s: float | None = None
+    ) -> BridgeStats:
+        """Publish tick k, wait for the command stamped t_k (or time out), step; repeat."""
+        sim = self.sim
+        wall0 = time.perf_counter()
+        ticks = 0
+        while not self.stop_event.is_set():
+            if max_ticks is not None and ticks >= max_ticks:
+                break
+            if duration_s is not None and ticks * sim.control_period_s >= duration_s - 1e-9:
+                break
+            self._handle_resets()
+            snap = sim.read_sensors()
+            self.publish(snap)
+            self._await_command(snap.time_ns)
+            sim.step_control_period()
+            ticks += 1
+            self._after_tick()
+        self._finish(wall0, ticks * sim.control_period_s)
+        return self.stats
+
+    def _await_command(self, t_ns: int) -> None:
+        opt = self.opt
+        start = time.perf_counter()
+        deadline = start + opt.lockstep_timeout_s
+        next_republish = (
+            start + opt.lockstep_republish_s if opt.lockstep_republish_s > 0 else math.inf
+        )
+        answered = False
+        while not answered:
+            now = time.perf_counter()
+            if now >= deadline:
+                self.stats.lockstep_timeouts += 1
+                self._warn.warn(
+                    "timeout",
+                    "lockstep: no /joint_commands stamped %.3f s within %.3f s; keeping previous "
+                    "targets",
+                    t_ns * 1e-9,
+                    opt.lockstep_timeout_s,
+                )
+                return
+            if now >= next_republish:
+                # a best-effort sample may have been lost (or the peer joined late)
+                self.publish(self.sim.read_sensors())
+                self.stats.lockstep_republished += 1
+                next_republish = now + opt.lockstep_republish_s
+            wait = min(deadline, next_republish) - now
+            for cmd in self.io.take_commands(wait):
+                stamp = msgs.ns_from_time(cmd.header.stamp)
+                if stamp < t_ns:
+                    self.stats.commands_stale += 1
+                    continue
+                if stamp > t_ns:
+                    self.stats.commands_future += 1
+                    self._warn.warn(
+                        "future",
+                        "lockstep: command stamped %.6f s is ahead of tick %.6f s; ignored",
+                        stamp * 1e-9,
+                        t_ns * 1e-9,
+                    )
+                    continue
+                self.handle_command(cmd)  # a rejected answer still answers this tick
+                answered = True
+        # partial commands for the same tick that are already here
+        for cmd in self.io.take_commands(0.0):
+            if msgs.ns_from_time(cmd.header.stamp) == t_ns:
+                self.handle_command(cmd)
+            else:
+                self.stats.commands_stale += 1
+
+    # -- real time -----------------------------------------------------------------------------
+
+    def _chunk_steps(self) -> int:
+        sub = self.sim.substeps
+        dt = self.sim.control_period_s / sub
+        best = 1
+        for c in range(1, sub + 1):
+            if sub % c == 0 and c * dt <= self.opt.rt_chunk_s + 1e-12:
+                best = c
+        return best
+
+    def run_realtime(
+        self, max_ticks: int | None = None, duration_s: float | None = None
+    ) -> BridgeStats:
+        """Step physics paced to the wall clock; poll commands between physics chunks."""
+        sim, opt = self.sim, self.opt
+        chunk = self._chunk_steps()
+        pacer = Pacer(chunk * sim.control_period_s / sim.substeps)
+        self.publish(sim.read_sensors())
+        wall0 = pacer.start()
+        window_wall, window_sim = wall0, sim.time_ns
+        ticks = 0
+        while not self.stop_event.is_set():
+            if max_ticks is not None and ticks >= max_ticks:
+                break
+            if duration_s is not None and ticks * sim.control_period_s >= duration_s - 1e-9:
+                break
+            pacer.wait()
+            self._handle_resets()
+            for cmd in self.io.take_commands(0.0):
+                if self.handle_command(cmd):
+                    self._ages.append((sim.time_ns - msgs.ns_from_time(cmd.header.stamp)) * 1e-6)
+            sim.step(chunk)
+            if sim.n_steps % sim.substeps == 0:
+                self.publish(sim.read_sensors())
+                ticks += 1
+                self._after_tick()
+                if (sim.time_ns - window_sim) * 1e-9 >= opt.report_every_s:
+                    now = time.perf_counter()
+                    rtf = (sim.time_ns - window_sim) * 1e-9 / (now - window_wall)
+                    log.info(
+                        "real-time factor %.3f over the last %.1f s (sim t=%.1f s, late ticks %d)",
+                        rtf,
+                        opt.report_every_s,
+                        sim.time_s,
+                        pacer.stats.late_ticks,
+                    )
+                    window_wall, window_sim = now, sim.time_ns
+        ps = pacer.summary()
+        s = self.stats
+        s.late_ticks, s.slips = ps.late_ticks, ps.slips
+        s.lateness_p50_ms, s.lateness_p99_ms, s.lateness_max_ms = (
+            ps.lateness_p50_ms,
+            ps.lateness_p99_ms,
+            ps.lateness_max_ms,
+        )
+        self._finish(wall0, ticks * sim.control_period_s)
+        return s
+
+    def _finish(self, wall0: float, sim_elapsed: float) -> None:
+        s = self.stats
+        s.wall_time_s = time.perf_counter() - wall0
+        s.sim_time_s = sim_elapsed
+        s.real_time_factor = sim_elapsed / s.wall_time_s if s.wall_time_s > 0 else 0.0
+        if self._ages:
+            a = np.asarray(self._ages)
+            s.command_age_ms_mean, s.command_age_ms_max = float(a.mean()), float(a.max())
+
+    def run(self, max_ticks: int | None = None, duration_s: float | None = None) -> BridgeStats:
+        if self.opt.lockstep:
+            return self.run_lockstep(max_ticks, duration_s)
+        return self.run_realtime(max_ticks, duration_s)
