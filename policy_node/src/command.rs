@@ -1,0 +1,220 @@
+//! The velocity command `(vx, vy, yaw_rate)`: clamped to the contract's ranges, rate limited,
+//! and brought to zero when `/cmd_vel` goes stale.
+
+use crate::contract::CommandSpec;
+use msgs::geometry_msgs::Twist;
+
+/// Tunables (node parameters).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CommandParams {
+    /// A command older than this (s) is treated as zero.
+    pub timeout_s: f64,
+    /// Largest change per second of `vx, vy, yaw_rate` (m/s², m/s², rad/s²).
+    pub max_rate: [f64; 3],
+}
+
+impl Default for CommandParams {
+    fn default() -> Self {
+        CommandParams {
+            timeout_s: 0.5,
+            max_rate: [1.0, 1.0, 2.0],
+        }
+    }
+}
+
+/// Why a command message was ignored.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum CommandError {
+    #[error("command {0:?} is not finite; ignored")]
+    NonFinite([f64; 3]),
+}
+
+/// `(vx, vy, yaw_rate)` from a Twist: `linear.x`, `linear.y`, `angular.z`. Other fields unused.
+pub fn from_twist(t: &Twist) -> [f64; 3] {
+    [t.linear.x, t.linear.y, t.angular.z]
+}
+
+#[derive(Debug, Clone)]
+pub struct CommandFilter {
+    spec: CommandSpec,
+    params: CommandParams,
+    /// Last accepted raw command and when it arrived (controller clock, s).
+    latest: Option<([f64; 3], f64)>,
+    current: [f64; 3],
+}
+
+impl CommandFilter {
+    pub fn new(spec: CommandSpec, params: CommandParams) -> CommandFilter {
+        CommandFilter {
+            spec,
+            params,
+            latest: None,
+            current: [0.0; 3],
+        }
+    }
+
+    /// Accept a new raw command received at `now`. Non-finite commands are refused (the previous
+    /// one stays, and ages out as usual).
+    pub fn set(&mut self, raw: [f64; 3], now: f64) -> Result<(), CommandError> {
+        if raw.iter().any(|v| !v.is_finite()) {
+            return Err(CommandError::NonFinite(raw));
+        }
+        self.latest = Some((raw, now));
+        Ok(())
+    }
+
+    /// Whether the last command is older than the timeout (or there is none).
+    pub fn is_stale(&self, now: f64) -> bool {
+        match self.latest {
+            Some((_, t)) => now - t > self.params.timeout_s,
+            None => true,
+        }
+    }
+
+    /// The clamped command the filter is heading for at `now`.
+    pub fn target(&self, now: f64) -> [f64; 3] {
+        match self.latest {
+            Some((raw, _)) if !self.is_stale(now) => {
+                std::array::from_fn(|i| raw[i].clamp(self.spec.lower[i], self.spec.upper[i]))
+            }
+            _ => [0.0; 3],
+        }
+    }
+
+    /// Advance by one control step of `dt` seconds and return the command to use.
+    pub fn update(&mut self, now: f64, dt: f64) -> [f64; 3] {
+        let target = self.target(now);
+        for i in 0..3 {
+            let step = self.params.max_rate[i] * dt;
+            let c = self.current[i] + (target[i] - self.current[i]).clamp(-step, step);
+            self.current[i] = c.clamp(self.spec.lower[i], self.spec.upper[i]);
+        }
+        self.current
+    }
+
+    /// The command currently in use.
+    pub fn current(&self) -> [f64; 3] {
+        self.current
+    }
+
+    /// Start again from zero (when WALKING begins).
+    pub fn reset(&mut self) {
+        self.current = [0.0; 3];
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn spec() -> CommandSpec {
+        CommandSpec {
+            lower: [-0.3, -0.3, -0.5],
+            upper: [1.0, 0.3, 0.5],
+            scale: [2.0, 2.0, 0.25],
+        }
+    }
+
+    fn filter() -> CommandFilter {
+        CommandFilter::new(
+            spec(),
+            CommandParams {
+                timeout_s: 0.5,
+                max_rate: [1.0, 1.0, 2.0],
+            },
+        )
+    }
+
+    #[test]
+    fn clamps_to_contract_ranges() {
+        let mut f = filter();
+        f.set([5.0, -5.0, 9.0], 0.0).unwrap();
+        assert_eq!(f.target(0.0), [1.0, -0.3, 0.5]);
+        f.set([-5.0, 5.0, -9.0], 0.0).unwrap();
+        assert_eq!(f.target(0.0), [-0.3, 0.3, -0.5]);
+        f.set([0.2, 0.1, -0.1], 0.0).unwrap();
+        assert_eq!(f.target(0.0), [0.2, 0.1, -0.1]);
+    }
+
+    #[test]
+    fn rate_limited() {
+        let mut f = filter();
+        f.set([1.0, 0.3, 0.5], 0.0).unwrap();
+        let dt = 0.02;
+        let c = f.update(0.0, dt);
+        assert!(
+            (c[0] - 0.02).abs() < 1e-12
+                && (c[1] - 0.02).abs() < 1e-12
+                && (c[2] - 0.04).abs() < 1e-12
+        );
+        let mut t = 0.0;
+        for _ in 0..100 {
+            t += dt;
+            f.set([1.0, 0.3, 0.5], t).unwrap();
+            let prev = f.current();
+            let c = f.update(t, dt);
+            for i in 0..3 {
+                assert!((c[i] - prev[i]).abs() <= f.params.max_rate[i] * dt + 1e-12);
+            }
+        }
+        assert_eq!(f.current(), [1.0, 0.3, 0.5]);
+    }
+
+    #[test]
+    fn stale_goes_to_zero_smoothly() {
+        let mut f = filter();
+        let mut t = 0.0;
+        for _ in 0..60 {
+            f.set([1.0, 0.0, 0.0], t).unwrap();
+            f.update(t, 0.02);
+            t += 0.02;
+        }
+        let before = f.current()[0];
+        assert!(before > 0.9);
+        // no more messages: fresh until 0.5 s after the last one, then ramps to zero
+        let last_msg = t - 0.02;
+        while t <= last_msg + 0.5 {
+            f.update(t, 0.02);
+            t += 0.02;
+        }
+        assert!(f.is_stale(t));
+        assert_eq!(f.target(t), [0.0; 3]);
+        let c1 = f.update(t, 0.02)[0];
+        assert!(
+            c1 < f.current()[0] + 1e-12 && c1 > 0.0,
+            "decays at the rate limit, not a jump"
+        );
+        for _ in 0..100 {
+            t += 0.02;
+            f.update(t, 0.02);
+        }
+        assert_eq!(f.current(), [0.0; 3]);
+    }
+
+    #[test]
+    fn never_received_is_zero_and_nonfinite_refused() {
+        let mut f = filter();
+        assert!(f.is_stale(0.0));
+        assert_eq!(f.update(0.0, 0.02), [0.0; 3]);
+        f.set([0.5, 0.0, 0.0], 0.0).unwrap();
+        assert!(matches!(
+            f.set([f64::NAN, 0.0, 0.0], 0.01),
+            Err(CommandError::NonFinite(_))
+        ));
+        assert!(f.set([0.0, f64::INFINITY, 0.0], 0.01).is_err());
+        assert_eq!(f.target(0.01), [0.5, 0.0, 0.0], "previous command kept");
+        f.reset();
+        assert_eq!(f.current(), [0.0; 3]);
+    }
+
+    #[test]
+    fn twist_mapping() {
+        let mut t = Twist::default();
+        t.linear.x = 0.1;
+        t.linear.y = 0.2;
+        t.linear.z = 9.0;
+        t.angular.x = 9.0;
+        t.angular.z = 0.3;
+        assert_eq!(from_twist(&t), [0.1, 0.2, 0.3]);
+    }
+}

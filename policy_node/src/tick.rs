@@ -1,0 +1,506 @@
+//! One control step, combining the contract, observation builder, gait clock, MLP, command
+//! filter and safety state machine. No I/O and no clock reads: the caller passes the time
+//! (`now`, seconds on one clock for everything), so a tick is deterministic and testable.
+//!
+//! The node feeds messages in with `on_*` as they arrive and calls [`Controller::tick`] once per
+//! control period (real-time mode) or once per new sensor stamp (lockstep mode).
+
+use crate::command::{CommandError, CommandFilter, CommandParams};
+use crate::contract::Policy;
+use crate::gait_clock::{GaitClock, Support};
+use crate::mlp::Mlp;
+use crate::observation::{
+    imu_sample, tilt_rad, ImuSample, JointMapper, JointSample, ObservationBuilder,
+    ObservationInputs, SensorError,
+};
+use crate::safety::{
+    action_to_targets_into, clamp_targets, interpolate, ramp_fraction, DampingBehavior, Mode,
+    Operator, Reason, SafetyParams, Transition,
+};
+use msgs::builtin_interfaces::Time;
+use msgs::sensor_msgs::{Imu, JointState};
+use serde::Serialize;
+
+/// Counters for the status topic.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct Counters {
+    pub ticks: u64,
+    pub policy_ticks: u64,
+    pub joint_msgs: u64,
+    pub imu_msgs: u64,
+    pub cmd_msgs: u64,
+    pub rejected_joint_msgs: u64,
+    pub rejected_imu_msgs: u64,
+    pub rejected_cmd_msgs: u64,
+    pub transitions: u64,
+}
+
+/// What a tick did. Targets, observation and action are read with the accessors.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TickReport {
+    pub mode: Mode,
+    /// Mode changes during this tick, in order.
+    pub transitions: Vec<Transition>,
+    /// Targets were produced (read them with [`Controller::targets`]).
+    pub has_targets: bool,
+    /// The policy ran (observation and action are fresh).
+    pub policy_ran: bool,
+    /// Gait tick of the policy step that ran (k = 0 on the first WALKING tick).
+    pub k: Option<u64>,
+    /// Stamp of the joint sample the targets were computed from.
+    pub sensor_stamp: Option<Time>,
+}
+
+#[derive(Debug, Clone)]
+struct Stamped<T> {
+    value: T,
+    at: f64,
+}
+
+/// The whole controller state.
+#[derive(Debug, Clone)]
+pub struct Controller {
+    policy: Policy,
+    params: SafetyParams,
+    mlp: Mlp,
+    gait: GaitClock,
+    obs_builder: ObservationBuilder,
+    mapper: JointMapper,
+    cmd: CommandFilter,
+    defaults: Vec<f64>,
+
+    mode: Mode,
+    mode_since: f64,
+    joints: Option<Stamped<JointSample>>,
+    imu: Option<Stamped<ImuSample>>,
+    base_height: Option<Stamped<f64>>,
+    /// Latest invalid sensor message, cleared by the next valid one of the same kind.
+    joint_error: Option<SensorError>,
+    imu_error: Option<SensorError>,
+    operator: Option<Operator>,
+    walk_requested: bool,
+
+    stand_from: Vec<f64>,
+    k: u64,
+    last_action: Vec<f32>,
+    obs: Vec<f32>,
+    action: Vec<f32>,
+    targets: Vec<f64>,
+    scratch: Vec<f64>,
+    have_targets: bool,
+    last_transition: Option<Transition>,
+    counters: Counters,
+}
+
+impl Controller {
+    pub fn new(policy: Policy, params: SafetyParams, cmd_params: CommandParams) -> Controller {
+        let c = &policy.contract;
+        let n = c.joints.len();
+        Controller {
+            mlp: Mlp::new(&policy.weights),
+            gait: GaitClock::new(c),
+            obs_builder: ObservationBuilder::new(c),
+            mapper: JointMapper::new(c),
+            cmd: CommandFilter::new(c.commands, cmd_params),
+            defaults: c.joints.iter().map(|j| j.default).collect(),
+            obs: vec![0.0; c.observation_size],
+            action: vec![0.0; n],
+            last_action: vec![0.0; n],
+            targets: vec![0.0; n],
+            scratch: vec![0.0; n],
+            stand_from: vec![0.0; n],
+            params,
+            policy,
+            mode: Mode::Waiting,
+            mode_since: 0.0,
+            joints: None,
+            imu: None,
+            base_height: None,
+            joint_error: None,
+            imu_error: None,
+            operator: None,
+            walk_requested: false,
+            k: 0,
+            have_targets: false,
+            last_transition: None,
+            counters: Counters::default(),
+        }
+    }
+
+    // ---- inputs ---------------------------------------------------------------------------
+
+    /// A `JointState` arrived at `now`. Invalid messages are counted and remembered; the next
+    /// tick treats them as a fault (DAMPING while active; WAITING stays WAITING).
+    pub fn on_joint_state(&mut self, js: &JointState, now: f64) -> Result<(), SensorError> {
+        self.counters.joint_msgs += 1;
+        match self.mapper.convert(js) {
+            Ok(s) => {
+                self.joints = Some(Stamped { value: s, at: now });
+                self.joint_error = None;
+                Ok(())
+            }
+            Err(e) => {
+                self.counters.rejected_joint_msgs += 1;
+                self.joint_error = Some(e.clone());
+                Err(e)
+            }
+        }
+    }
+
+    /// An `Imu` arrived at `now`.
+    pub fn on_imu(&mut self, imu: &Imu, now: f64) -> Result<(), SensorError> {
+        self.counters.imu_msgs += 1;
+        match imu_sample(imu) {
+            Ok(s) => {
+                self.imu = Some(Stamped { value: s, at: now });
+                self.imu_error = None;
+                Ok(())
+            }
+            Err(e) => {
+                self.counters.rejected_imu_msgs += 1;
+                self.imu_error = Some(e.clone());
+                Err(e)
+            }
+        }
+    }
+
+    /// A velocity command `(vx, vy, yaw_rate)` arrived at `now`.
+    pub fn on_command(&mut self, raw: [f64; 3], now: f64) -> Result<(), CommandError> {
+        self.counters.cmd_msgs += 1;
+        self.cmd
+            .set(raw, now)
+            .inspect_err(|_| self.counters.rejected_cmd_msgs += 1)
+    }
+
+    /// A base height measurement (optional fall check) arrived at `now`. Non-finite is ignored.
+    pub fn on_base_height(&mut self, height_m: f64, now: f64) {
+        if height_m.is_finite() {
+            self.base_height = Some(Stamped {
+                value: height_m,
+                at: now,
+            });
+        }
+    }
+
+    /// An operator request; applied on the next tick.
+    pub fn on_operator(&mut self, op: Operator) {
+        self.operator = Some(op);
+    }
+
+    // ---- outputs --------------------------------------------------------------------------
+
+    pub fn mode(&self) -> Mode {
+        self.mode
+    }
+
+    pub fn policy(&self) -> &Policy {
+        &self.policy
+    }
+
+    pub fn params(&self) -> &SafetyParams {
+        &self.params
+    }
+
+    /// The targets of the last tick, in policy order (finite and within limits), if any.
+    pub fn targets(&self) -> Option<&[f64]> {
+        self.have_targets.then_some(self.targets.as_slice())
+    }
+
+    /// The last observation fed to the policy.
+    pub fn observation(&self) -> &[f32] {
+        &self.obs
+    }
+
+    /// The last action `tanh(loc)` of the policy.
+    pub fn action(&self) -> &[f32] {
+        &self.action
+    }
+
+    /// The command in use (after clamping and rate limiting).
+    pub fn command(&self) -> [f64; 3] {
+        self.cmd.current()
+    }
+
+    pub fn counters(&self) -> Counters {
+        self.counters
+    }
+
+    pub fn last_transition(&self) -> Option<&Transition> {
+        self.last_transition.as_ref()
+    }
+
+    /// Stamp of the newest valid joint sample.
+    pub fn joint_stamp(&self) -> Option<Time> {
+        self.joints.as_ref().map(|j| j.value.stamp)
+    }
+
+    /// Stamp of the newest valid IMU sample.
+    pub fn imu_stamp(&self) -> Option<Time> {
+        self.imu.as_ref().map(|i| i.value.stamp)
+    }
+
+    /// A JSON-friendly snapshot for `/policy/state`.
+    pub fn status(&self, now: f64) -> Status<'_> {
+        let phase = (self.mode == Mode::Walking && self.k > 0).then(|| self.gait.phase(self.k - 1));
+        Status {
+            policy: &self.policy.contract.name,
+            mode: self.mode,
+            mode_since_s: self.mode_since,
+            time_s: now,
+            k: (self.mode == Mode::Walking).then_some(self.k),
+            phase,
+            support: phase.map(|p| self.gait.support(p)),
+            command: self.cmd.current(),
+            command_stale: self.cmd.is_stale(now),
+            joint_error: self.joint_error.as_ref().map(|e| e.to_string()),
+            imu_error: self.imu_error.as_ref().map(|e| e.to_string()),
+            last_transition: self.last_transition.as_ref(),
+            counters: self.counters,
+        }
+    }
+
+    // ---- the step -------------------------------------------------------------------------
+
+    fn transition(&mut self, to: Mode, reason: Reason, now: f64, out: &mut Vec<Transition>) {
+        let t = Transition {
+            from: self.mode,
+            to,
+            reason,
+            at: now,
+        };
+        self.mode = to;
+        self.mode_since = now;
+        self.counters.transitions += 1;
+        self.last_transition = Some(t.clone());
+        out.push(t);
+    }
+
+    /// The first fault that forbids STANDING/WALKING, if any.
+    fn fault(&self, now: f64) -> Option<Reason> {
+        if let Some(e) = &self.joint_error {
+            return Some(Reason::InvalidInput {
+                detail: e.to_string(),
+            });
+        }
+        if let Some(e) = &self.imu_error {
+            return Some(Reason::InvalidInput {
+                detail: e.to_string(),
+            });
+        }
+        let timeout = self.params.sensor_timeout_s;
+        match &self.joints {
+            None => {
+                return Some(Reason::StaleJoints {
+                    age_s: f64::INFINITY,
+                })
+            }
+            Some(j) if now - j.at > timeout => {
+                return Some(Reason::StaleJoints { age_s: now - j.at })
+            }
+            _ => {}
+        }
+        match &self.imu {
+            None => {
+                return Some(Reason::StaleImu {
+                    age_s: f64::INFINITY,
+                })
+            }
+            Some(i) if now - i.at > timeout => return Some(Reason::StaleImu { age_s: now - i.at }),
+            _ => {}
+        }
+        None
+    }
+
+    fn fall(&self, now: f64) -> Option<Reason> {
+        let imu = &self.imu.as_ref()?.value;
+        let tilt = tilt_rad(imu.projected_gravity());
+        if !(tilt <= self.params.max_tilt_rad) {
+            return Some(Reason::Fall {
+                tilt_rad: tilt,
+                max_tilt_rad: self.params.max_tilt_rad,
+            });
+        }
+        if let Some(h) = &self.base_height {
+            if now - h.at <= self.params.sensor_timeout_s && h.value < self.params.min_base_height_m
+            {
+                return Some(Reason::BaseTooLow {
+                    height_m: h.value,
+                    min_height_m: self.params.min_base_height_m,
+                });
+            }
+        }
+        None
+    }
+
+    fn start_walking(&mut self) {
+        self.k = 0;
+        self.last_action.fill(0.0);
+        self.cmd.reset();
+        self.walk_requested = false;
+    }
+
+    /// Run one control step at controller time `now` (s).
+    pub fn tick(&mut self, now: f64) -> TickReport {
+        self.counters.ticks += 1;
+        let mut transitions = Vec::new();
+        let dt = self.policy.contract.control_period_s;
+
+        // Operator requests first: they are deliberate.
+        match self.operator.take() {
+            Some(Operator::Stop) if self.mode != Mode::Damping => {
+                self.transition(Mode::Damping, Reason::OperatorStop, now, &mut transitions)
+            }
+            Some(Operator::Reset) if self.mode == Mode::Damping => {
+                self.transition(Mode::Waiting, Reason::OperatorReset, now, &mut transitions)
+            }
+            Some(Operator::Walk) => self.walk_requested = true,
+            _ => {}
+        }
+
+        // Faults.
+        let fault = self.fault(now);
+        match self.mode {
+            Mode::Waiting => {
+                if fault.is_none() {
+                    let pos = &self
+                        .joints
+                        .as_ref()
+                        .expect("no fault ⇒ joints")
+                        .value
+                        .position;
+                    self.stand_from.copy_from_slice(pos);
+                    self.transition(Mode::Standing, Reason::SensorsReady, now, &mut transitions);
+                }
+            }
+            Mode::Standing | Mode::Walking => {
+                if let Some(r) = fault.or_else(|| self.fall(now)) {
+                    self.transition(Mode::Damping, r, now, &mut transitions);
+                }
+            }
+            Mode::Damping => {}
+        }
+
+        // Standing → Walking.
+        if self.mode == Mode::Standing {
+            let elapsed = now - self.mode_since;
+            let ramp_done = elapsed >= self.params.stand_ramp_s;
+            if ramp_done && self.walk_requested {
+                self.start_walking();
+                self.transition(Mode::Walking, Reason::OperatorWalk, now, &mut transitions);
+            } else if ramp_done
+                && self.params.auto_walk
+                && elapsed >= self.params.stand_ramp_s + self.params.stand_settle_s
+            {
+                self.start_walking();
+                self.transition(Mode::Walking, Reason::StandComplete, now, &mut transitions);
+            }
+        }
+
+        // Targets of the mode.
+        let mut policy_ran = false;
+        let mut k = None;
+        let proposed = match self.mode {
+            Mode::Waiting => false,
+            Mode::Standing => {
+                let s = ramp_fraction(now - self.mode_since, self.params.stand_ramp_s);
+                interpolate(&self.stand_from, &self.defaults, s, &mut self.scratch);
+                true
+            }
+            Mode::Walking => {
+                let command = self.cmd.update(now, dt);
+                let joints = &self.joints.as_ref().expect("walking ⇒ joints").value;
+                let imu = &self.imu.as_ref().expect("walking ⇒ imu").value;
+                let inputs = ObservationInputs {
+                    joints,
+                    imu,
+                    command,
+                    last_action: &self.last_action,
+                    clock: self.gait.inputs(self.k),
+                };
+                self.obs_builder.build(&inputs, &mut self.obs);
+                self.mlp.act(&self.obs, &mut self.action);
+                action_to_targets_into(
+                    &self.policy.contract,
+                    self.action.iter().map(|a| f64::from(*a)),
+                    &mut self.scratch,
+                );
+                self.last_action.copy_from_slice(&self.action);
+                k = Some(self.k);
+                self.k += 1;
+                self.counters.policy_ticks += 1;
+                policy_ran = true;
+                true
+            }
+            Mode::Damping => self.damping_targets(now),
+        };
+
+        // Guard: only finite, clamped targets leave.
+        if proposed {
+            if clamp_targets(&self.policy.contract, &mut self.scratch) {
+                std::mem::swap(&mut self.targets, &mut self.scratch);
+                self.have_targets = true;
+            } else {
+                if self.mode != Mode::Damping {
+                    self.transition(
+                        Mode::Damping,
+                        Reason::NonFiniteTarget,
+                        now,
+                        &mut transitions,
+                    );
+                }
+                // keep the previous (finite) targets if there are any
+                policy_ran = false;
+            }
+        }
+        if self.mode == Mode::Waiting {
+            self.have_targets = false;
+        }
+
+        TickReport {
+            mode: self.mode,
+            transitions,
+            has_targets: self.have_targets,
+            policy_ran,
+            k,
+            sensor_stamp: self.joints.as_ref().map(|j| j.value.stamp),
+        }
+    }
+
+    /// DAMPING: follow the measured pose while joint data is fresh and valid (soften), else hold.
+    fn damping_targets(&mut self, now: f64) -> bool {
+        let fresh = self
+            .joints
+            .as_ref()
+            .filter(|j| self.joint_error.is_none() && now - j.at <= self.params.sensor_timeout_s);
+        match (self.params.damping, fresh) {
+            (DampingBehavior::Soften, Some(j)) => {
+                self.scratch.copy_from_slice(&j.value.position);
+                true
+            }
+            _ if self.have_targets => {
+                self.scratch.copy_from_slice(&self.targets);
+                true
+            }
+            // Never commanded anything and no fresh data: nothing safe to send.
+            _ => false,
+        }
+    }
+}
+
+/// `/policy/state` payload.
+#[derive(Debug, Clone, Serialize)]
+pub struct Status<'a> {
+    pub policy: &'a str,
+    pub mode: Mode,
+    pub mode_since_s: f64,
+    pub time_s: f64,
+    pub k: Option<u64>,
+    pub phase: Option<f64>,
+    pub support: Option<Support>,
+    pub command: [f64; 3],
+    pub command_stale: bool,
+    pub joint_error: Option<String>,
+    pub imu_error: Option<String>,
+    pub last_transition: Option<&'a Transition>,
+    pub counters: Counters,
+}
