@@ -359,30 +359,25 @@ impl Controller {
 
         // Faults.
         let fault = self.fault(now);
-        match self.mode {
-            Mode::Waiting => {
-                if fault.is_none() {
-                    let pos = &self
-                        .joints
-                        .as_ref()
-                        .expect("no fault ⇒ joints")
-                        .value
-                        .position;
-                    self.stand_from.copy_from_slice(pos);
-                    self.transition(Mode::Standing, Reason::SensorsReady, now, &mut transitions);
-                }
+        if self.mode == Mode::Waiting && fault.is_none() {
+            let pos = &self
+                .joints
+                .as_ref()
+                .expect("no fault ⇒ joints")
+                .value
+                .position;
+            self.stand_from.copy_from_slice(pos);
+            self.transition(Mode::Standing, Reason::SensorsReady, now, &mut transitions);
+        }
+        if matches!(self.mode, Mode::Standing | Mode::Walking) {
+            if let Some(r) = fault.or_else(|| self.fall(now)) {
+                self.transition(Mode::Damping, r, now, &mut transitions);
             }
-            Mode::Standing | Mode::Walking => {
-                if let Some(r) = fault.or_else(|| self.fall(now)) {
-                    self.transition(Mode::Damping, r, now, &mut transitions);
-                }
-            }
-            Mode::Damping => {}
         }
 
-        // Standing → Walking.
+        // Standing → Walking. (The epsilon absorbs float time accumulated by the caller.)
         if self.mode == Mode::Standing {
-            let elapsed = now - self.mode_since;
+            let elapsed = now - self.mode_since + 1e-9;
             let ramp_done = elapsed >= self.params.stand_ramp_s;
             if ramp_done && self.walk_requested {
                 self.start_walking();
