@@ -504,6 +504,7 @@ class Bridge:
                         pacer.stats.late_ticks,
                     )
                     window_wall, window_sim = now, sim.time_ns
+        wall_end = time.perf_counter()
         ps = pacer.summary()
         s = self.stats
         s.late_ticks, s.slips = ps.late_ticks, ps.slips
@@ -512,12 +513,12 @@ class Bridge:
             ps.lateness_p99_ms,
             ps.lateness_max_ms,
         )
-        self._finish(wall0, ticks * sim.control_period_s)
+        self._finish(wall0, ticks * sim.control_period_s, wall_end)
         return s
 
-    def _finish(self, wall0: float, sim_elapsed: float) -> None:
+    def _finish(self, wall0: float, sim_elapsed: float, wall_end: float | None = None) -> None:
         s = self.stats
-        s.wall_time_s = time.perf_counter() - wall0
+        s.wall_time_s = (time.perf_counter() if wall_end is None else wall_end) - wall0
         s.sim_time_s = sim_elapsed
         s.real_time_factor = sim_elapsed / s.wall_time_s if s.wall_time_s > 0 else 0.0
         if self._ages:

@@ -15,7 +15,6 @@ import time
 import xml.etree.ElementTree as ET
 from collections.abc import Iterable, MutableMapping
 from dataclasses import dataclass
-from importlib.resources import files
 from pathlib import Path
 from typing import Any
 from urllib.parse import unquote, urlparse
@@ -40,7 +39,7 @@ from sim_bridge import msgs
 
 log = logging.getLogger("sim_bridge.dds")
 
-LOOPBACK_XML: Path = Path(str(files("sim_bridge").joinpath("cyclone-loopback.xml")))
+LOOPBACK_XML: Path = Path(__file__).resolve().with_name("cyclone-loopback.xml")
 
 
 class DdsConfigError(RuntimeError):

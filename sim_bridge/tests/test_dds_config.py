@@ -31,11 +31,16 @@ def test_non_loopback_configs_are_refused(tmp_path):
     with pytest.raises(DdsConfigError, match="non-loopback"):
         configure_cyclone({"CYCLONEDDS_URI": eth.as_uri()})
     with pytest.raises(DdsConfigError, match="non-loopback"):
-        configure_cyclone({"CYCLONEDDS_URI": "<General><NetworkInterfaceAddress>10.0.0.3"
-                                             "</NetworkInterfaceAddress></General>"})
+        configure_cyclone(
+            {
+                "CYCLONEDDS_URI": "<General><NetworkInterfaceAddress>10.0.0.3"
+                "</NetworkInterfaceAddress></General>"
+            }
+        )
     none = tmp_path / "none.xml"
-    none.write_text("<CycloneDDS><Domain><Tracing><Verbosity>fine</Verbosity></Tracing>"
-                    "</Domain></CycloneDDS>")
+    none.write_text(
+        "<CycloneDDS><Domain><Tracing><Verbosity>fine</Verbosity></Tracing></Domain></CycloneDDS>"
+    )
     with pytest.raises(DdsConfigError, match="no network interface"):
         configure_cyclone({"CYCLONEDDS_URI": str(none)})
     with pytest.raises(DdsConfigError, match="cannot be read"):
@@ -44,8 +49,10 @@ def test_non_loopback_configs_are_refused(tmp_path):
 
 def test_subnet_must_be_asked_for_explicitly(tmp_path):
     eth = tmp_path / "eth.xml"
-    eth.write_text("<CycloneDDS><Domain><General><Interfaces><NetworkInterface name='eth0'/>"
-                   "</Interfaces></General></Domain></CycloneDDS>")
+    eth.write_text(
+        "<CycloneDDS><Domain><General><Interfaces><NetworkInterface name='eth0'/>"
+        "</Interfaces></General></Domain></CycloneDDS>"
+    )
     env = {"CYCLONEDDS_URI": eth.as_uri(), "ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"}
     assert "SUBNET" in configure_cyclone(env)
     assert env["CYCLONEDDS_URI"] == eth.as_uri()  # left alone
@@ -75,10 +82,11 @@ def test_topic_names_and_remap():
     assert dds_topic_name("/joint_states") == "rt/joint_states"
     assert dds_topic_name("imu/data", "/robot") == "rt/robot/imu/data"
     assert dds_topic_name("/sim/ground_truth") == "rt/sim/ground_truth"
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="invalid ROS topic"):
         dds_topic_name("/bad topic")
     t = Topics().remap(["/joint_states:=/robot/joint_states", "imu:=/base_imu"])
-    assert t.joint_states == "/robot/joint_states" and t.imu == "/base_imu"
+    assert t.joint_states == "/robot/joint_states"
+    assert t.imu == "/base_imu"
     assert t.joint_commands == "/joint_commands"
     with pytest.raises(ValueError, match="unknown topic"):
         Topics().remap(["/nope:=/x"])

@@ -10,7 +10,8 @@ from rosbags.typesys import Stores, get_typestore
 from sim_bridge import msgs
 from sim_bridge.bridge import snapshot_to_messages
 from sim_bridge.sim import NoiseConfig, Sim, SimConfig
-from sim_bridge.tool import golden_messages, main as tool_main
+from sim_bridge.tool import golden_messages
+from sim_bridge.tool import main as tool_main
 
 TS = get_typestore(Stores.ROS2_JAZZY)
 
@@ -18,8 +19,12 @@ TS = get_typestore(Stores.ROS2_JAZZY)
 def to_rosbags(obj, type_name: str):
     """Our twin -> the equivalent rosbags message object (recursively, by .msg field name)."""
     cls = TS.types[type_name]
-    return cls(**{name: _convert(getattr(obj, name), type_name, name)
-                  for name, _ in TS.fielddefs[type_name][1]})
+    return cls(
+        **{
+            name: _convert(getattr(obj, name), type_name, name)
+            for name, _ in TS.fielddefs[type_name][1]
+        }
+    )
 
 
 def _field_types(type_name: str) -> dict[str, tuple]:
@@ -40,8 +45,14 @@ def _convert(v, type_name: str, field: str):
         base = inner[1][0]
         if base == "string":
             return list(v)
-        dtype = {"float64": np.float64, "float32": np.float32, "uint8": np.uint8,
-                 "char": np.uint8, "int32": np.int32, "uint32": np.uint32}[base]
+        dtype = {
+            "float64": np.float64,
+            "float32": np.float32,
+            "uint8": np.uint8,
+            "char": np.uint8,
+            "int32": np.int32,
+            "uint32": np.uint32,
+        }[base]
         return np.asarray(v, dtype=dtype)
     return v
 
@@ -79,7 +90,7 @@ def test_field_order_matches_msg_definitions():
 def test_time_helpers():
     assert msgs.time_from_ns(3_020_000_001) == msgs.Time(sec=3, nanosec=20_000_001)
     assert msgs.ns_from_time(msgs.Time(sec=3, nanosec=5)) == 3_000_000_005
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="negative"):
         msgs.time_from_ns(-1)
 
 

@@ -44,7 +44,8 @@ def test_model_loads_with_names_limits_and_pose_from_mjcf(model):
     sim = Sim(model=model)
     assert sim.joint_names == tuple(leg_joint_names(model))
     assert len(sim.joint_names) == 12
-    assert sim.joint_names[0] == "leg_left_1_joint" and sim.joint_names[-1] == "leg_right_6_joint"
+    assert sim.joint_names[0] == "leg_left_1_joint"
+    assert sim.joint_names[-1] == "leg_right_6_joint"
     key = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_KEY, "stand")
     for i, n in enumerate(sim.joint_names):
         j = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, n)
@@ -55,7 +56,8 @@ def test_model_loads_with_names_limits_and_pose_from_mjcf(model):
     assert sim.imu_frame == "base_link"
     assert sim.sole_frames == {"left": "left_sole_link", "right": "right_sole_link"}
     snap = sim.read_sensors()
-    assert snap.tick == 0 and snap.time_ns == 0
+    assert snap.tick == 0
+    assert snap.time_ns == 0
     assert snap.ground_truth.position[2] == pytest.approx(0.80, abs=1e-6)
 
 
@@ -93,7 +95,8 @@ def test_foot_wrenches_carry_the_weight_up_in_the_sole_frame(model):
     s = sim.read_sensors()
     W = sim.total_mass * G
     lf, rf = s.left_foot.force, s.right_foot.force
-    assert lf[2] > 0 and rf[2] > 0
+    assert lf[2] > 0
+    assert rf[2] > 0
     assert lf[2] == pytest.approx(W / 2, rel=0.02)
     assert rf[2] == pytest.approx(W / 2, rel=0.02)
     assert lf[2] + rf[2] == pytest.approx(W, rel=0.005)
@@ -103,7 +106,8 @@ def test_foot_wrenches_carry_the_weight_up_in_the_sole_frame(model):
     # centre of pressure under the foot: |tau_xy / F_z| within the 0.21 x 0.14 sole box
     for w in (s.left_foot, s.right_foot):
         cop = np.array([-w.torque[1], w.torque[0]]) / w.force[2]
-        assert abs(cop[0]) < 0.13 and abs(cop[1]) < 0.09
+        assert abs(cop[0]) < 0.13
+        assert abs(cop[1]) < 0.09
 
 
 def test_sensors_agree_with_mujoco_state(model):
@@ -174,7 +178,8 @@ def test_shuffled_partial_commands_move_exactly_the_named_joints(model):
         lo, hi = sim.joint_lower[i], sim.joint_upper[i]
         goal[n] = float(lo + (0.25 + 0.5 * rng.random()) * (hi - lo))
     out = sim.set_targets_by_name(list(goal), list(goal.values()))
-    assert out.applied and not out.clamped
+    assert out.applied
+    assert not out.clamped
     for _ in range(50):  # 1 s
         sim.step_control_period()
     s = sim.read_sensors()
@@ -239,7 +244,8 @@ def test_out_of_range_targets_are_clamped_and_reported(model):
     sim = Sim(model=model)
     i = sim.joint_index["leg_left_4_joint"]
     out = sim.set_targets_by_name(["leg_left_4_joint", "leg_left_1_joint"], [-1.0, 0.1])
-    assert out.applied and out.clamped == ("leg_left_4_joint",)
+    assert out.applied
+    assert out.clamped == ("leg_left_4_joint",)
     assert sim.targets[i] == sim.ctrl_lower[i]
 
 
@@ -286,7 +292,8 @@ def test_command_latency_delays_the_target(model):
 def test_dropped_commands(model):
     sim = Sim(SimConfig(faults=FaultConfig(command_drop_prob=1.0)), model=model)
     out = sim.set_targets_by_name(["leg_left_1_joint"], [0.2])
-    assert out.dropped and not out.applied
+    assert out.dropped
+    assert not out.applied
     assert sim.targets[0] == 0.0
     half = Sim(SimConfig(faults=FaultConfig(command_drop_prob=0.5)), model=model)
     drops = sum(half.set_targets_by_name(["leg_left_1_joint"], [0.1]).dropped for _ in range(400))
@@ -303,7 +310,7 @@ def test_push_moves_the_base(model):
     vy_s = still.read_sensors().ground_truth.linear_velocity_world[1]
     assert vy_p > vy_s + 0.05
     assert Push.parse("2:0.1:150,0,0") == Push(2.0, 0.1, (150.0, 0.0, 0.0))
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="3 components"):
         Push.parse("2:0.1:150,0")
 
 
@@ -328,7 +335,7 @@ def test_noise_is_applied_only_to_sensors(model):
     assert np.abs(a.imu.angular_velocity - b.imu.angular_velocity).max() > 1e-3
     assert np.abs(a.joints.position - b.joints.position).max() > 1e-4
     np.testing.assert_array_equal(a.ground_truth.position, b.ground_truth.position)
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="gyro_std"):
         NoiseConfig(gyro_std=-1.0)
 
 
@@ -336,9 +343,9 @@ def test_reset_with_pose_seed_and_ground_contact(model):
     sim = Sim(model=model)
     for _ in range(20):
         sim.step_control_period()
-    s = sim.reset(seed=3, pose={"leg_left_4_joint": 1.2, "leg_right_4_joint": 1.2},
-                  base_yaw=0.5)
-    assert s.time_ns == 0 and s.tick == 0
+    s = sim.reset(seed=3, pose={"leg_left_4_joint": 1.2, "leg_right_4_joint": 1.2}, base_yaw=0.5)
+    assert s.time_ns == 0
+    assert s.tick == 0
     assert s.joints.position[sim.joint_index["leg_left_4_joint"]] == 1.2
     assert sim.targets[sim.joint_index["leg_left_4_joint"]] == 1.2  # holds the reset pose
     assert abs(sim._lowest_contact_point_z()) < 1e-9  # feet on the floor, not in it
