@@ -163,7 +163,7 @@ def test_contract_period_checks_joint_set(tmp_path):
     c = {"control_period_s": 0.02, "joints": [{"name": n} for n in sim.joint_names]}
     (tmp_path / "policy.json").write_text(json.dumps(c))
     assert contract_period(tmp_path, sim.joint_names) == 0.02
-    c["joints"] = c["joints"][:-1] + [{"name": "arm_left_1_joint"}]
+    c["joints"] = [*c["joints"][:-1], {"name": "arm_left_1_joint"}]
     (tmp_path / "policy.json").write_text(json.dumps(c))
     with pytest.raises(SystemExit, match="arm_left_1_joint"):
         contract_period(tmp_path, sim.joint_names)
