@@ -8,10 +8,15 @@
 //! * [`safety`]: the WAITING → STANDING → WALKING → DAMPING state machine and target guards;
 //! * [`tick`]: one control step combining all of them, with no I/O.
 
+// Index loops over parallel fixed-size arrays (lower/upper/scale) read better than zips.
+#![allow(clippy::needless_range_loop)]
+
 pub mod command;
+pub mod config;
 pub mod contract;
 pub mod gait_clock;
 pub mod mlp;
+pub mod node;
 pub mod observation;
 pub mod safety;
 #[doc(hidden)]

@@ -78,7 +78,7 @@ pub fn projected_gravity(q: [f64; 4]) -> [f64; 3] {
 pub fn tilt_rad(projected_gravity: [f64; 3]) -> f64 {
     let [x, y, z] = projected_gravity;
     let n = (x * x + y * y + z * z).sqrt();
-    if !(n > 0.0) {
+    if n.is_nan() || n <= 0.0 {
         return f64::NAN;
     }
     (-z / n).clamp(-1.0, 1.0).acos()

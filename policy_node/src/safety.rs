@@ -40,7 +40,7 @@ impl std::fmt::Display for Mode {
 }
 
 /// What DAMPING does with the targets.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum DampingBehavior {
     /// Targets follow the measured positions (pure damping from the PD's kd) while joint data
@@ -202,7 +202,7 @@ pub fn clamp_targets(c: &Contract, targets: &mut [f64]) -> bool {
 
 /// Smoothstep `3s² − 2s³` of the ramp fraction, for a ramp with zero velocity at both ends.
 pub fn ramp_fraction(elapsed_s: f64, ramp_s: f64) -> f64 {
-    if !(ramp_s > 0.0) {
+    if ramp_s.is_nan() || ramp_s <= 0.0 {
         return 1.0;
     }
     let s = (elapsed_s / ramp_s).clamp(0.0, 1.0);

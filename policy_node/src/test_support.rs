@@ -4,6 +4,8 @@
 //! are random. Tests use it to exercise the loader with good and deliberately broken files
 //! without depending on an exported policy.
 
+#![allow(clippy::approx_constant)] // joint limits are data, not π fractions
+
 use crate::contract::{Contract, Dense, Weights};
 use safetensors::{tensor::TensorView, Dtype};
 use serde_json::{json, Value};

@@ -314,7 +314,7 @@ impl Controller {
     fn fall(&self, now: f64) -> Option<Reason> {
         let imu = &self.imu.as_ref()?.value;
         let tilt = tilt_rad(imu.projected_gravity());
-        if !(tilt <= self.params.max_tilt_rad) {
+        if tilt.is_nan() || tilt > self.params.max_tilt_rad {
             return Some(Reason::Fall {
                 tilt_rad: tilt,
                 max_tilt_rad: self.params.max_tilt_rad,

@@ -1,0 +1,430 @@
+//! Node parameters: defaults, a ROS-style parameters YAML file, and `name=value` overrides.
+//!
+//! The YAML file has the ROS 2 layout, so the same file works with `ros2 run --params-file`:
+//! ```yaml
+//! policy_node:            # or /**, or the node's fully qualified name
+//!   ros__parameters:
+//!     policy_dir: weights/random_init
+//!     mode: lockstep
+//! ```
+
+use crate::command::CommandParams;
+use crate::contract::Contract;
+use crate::safety::{DampingBehavior, SafetyParams};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// Control loop timing.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LoopMode {
+    /// Absolute deadlines at the contract period; uses the newest sensor sample.
+    Realtime,
+    /// One tick per new JointState+Imu stamp pair; commands carry the sensor stamp.
+    Lockstep,
+}
+
+/// Every node parameter (all are also declared as ROS parameters).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct NodeConfig {
+    pub policy_dir: String,
+    pub mode: LoopMode,
+    pub use_sim_time: bool,
+    pub node_name: String,
+    pub namespace: String,
+
+    pub joint_states_topic: String,
+    pub imu_topic: String,
+    pub cmd_vel_topic: String,
+    /// TwistStamped commands; empty = not subscribed.
+    pub cmd_vel_stamped_topic: String,
+    pub joint_commands_topic: String,
+    pub publish_forward_commands: bool,
+    pub forward_commands_topic: String,
+    pub state_topic: String,
+    pub observation_topic: String,
+    pub action_topic: String,
+    /// std_msgs/String: `walk`, `stop`, `reset`.
+    pub operator_topic: String,
+    /// nav_msgs/Odometry whose pose z is the base height (fall check); empty = off.
+    pub base_height_topic: String,
+    /// /policy/state rate (Hz); transitions are always published at once.
+    pub state_rate_hz: f64,
+
+    pub sensor_timeout_s: f64,
+    pub stand_ramp_s: f64,
+    pub stand_settle_s: f64,
+    pub auto_walk: bool,
+    /// Negative = from the contract's `safety_hints`.
+    pub max_tilt_rad: f64,
+    /// Negative = from the contract's `safety_hints`.
+    pub min_base_height_m: f64,
+    pub damping: DampingBehavior,
+    pub cmd_timeout_s: f64,
+    pub cmd_max_rate: Vec<f64>,
+
+    /// The robot's joint names; when non-empty the contract's joint set must equal it.
+    pub expected_joints: Vec<String>,
+    /// The robot's MJCF; when set its sha256 must equal the contract's `mjcf.sha256`.
+    pub mjcf_path: String,
+}
+
+impl Default for NodeConfig {
+    fn default() -> Self {
+        NodeConfig {
+            policy_dir: String::new(),
+            mode: LoopMode::Realtime,
+            use_sim_time: false,
+            node_name: "policy_node".into(),
+            namespace: "/".into(),
+            joint_states_topic: "/joint_states".into(),
+            imu_topic: "/imu/data".into(),
+            cmd_vel_topic: "/cmd_vel".into(),
+            cmd_vel_stamped_topic: "/cmd_vel_stamped".into(),
+            joint_commands_topic: "/joint_commands".into(),
+            publish_forward_commands: false,
+            forward_commands_topic: "/leg_position_controller/commands".into(),
+            state_topic: "/policy/state".into(),
+            observation_topic: "/policy/observation".into(),
+            action_topic: "/policy/action".into(),
+            operator_topic: "/policy/operator".into(),
+            base_height_topic: String::new(),
+            state_rate_hz: 10.0,
+            sensor_timeout_s: 0.1,
+            stand_ramp_s: 2.0,
+            stand_settle_s: 0.5,
+            auto_walk: true,
+            max_tilt_rad: -1.0,
+            min_base_height_m: -1.0,
+            damping: DampingBehavior::Soften,
+            cmd_timeout_s: 0.5,
+            cmd_max_rate: vec![1.0, 1.0, 2.0],
+            expected_joints: Vec::new(),
+            mjcf_path: String::new(),
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("cannot read parameters file {0}: {1}")]
+    Io(String, std::io::Error),
+    #[error("parameters file {file}: {detail}")]
+    Yaml { file: String, detail: String },
+    #[error("parameter override {0:?}: expected NAME=VALUE (or NAME:=VALUE)")]
+    Override(String),
+    #[error("parameter {name}: {detail}")]
+    Invalid { name: String, detail: String },
+}
+
+impl NodeConfig {
+    /// Parameters of this node from a ROS 2 parameters YAML text. Sections for `/**`, the node
+    /// name and the fully qualified name are merged in that order.
+    pub fn merge_yaml(&mut self, text: &str, file: &str) -> Result<(), ConfigError> {
+        let yaml_err = |detail: String| ConfigError::Yaml {
+            file: file.into(),
+            detail,
+        };
+        let doc: serde_yaml::Value =
+            serde_yaml::from_str(text).map_err(|e| yaml_err(e.to_string()))?;
+        let map = doc
+            .as_mapping()
+            .ok_or_else(|| yaml_err("top level is not a mapping".into()))?;
+        let fq = format!(
+            "{}/{}",
+            self.namespace.trim_end_matches('/'),
+            self.node_name
+        );
+        let mut found = false;
+        let node_name = self.node_name.clone();
+        for key in ["/**", node_name.as_str(), fq.as_str()] {
+            let Some(section) = map.get(key) else {
+                continue;
+            };
+            let params = section
+                .get("ros__parameters")
+                .ok_or_else(|| yaml_err(format!("section {key:?} has no ros__parameters")))?;
+            let params = params
+                .as_mapping()
+                .ok_or_else(|| yaml_err("ros__parameters is not a mapping".into()))?;
+            for (k, v) in params {
+                let name = k
+                    .as_str()
+                    .ok_or_else(|| yaml_err(format!("parameter name {k:?} is not a string")))?;
+                self.set(name, v.clone())?;
+            }
+            found = true;
+        }
+        if !found {
+            return Err(yaml_err(format!(
+                "no section for /**, {} or {fq}",
+                self.node_name
+            )));
+        }
+        Ok(())
+    }
+
+    /// Apply one `NAME=VALUE` override; the value is parsed as YAML (`true`, `0.5`, `[1, 2]`).
+    pub fn apply_override(&mut self, arg: &str) -> Result<(), ConfigError> {
+        let (name, value) = arg
+            .split_once(":=")
+            .or_else(|| arg.split_once('='))
+            .ok_or_else(|| ConfigError::Override(arg.into()))?;
+        let v: serde_yaml::Value =
+            serde_yaml::from_str(value).unwrap_or_else(|_| serde_yaml::Value::String(value.into()));
+        self.set(name.trim(), v)
+    }
+
+    /// Set one parameter by name, type-checked.
+    pub fn set(&mut self, name: &str, value: serde_yaml::Value) -> Result<(), ConfigError> {
+        let mut map = match serde_yaml::to_value(&*self) {
+            Ok(serde_yaml::Value::Mapping(m)) => m,
+            _ => unreachable!("config serialises to a mapping"),
+        };
+        let key = serde_yaml::Value::String(name.into());
+        if !map.contains_key(&key) {
+            return Err(ConfigError::Invalid {
+                name: name.into(),
+                detail: "unknown parameter".into(),
+            });
+        }
+        // Integers where floats are expected are fine (`stand_ramp_s: 2`).
+        map.insert(key, value);
+        *self = serde_yaml::from_value(serde_yaml::Value::Mapping(map)).map_err(|e| {
+            ConfigError::Invalid {
+                name: name.into(),
+                detail: e.to_string(),
+            }
+        })?;
+        Ok(())
+    }
+
+    /// Checks that need no contract.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let bad = |name: &str, detail: String| {
+            Err(ConfigError::Invalid {
+                name: name.into(),
+                detail,
+            })
+        };
+        if self.policy_dir.is_empty() {
+            return bad(
+                "policy_dir",
+                "not set (the folder with policy.json and policy.safetensors)".into(),
+            );
+        }
+        for (n, v) in [
+            ("sensor_timeout_s", self.sensor_timeout_s),
+            ("cmd_timeout_s", self.cmd_timeout_s),
+            ("state_rate_hz", self.state_rate_hz),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return bad(n, format!("must be finite and > 0, found {v}"));
+            }
+        }
+        for (n, v) in [
+            ("stand_ramp_s", self.stand_ramp_s),
+            ("stand_settle_s", self.stand_settle_s),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return bad(n, format!("must be finite and ≥ 0, found {v}"));
+            }
+        }
+        if self.cmd_max_rate.len() != 3
+            || self
+                .cmd_max_rate
+                .iter()
+                .any(|v| !(v.is_finite() && *v > 0.0))
+        {
+            return bad(
+                "cmd_max_rate",
+                format!("need 3 finite values > 0, found {:?}", self.cmd_max_rate),
+            );
+        }
+        for (n, t) in [
+            ("joint_states_topic", &self.joint_states_topic),
+            ("imu_topic", &self.imu_topic),
+            ("cmd_vel_topic", &self.cmd_vel_topic),
+            ("joint_commands_topic", &self.joint_commands_topic),
+            ("state_topic", &self.state_topic),
+            ("observation_topic", &self.observation_topic),
+            ("action_topic", &self.action_topic),
+            ("operator_topic", &self.operator_topic),
+        ] {
+            if t.is_empty() {
+                return bad(n, "empty topic name".into());
+            }
+        }
+        Ok(())
+    }
+
+    /// Safety parameters, with the contract's hints where the config says "from contract".
+    pub fn safety(&self, contract: &Contract) -> SafetyParams {
+        let base = SafetyParams::from_contract(contract);
+        SafetyParams {
+            sensor_timeout_s: self.sensor_timeout_s,
+            stand_ramp_s: self.stand_ramp_s,
+            stand_settle_s: self.stand_settle_s,
+            auto_walk: self.auto_walk,
+            max_tilt_rad: if self.max_tilt_rad >= 0.0 {
+                self.max_tilt_rad
+            } else {
+                base.max_tilt_rad
+            },
+            min_base_height_m: if self.min_base_height_m >= 0.0 {
+                self.min_base_height_m
+            } else {
+                base.min_base_height_m
+            },
+            damping: self.damping,
+        }
+    }
+
+    pub fn command(&self) -> CommandParams {
+        CommandParams {
+            timeout_s: self.cmd_timeout_s,
+            max_rate: [
+                self.cmd_max_rate[0],
+                self.cmd_max_rate[1],
+                self.cmd_max_rate[2],
+            ],
+        }
+    }
+
+    /// Resolve `policy_dir` / `mjcf_path` relative to `base` when they are relative.
+    pub fn resolve(&self, field: &str, base: &Path) -> std::path::PathBuf {
+        let p = Path::new(field);
+        if p.is_absolute() {
+            p.to_owned()
+        } else {
+            base.join(p)
+        }
+    }
+
+    /// All parameters as (name, YAML value), for declaring them as ROS parameters.
+    pub fn entries(&self) -> Vec<(String, serde_yaml::Value)> {
+        match serde_yaml::to_value(self) {
+            Ok(serde_yaml::Value::Mapping(m)) => m
+                .into_iter()
+                .filter_map(|(k, v)| Some((k.as_str()?.to_owned(), v)))
+                .collect(),
+            _ => Vec::new(),
+        }
+    }
+}
+
+/// Which networks DDS may use (`ROS_AUTOMATIC_DISCOVERY_RANGE`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DiscoveryRange {
+    /// Loopback only (the default).
+    Localhost,
+    /// All interfaces (to reach a real robot); only on explicit request.
+    Subnet,
+}
+
+/// `ROS_AUTOMATIC_DISCOVERY_RANGE`: unset/empty/LOCALHOST → Localhost, SUBNET → Subnet. OFF and
+/// SYSTEM_DEFAULT are treated as Localhost (never wider than asked). Anything else is an error.
+pub fn discovery_range(var: Option<&str>) -> Result<DiscoveryRange, String> {
+    match var.map(str::trim).unwrap_or("").to_ascii_uppercase().as_str() {
+        "" | "LOCALHOST" | "OFF" | "SYSTEM_DEFAULT" => Ok(DiscoveryRange::Localhost),
+        "SUBNET" => Ok(DiscoveryRange::Subnet),
+        other => Err(format!(
+            "ROS_AUTOMATIC_DISCOVERY_RANGE={other:?}: expected LOCALHOST, SUBNET, OFF or SYSTEM_DEFAULT"
+        )),
+    }
+}
+
+/// `ROS_DOMAIN_ID`: unset/empty → 0; must be an integer in 0..=232.
+pub fn domain_id(var: Option<&str>) -> Result<u16, String> {
+    match var.map(str::trim) {
+        None | Some("") => Ok(0),
+        Some(s) => match s.parse::<u16>() {
+            Ok(d) if d <= 232 => Ok(d),
+            _ => Err(format!(
+                "ROS_DOMAIN_ID={s:?}: expected an integer in 0..=232"
+            )),
+        },
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn yaml_sections_and_overrides() {
+        let mut c = NodeConfig::default();
+        c.merge_yaml(
+            "/**:\n  ros__parameters:\n    stand_ramp_s: 3\n    mode: lockstep\n\
+             policy_node:\n  ros__parameters:\n    policy_dir: weights/x\n    stand_ramp_s: 1.5\n    cmd_max_rate: [0.5, 0.5, 1.0]\n",
+            "p.yaml",
+        )
+        .unwrap();
+        assert_eq!(c.mode, LoopMode::Lockstep);
+        assert_eq!(c.stand_ramp_s, 1.5, "node section after /**");
+        assert_eq!(c.policy_dir, "weights/x");
+        assert_eq!(c.cmd_max_rate, vec![0.5, 0.5, 1.0]);
+        c.apply_override("use_sim_time:=true").unwrap();
+        c.apply_override("auto_walk=false").unwrap();
+        c.apply_override("damping=hold").unwrap();
+        c.apply_override("cmd_vel_topic=/teleop/cmd_vel").unwrap();
+        c.apply_override("expected_joints=[a, b]").unwrap();
+        assert!(c.use_sim_time && !c.auto_walk);
+        assert_eq!(c.damping, DampingBehavior::Hold);
+        assert_eq!(c.cmd_vel_topic, "/teleop/cmd_vel");
+        assert_eq!(c.expected_joints, vec!["a", "b"]);
+        c.validate().unwrap();
+    }
+
+    #[test]
+    fn bad_parameters_are_named() {
+        let mut c = NodeConfig::default();
+        let e = c.apply_override("stand_ramp=2").unwrap_err().to_string();
+        assert!(e.contains("stand_ramp") && e.contains("unknown"), "{e}");
+        let e = c
+            .apply_override("stand_ramp_s=fast")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("stand_ramp_s"), "{e}");
+        assert!(c.apply_override("mode=sometimes").is_err());
+        assert!(c.apply_override("no_equals_sign").is_err());
+        assert!(c.validate().unwrap_err().to_string().contains("policy_dir"));
+        c.policy_dir = "x".into();
+        c.sensor_timeout_s = 0.0;
+        assert!(c
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("sensor_timeout_s"));
+        let e = NodeConfig::default()
+            .merge_yaml("other_node:\n  ros__parameters: {}\n", "f.yaml")
+            .unwrap_err();
+        assert!(e.to_string().contains("no section"), "{e}");
+        assert!(NodeConfig::default().merge_yaml("[1, 2", "f.yaml").is_err());
+    }
+
+    #[test]
+    fn env_vars() {
+        assert_eq!(domain_id(None), Ok(0));
+        assert_eq!(domain_id(Some("7")), Ok(7));
+        assert!(domain_id(Some("233")).is_err());
+        assert!(domain_id(Some("x")).is_err());
+        assert_eq!(discovery_range(None), Ok(DiscoveryRange::Localhost));
+        assert_eq!(
+            discovery_range(Some("localhost")),
+            Ok(DiscoveryRange::Localhost)
+        );
+        assert_eq!(discovery_range(Some("OFF")), Ok(DiscoveryRange::Localhost));
+        assert_eq!(discovery_range(Some("SUBNET")), Ok(DiscoveryRange::Subnet));
+        assert!(discovery_range(Some("WAN")).is_err());
+    }
+
+    #[test]
+    fn entries_cover_every_parameter() {
+        let e = NodeConfig::default().entries();
+        assert!(e.iter().any(|(k, _)| k == "policy_dir"));
+        assert!(e.iter().any(|(k, _)| k == "cmd_max_rate"));
+        assert_eq!(e.len(), 29);
+    }
+}

@@ -1,0 +1,625 @@
+//! The ROS 2 node around [`Controller`]: DDS participant (loopback only unless asked), topics,
+//! QoS, ROS parameters, `/rosout`, and the two loop modes. Everything that decides anything is
+//! in the library's pure parts; this file only moves messages and time.
+
+use crate::command::from_twist;
+use crate::config::{DiscoveryRange, LoopMode, NodeConfig};
+use crate::safety::{Mode, Operator};
+use crate::tick::{Controller, TickReport};
+use anyhow::{anyhow, Context as _, Result};
+use log::{debug, error, info, warn};
+use msgs::builtin_interfaces::Time;
+use msgs::geometry_msgs::{Twist, TwistStamped};
+use msgs::nav_msgs::Odometry;
+use msgs::sensor_msgs::{Imu, JointState};
+use msgs::std_msgs::{Float32MultiArray, Float64MultiArray, Header, MultiArrayLayout};
+use ros2_client::dds::rustdds::mio1::{Events, Interest, Poll, Token};
+use ros2_client::dds::rustdds::DomainParticipantBuilder;
+use ros2_client::qos::{History, WhenFull};
+use ros2_client::{
+    Context, MessageTypeName, Name, Node, NodeName, NodeOptions, ParameterValue, Publisher,
+    QosProfile, RosoutRaw, Subscription,
+};
+use serde::Serialize;
+use std::net::{IpAddr, Ipv4Addr};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+const SENSOR_QOS: QosProfile = QosProfile::subscription_default()
+    .reliability_best_effort()
+    .history(History::KeepLast { depth: 10 });
+const RELIABLE_IN_QOS: QosProfile = QosProfile::subscription_default()
+    .reliability_reliable(WhenFull::Wait(Duration::from_millis(1)))
+    .history(History::KeepLast { depth: 10 });
+const COMMAND_OUT_QOS: QosProfile = QosProfile::publisher_default()
+    .reliability_reliable(WhenFull::Wait(Duration::from_millis(1)))
+    .history(History::KeepLast { depth: 1 });
+const DEBUG_OUT_QOS: QosProfile = QosProfile::publisher_default()
+    .reliability_reliable(WhenFull::Wait(Duration::from_millis(1)))
+    .history(History::KeepLast { depth: 10 });
+
+/// Split an absolute topic name into a ros2-client `Name`; relative names go under `namespace`.
+pub fn topic_name(topic: &str, namespace: &str) -> Result<Name> {
+    let full = if topic.starts_with('/') {
+        topic.to_owned()
+    } else {
+        format!("{}/{}", namespace.trim_end_matches('/'), topic)
+    };
+    let (ns, base) = full
+        .rsplit_once('/')
+        .ok_or_else(|| anyhow!("bad topic name {topic:?}"))?;
+    let ns = if ns.is_empty() { "/" } else { ns };
+    Name::new(ns, base).map_err(|e| anyhow!("bad topic name {topic:?}: {e:?}"))
+}
+
+fn ros_value(v: &serde_yaml::Value) -> ParameterValue {
+    use serde_yaml::Value as Y;
+    match v {
+        Y::Bool(b) => ParameterValue::Boolean(*b),
+        Y::Number(n) if n.is_i64() => ParameterValue::Integer(n.as_i64().unwrap_or_default()),
+        Y::Number(n) => ParameterValue::Double(n.as_f64().unwrap_or(f64::NAN)),
+        Y::String(s) => ParameterValue::String(s.clone()),
+        Y::Sequence(s) if s.iter().all(|x| x.is_f64() || x.is_i64()) && !s.is_empty() => {
+            ParameterValue::DoubleArray(s.iter().filter_map(|x| x.as_f64()).collect())
+        }
+        Y::Sequence(s) => ParameterValue::StringArray(
+            s.iter()
+                .filter_map(|x| x.as_str().map(String::from))
+                .collect(),
+        ),
+        _ => ParameterValue::NotSet,
+    }
+}
+
+/// Forwards `log` records to stderr and, once the node exists, to `/rosout`.
+pub struct Logger {
+    stderr: env_logger::Logger,
+    rosout: std::sync::OnceLock<ros2_client::NodeLoggingHandle>,
+}
+
+impl Logger {
+    /// Install as the global logger (level from `RUST_LOG`, default info).
+    pub fn install() -> &'static Logger {
+        let stderr = env_logger::Builder::from_env(
+            env_logger::Env::default().default_filter_or("info,rustdds=error,ros2_client=warn"),
+        )
+        .build();
+        let level = stderr.filter();
+        let me: &'static Logger = Box::leak(Box::new(Logger {
+            stderr,
+            rosout: std::sync::OnceLock::new(),
+        }));
+        if log::set_logger(me).is_ok() {
+            log::set_max_level(level);
+        }
+        me
+    }
+
+    pub fn attach(&self, node: &Node) {
+        let _ = self.rosout.set(node.logging_handle());
+    }
+}
+
+impl log::Log for Logger {
+    fn enabled(&self, m: &log::Metadata<'_>) -> bool {
+        self.stderr.enabled(m)
+    }
+
+    fn log(&self, r: &log::Record<'_>) {
+        if !self.stderr.matches(r) {
+            return;
+        }
+        self.stderr.log(r);
+        // Only our own records go to /rosout (not the DDS stack's chatter).
+        if r.target().starts_with("policy_node") {
+            if let Some(h) = self.rosout.get() {
+                let level = match r.level() {
+                    log::Level::Error => ros2_client::log::LogLevel::Error,
+                    log::Level::Warn => ros2_client::log::LogLevel::Warn,
+                    log::Level::Info => ros2_client::log::LogLevel::Info,
+                    _ => ros2_client::log::LogLevel::Debug,
+                };
+                h.rosout_raw(
+                    ros2_client::builtin_interfaces::Time::now(),
+                    level,
+                    h.base_name(),
+                    &r.args().to_string(),
+                    r.file().unwrap_or(""),
+                    r.module_path().unwrap_or(""),
+                    r.line().unwrap_or(0),
+                );
+            }
+        }
+    }
+
+    fn flush(&self) {
+        self.stderr.flush();
+    }
+}
+
+struct Io {
+    js: Subscription<JointState>,
+    imu: Subscription<Imu>,
+    cmd: Subscription<Twist>,
+    cmd_stamped: Option<Subscription<TwistStamped>>,
+    operator: Subscription<msgs::std_msgs::String>,
+    height: Option<Subscription<Odometry>>,
+    joint_commands: Publisher<JointState>,
+    forward: Option<Publisher<Float64MultiArray>>,
+    state: Publisher<msgs::std_msgs::String>,
+    observation: Publisher<Float32MultiArray>,
+    action: Publisher<Float32MultiArray>,
+}
+
+const T_JS: Token = Token(0);
+const T_IMU: Token = Token(1);
+const T_CMD: Token = Token(2);
+const T_CMDS: Token = Token(3);
+const T_OP: Token = Token(4);
+const T_H: Token = Token(5);
+
+/// Counters of the loop itself.
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct LoopStats {
+    pub overruns: u64,
+    pub skipped_ticks: u64,
+    pub publish_errors: u64,
+    pub max_tick_us: u64,
+}
+
+/// Run the node until `stop` is set. The controller is built (and the policy validated) before
+/// any DDS entity exists.
+pub fn run(
+    cfg: NodeConfig,
+    mut ctl: Controller,
+    range: DiscoveryRange,
+    domain: u16,
+    stop: Arc<AtomicBool>,
+    logger: &'static Logger,
+) -> Result<()> {
+    let mut builder = DomainParticipantBuilder::new(domain);
+    match range {
+        DiscoveryRange::Localhost => {
+            builder = builder.with_only_networks([IpAddr::V4(Ipv4Addr::LOCALHOST)]);
+            info!("DDS domain {domain}, loopback only (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST)");
+        }
+        DiscoveryRange::Subnet => {
+            warn!("DDS domain {domain} on ALL network interfaces (ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET)")
+        }
+    }
+    let dp = builder.build().context("creating the DDS participant")?;
+    let ctx = Context::from_domain_participant(dp).context("creating the ROS context")?;
+
+    let mut opts = NodeOptions::new()
+        .enable_rosout(true)
+        .start_parameter_services(true);
+    for (name, v) in cfg.entries() {
+        if name != "use_sim_time" {
+            opts = opts.declare_parameter(&name, ros_value(&v));
+        }
+    }
+    // Declaring runs the validator too: only refuse changes once the node is up.
+    let declared = Arc::new(AtomicBool::new(false));
+    let declared_v = declared.clone();
+    let opts = opts.parameter_validator(Box::new(move |name, _v| {
+        if name == "use_sim_time" || !declared_v.load(Ordering::Relaxed) {
+            Ok(())
+        } else {
+            Err(format!(
+                "parameter {name} is read-only at run time; restart the node to change it"
+            ))
+        }
+    }));
+    let mut node = ctx
+        .new_node(
+            NodeName::new(&cfg.namespace, &cfg.node_name)
+                .map_err(|e| anyhow!("node name: {e:?}"))?,
+            opts,
+        )
+        .map_err(|e| anyhow!("creating node: {e:?}"))?;
+    declared.store(true, Ordering::Relaxed);
+    logger.attach(&node);
+    if cfg.use_sim_time {
+        node.set_parameter("use_sim_time", ParameterValue::Boolean(true))
+            .map_err(|e| anyhow!(e))?;
+    }
+    let spinner = node.spinner().map_err(|e| anyhow!("spinner: {e:?}"))?;
+    std::thread::Builder::new()
+        .name("ros-spinner".into())
+        .spawn(move || {
+            if let Err(e) = futures::executor::block_on(spinner.spin()) {
+                error!("ROS spinner stopped: {e:?}");
+            }
+        })
+        .context("spawning the spinner")?;
+
+    let ns = cfg.namespace.clone();
+    let topic = |t: &str,
+                 pkg: &str,
+                 ty: &str,
+                 qos: &QosProfile|
+     -> Result<ros2_client::dds::rustdds::Topic> {
+        node.create_topic(&topic_name(t, &ns)?, MessageTypeName::new(pkg, ty), qos)
+            .map_err(|e| anyhow!("topic {t}: {e:?}"))
+    };
+    let t_js = topic(
+        &cfg.joint_states_topic,
+        "sensor_msgs",
+        "JointState",
+        &SENSOR_QOS,
+    )?;
+    let t_imu = topic(&cfg.imu_topic, "sensor_msgs", "Imu", &SENSOR_QOS)?;
+    let t_cmd = topic(&cfg.cmd_vel_topic, "geometry_msgs", "Twist", &SENSOR_QOS)?;
+    let t_cmds = (!cfg.cmd_vel_stamped_topic.is_empty())
+        .then(|| {
+            topic(
+                &cfg.cmd_vel_stamped_topic,
+                "geometry_msgs",
+                "TwistStamped",
+                &SENSOR_QOS,
+            )
+        })
+        .transpose()?;
+    let t_op = topic(&cfg.operator_topic, "std_msgs", "String", &RELIABLE_IN_QOS)?;
+    let t_h = (!cfg.base_height_topic.is_empty())
+        .then(|| topic(&cfg.base_height_topic, "nav_msgs", "Odometry", &SENSOR_QOS))
+        .transpose()?;
+    let t_jc = topic(
+        &cfg.joint_commands_topic,
+        "sensor_msgs",
+        "JointState",
+        &COMMAND_OUT_QOS,
+    )?;
+    let t_fw = cfg
+        .publish_forward_commands
+        .then(|| {
+            topic(
+                &cfg.forward_commands_topic,
+                "std_msgs",
+                "Float64MultiArray",
+                &COMMAND_OUT_QOS,
+            )
+        })
+        .transpose()?;
+    let t_state = topic(&cfg.state_topic, "std_msgs", "String", &DEBUG_OUT_QOS)?;
+    let t_obs = topic(
+        &cfg.observation_topic,
+        "std_msgs",
+        "Float32MultiArray",
+        &DEBUG_OUT_QOS,
+    )?;
+    let t_act = topic(
+        &cfg.action_topic,
+        "std_msgs",
+        "Float32MultiArray",
+        &DEBUG_OUT_QOS,
+    )?;
+
+    let e = |what: &str| {
+        let what = what.to_owned();
+        move |e| anyhow!("{what}: {e:?}")
+    };
+    let mut io = Io {
+        js: node
+            .create_subscription(&t_js, Some(SENSOR_QOS))
+            .map_err(e("subscribe joint states"))?,
+        imu: node
+            .create_subscription(&t_imu, Some(SENSOR_QOS))
+            .map_err(e("subscribe imu"))?,
+        cmd: node
+            .create_subscription(&t_cmd, Some(SENSOR_QOS))
+            .map_err(e("subscribe cmd_vel"))?,
+        cmd_stamped: t_cmds
+            .map(|t| node.create_subscription(&t, Some(SENSOR_QOS)))
+            .transpose()
+            .map_err(e("subscribe cmd_vel_stamped"))?,
+        operator: node
+            .create_subscription(&t_op, Some(RELIABLE_IN_QOS))
+            .map_err(e("subscribe operator"))?,
+        height: t_h
+            .map(|t| node.create_subscription(&t, Some(SENSOR_QOS)))
+            .transpose()
+            .map_err(e("subscribe base height"))?,
+        joint_commands: node
+            .create_publisher(&t_jc, Some(COMMAND_OUT_QOS))
+            .map_err(e("publish joint commands"))?,
+        forward: t_fw
+            .map(|t| node.create_publisher(&t, Some(COMMAND_OUT_QOS)))
+            .transpose()
+            .map_err(e("publish forward commands"))?,
+        state: node
+            .create_publisher(&t_state, Some(DEBUG_OUT_QOS))
+            .map_err(e("publish state"))?,
+        observation: node
+            .create_publisher(&t_obs, Some(DEBUG_OUT_QOS))
+            .map_err(e("publish observation"))?,
+        action: node
+            .create_publisher(&t_act, Some(DEBUG_OUT_QOS))
+            .map_err(e("publish action"))?,
+    };
+
+    let mut poll = Poll::new()?;
+    poll.registry()
+        .register(&mut io.js, T_JS, Interest::READABLE)?;
+    poll.registry()
+        .register(&mut io.imu, T_IMU, Interest::READABLE)?;
+    poll.registry()
+        .register(&mut io.cmd, T_CMD, Interest::READABLE)?;
+    if let Some(s) = io.cmd_stamped.as_mut() {
+        poll.registry().register(s, T_CMDS, Interest::READABLE)?;
+    }
+    poll.registry()
+        .register(&mut io.operator, T_OP, Interest::READABLE)?;
+    if let Some(s) = io.height.as_mut() {
+        poll.registry().register(s, T_H, Interest::READABLE)?;
+    }
+
+    let names: Vec<String> = ctl
+        .policy()
+        .contract
+        .joint_names()
+        .map(String::from)
+        .collect();
+    let period = Duration::from_secs_f64(ctl.policy().contract.control_period_s);
+    info!(
+        "policy {:?}: {} joints, period {:.1} ms, mode {:?}, use_sim_time {}; subscribing {} {} {} {}; publishing {}",
+        ctl.policy().contract.name,
+        names.len(),
+        period.as_secs_f64() * 1e3,
+        cfg.mode,
+        cfg.use_sim_time,
+        cfg.joint_states_topic,
+        cfg.imu_topic,
+        cfg.cmd_vel_topic,
+        cfg.cmd_vel_stamped_topic,
+        cfg.joint_commands_topic
+    );
+
+    let mut stats = LoopStats::default();
+    let mut events = Events::with_capacity(64);
+    let state_every = Duration::from_secs_f64(1.0 / cfg.state_rate_hz);
+    let mut last_state = Instant::now() - state_every;
+    let mut next_deadline = Instant::now() + period;
+    // Lockstep bookkeeping: controller clock = newest sensor stamp.
+    let mut last_ticked: Option<Time> = None;
+    let mut lock_now = 0.0f64;
+    let start = Instant::now();
+
+    let clock_now = |node: &Node, lockstep_now: f64| -> f64 {
+        match cfg.mode {
+            LoopMode::Lockstep => lockstep_now,
+            LoopMode::Realtime if cfg.use_sim_time => node.time_now().to_nanos() as f64 * 1e-9,
+            LoopMode::Realtime => start.elapsed().as_secs_f64(),
+        }
+    };
+
+    while !stop.load(Ordering::Relaxed) {
+        let timeout = match cfg.mode {
+            LoopMode::Realtime => next_deadline.saturating_duration_since(Instant::now()),
+            LoopMode::Lockstep => Duration::from_millis(50),
+        };
+        if let Err(e) = poll.poll(&mut events, Some(timeout)) {
+            if e.kind() != std::io::ErrorKind::Interrupted {
+                return Err(e.into());
+            }
+        }
+
+        // Drain every subscription (edge-triggered): cheap when empty, robust to missed events.
+        let mut new_js = false;
+        let mut new_imu = false;
+        loop {
+            match io.js.take() {
+                Ok(Some((m, _))) => {
+                    let t = if cfg.mode == LoopMode::Lockstep {
+                        m.header.stamp.as_secs_f64()
+                    } else {
+                        clock_now(&node, lock_now)
+                    };
+                    if cfg.mode == LoopMode::Lockstep {
+                        lock_now = lock_now.max(t);
+                    }
+                    match ctl.on_joint_state(&m, t) {
+                        Ok(()) => new_js = true,
+                        Err(err) => debug!("rejected JointState: {err}"),
+                    }
+                }
+                Ok(None) => break,
+                Err(err) => {
+                    debug!("undecodable JointState: {err:?}");
+                }
+            }
+        }
+        loop {
+            match io.imu.take() {
+                Ok(Some((m, _))) => {
+                    let t = if cfg.mode == LoopMode::Lockstep {
+                        m.header.stamp.as_secs_f64()
+                    } else {
+                        clock_now(&node, lock_now)
+                    };
+                    if cfg.mode == LoopMode::Lockstep {
+                        lock_now = lock_now.max(t);
+                    }
+                    match ctl.on_imu(&m, t) {
+                        Ok(()) => new_imu = true,
+                        Err(err) => debug!("rejected Imu: {err}"),
+                    }
+                }
+                Ok(None) => break,
+                Err(err) => debug!("undecodable Imu: {err:?}"),
+            }
+        }
+        while let Ok(Some((m, _))) = io.cmd.take() {
+            if let Err(err) = ctl.on_command(from_twist(&m), clock_now(&node, lock_now)) {
+                warn!("{err}");
+            }
+        }
+        if let Some(s) = &io.cmd_stamped {
+            while let Ok(Some((m, _))) = s.take() {
+                if let Err(err) = ctl.on_command(from_twist(&m.twist), clock_now(&node, lock_now)) {
+                    warn!("{err}");
+                }
+            }
+        }
+        while let Ok(Some((m, _))) = io.operator.take() {
+            match m.data.parse::<Operator>() {
+                Ok(op) => {
+                    info!("operator request: {op:?}");
+                    ctl.on_operator(op);
+                }
+                Err(err) => warn!("{err}"),
+            }
+        }
+        if let Some(s) = &io.height {
+            while let Ok(Some((m, _))) = s.take() {
+                ctl.on_base_height(m.pose.pose.position.z, clock_now(&node, lock_now));
+            }
+        }
+        let _ = (new_js, new_imu);
+
+        // Decide whether to tick.
+        let tick_at: Option<(f64, Option<Time>)> = match cfg.mode {
+            LoopMode::Realtime => {
+                let now_i = Instant::now();
+                if now_i >= next_deadline {
+                    let late = now_i - next_deadline;
+                    if late > period {
+                        let skipped = (late.as_nanos() / period.as_nanos()) as u64;
+                        stats.overruns += 1;
+                        stats.skipped_ticks += skipped;
+                        next_deadline += period * (skipped as u32);
+                    }
+                    next_deadline += period;
+                    Some((clock_now(&node, lock_now), None))
+                } else {
+                    None
+                }
+            }
+            LoopMode::Lockstep => {
+                let js = ctl.joint_stamp();
+                let im = ctl.imu_stamp();
+                match (js, im) {
+                    // a matched pair for a stamp not yet answered
+                    (Some(a), Some(b)) if a == b && last_ticked != Some(a) => {
+                        Some((a.as_secs_f64(), Some(a)))
+                    }
+                    // one stream ran ahead beyond the timeout: tick so staleness is detected
+                    (Some(a), Some(b))
+                        if last_ticked != Some(a.max(b))
+                            && (a.as_secs_f64() - b.as_secs_f64()).abs() > cfg.sensor_timeout_s =>
+                    {
+                        Some((a.max(b).as_secs_f64(), Some(a.max(b))))
+                    }
+                    _ => None,
+                }
+            }
+        };
+
+        if let Some((now, stamp)) = tick_at {
+            let t0 = Instant::now();
+            let report = ctl.tick(now);
+            if stamp.is_some() {
+                last_ticked = stamp;
+            }
+            let header_stamp = stamp.unwrap_or_else(|| {
+                Time::from_nanos(if cfg.use_sim_time {
+                    node.time_now().to_nanos()
+                } else {
+                    node.time_now_not_simulated().to_nanos()
+                })
+            });
+            publish_tick(&io, &ctl, &report, &names, header_stamp, &mut stats);
+            stats.max_tick_us = stats.max_tick_us.max(t0.elapsed().as_micros() as u64);
+            for t in &report.transitions {
+                if t.to == Mode::Damping {
+                    warn!("{t}");
+                } else {
+                    info!("{t}");
+                }
+            }
+            if !report.transitions.is_empty() || last_state.elapsed() >= state_every {
+                publish_state(&io, &ctl, now, &stats);
+                last_state = Instant::now();
+            }
+        } else if last_state.elapsed() >= state_every {
+            publish_state(&io, &ctl, clock_now(&node, lock_now), &stats);
+            last_state = Instant::now();
+        }
+    }
+    info!(
+        "stopping: {} ticks, {} policy ticks, overruns {}",
+        ctl.counters().ticks,
+        ctl.counters().policy_ticks,
+        stats.overruns
+    );
+    Ok(())
+}
+
+fn publish_tick(
+    io: &Io,
+    ctl: &Controller,
+    r: &TickReport,
+    names: &[String],
+    stamp: Time,
+    stats: &mut LoopStats,
+) {
+    if let Some(targets) = ctl.targets() {
+        let js = JointState {
+            header: Header {
+                stamp,
+                frame_id: String::new(),
+            },
+            name: names.to_vec(),
+            position: targets.to_vec(),
+            velocity: vec![],
+            effort: vec![],
+        };
+        if io.joint_commands.publish(js).is_err() {
+            stats.publish_errors += 1;
+        }
+        if let Some(fw) = &io.forward {
+            let m = Float64MultiArray {
+                layout: MultiArrayLayout::vector("joints", targets.len()),
+                data: targets.to_vec(),
+            };
+            if fw.publish(m).is_err() {
+                stats.publish_errors += 1;
+            }
+        }
+    }
+    if r.policy_ran {
+        let obs = Float32MultiArray {
+            layout: MultiArrayLayout::vector("observation", ctl.observation().len()),
+            data: ctl.observation().to_vec(),
+        };
+        let act = Float32MultiArray {
+            layout: MultiArrayLayout::vector("action", ctl.action().len()),
+            data: ctl.action().to_vec(),
+        };
+        if io.observation.publish(obs).is_err() || io.action.publish(act).is_err() {
+            stats.publish_errors += 1;
+        }
+    }
+}
+
+#[derive(Serialize)]
+struct StateMsg<'a> {
+    #[serde(flatten)]
+    status: crate::tick::Status<'a>,
+    #[serde(rename = "loop")]
+    loop_stats: &'a LoopStats,
+}
+
+fn publish_state(io: &Io, ctl: &Controller, now: f64, stats: &LoopStats) {
+    let msg = StateMsg {
+        status: ctl.status(now),
+        loop_stats: stats,
+    };
+    match serde_json::to_string(&msg) {
+        Ok(data) => {
+            let _ = io.state.publish(msgs::std_msgs::String { data });
+        }
+        Err(e) => error!("state JSON: {e}"),
+    }
+}

@@ -1,0 +1,228 @@
+"""policy_node over DDS against a Cyclone DDS peer (Python), inside a private network namespace.
+
+The outer pytest test re-runs this file with `--inner` under `unshare -n` (loopback only, so no
+packet can leave the host). The inner part starts the Rust node in lockstep mode, feeds it
+JointState (names reordered, one extra joint) / Imu / Twist stamped for tick k, waits for the
+/joint_commands stamped for tick k, and finally checks every published target, action and
+observation against the library's output for the same inputs (`cargo run --example replay`),
+then floods the node with bad messages and checks that it is still alive and still publishing.
+
+Needs: root (for unshare), `cargo build -p policy_node --bins --examples` done (the test builds
+them if missing), `pip install cyclonedds==11.0.1`, and weights/random_init.
+Message types: the bridge's Cyclone twins in sim_bridge/sim_bridge/msgs.py.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+POLICY = ROOT / "weights" / "random_init"
+TARGET = ROOT / "target" / "debug"
+NODE_ARGS = [
+    "--policy-dir", str(POLICY), "--mode", "lockstep",
+    "-p", "stand_ramp_s=0.1", "-p", "stand_settle_s=0.04",
+    "-p", "cmd_timeout_s=1000", "-p", "sensor_timeout_s=0.5",
+    "-p", "publish_forward_commands=true",
+]
+# the same overrides for the offline replay (the policy_dir is passed separately)
+REPLAY_PARAMS = ["stand_ramp_s=0.1", "stand_settle_s=0.04", "cmd_timeout_s=1000", "sensor_timeout_s=0.5"]
+N_TICKS = 40
+
+
+def _build() -> None:
+    if not (TARGET / "policy_node").exists() or not (TARGET / "examples" / "replay").exists():
+        subprocess.run(
+            ["cargo", "build", "-p", "policy_node", "--bins", "--examples"], cwd=ROOT, check=True
+        )
+
+
+def test_node_against_cyclone_in_private_netns() -> None:
+    assert POLICY.joinpath("policy.json").exists(), f"missing exported policy {POLICY}"
+    _build()
+    env = dict(os.environ, ROS_DOMAIN_ID="41", ROS_DISTRO="jazzy")
+    r = subprocess.run(
+        ["unshare", "-n", "bash", "-c", f"ip link set lo up && exec {sys.executable} {__file__} --inner"],
+        cwd=ROOT, env=env, capture_output=True, text=True, timeout=180,
+    )
+    sys.stdout.write(r.stdout[-6000:])
+    sys.stderr.write(r.stderr[-6000:])
+    assert r.returncode == 0, f"inner DDS test failed (rc {r.returncode})"
+    assert "INNER OK" in r.stdout
+
+
+# ---------------------------------------------------------------------------------------------
+# inner part: runs inside the namespace
+
+
+def inner() -> int:
+    sys.path.insert(0, str(ROOT / "sim_bridge"))
+    os.environ.setdefault(
+        "CYCLONEDDS_URI", (ROOT / "sim_bridge" / "sim_bridge" / "cyclone-loopback.xml").as_uri()
+    )
+    from cyclonedds.pub import DataWriter
+    from cyclonedds.topic import Topic
+
+    from sim_bridge import dds, msgs
+
+    contract = json.loads((POLICY / "policy.json").read_text())
+    names = [j["name"] for j in contract["joints"]]
+    domain = int(os.environ["ROS_DOMAIN_ID"])
+
+    node_log = open("/tmp/policy_node_dds_test.log", "w")
+    node = subprocess.Popen(
+        [str(TARGET / "policy_node"), *NODE_ARGS],
+        cwd=ROOT, stdout=node_log, stderr=subprocess.STDOUT,
+        env=dict(os.environ, RUST_LOG="info,rustdds=error,ros2_client=warn"),
+    )
+    try:
+        dp = dds.make_participant(domain)
+        T = lambda n, t: Topic(dp, dds.dds_topic_name(n), t)  # noqa: E731
+        w_js = DataWriter(dp, T("/joint_states", msgs.JointState), qos=dds.sensor_qos(depth=10))
+        w_imu = DataWriter(dp, T("/imu/data", msgs.Imu), qos=dds.sensor_qos(depth=10))
+        w_cmd = DataWriter(dp, T("/cmd_vel", msgs.Twist), qos=dds.reliable_qos())
+        r_cmd = dds.Reader(dp, T("/joint_commands", msgs.JointState), dds.reliable_qos(depth=100))
+        r_fwd = dds.Reader(
+            dp, T("/leg_position_controller/commands", msgs.Float64MultiArray), dds.reliable_qos(depth=100)
+        )
+        r_act = dds.Reader(dp, T("/policy/action", msgs.Float32MultiArray), dds.reliable_qos(depth=100))
+        r_obs = dds.Reader(dp, T("/policy/observation", msgs.Float32MultiArray), dds.reliable_qos(depth=100))
+        r_state = dds.Reader(dp, T("/policy/state", msgs.String), dds.reliable_qos(depth=100))
+
+        # Robot-side message: leg joints in reverse order, plus an extra joint first.
+        msg_names = ["torso_1_joint", *reversed(names)]
+        cmd = [0.4, -0.1, 0.2]
+        steps = []
+        got: dict[tuple[int, int], list[float]] = {}
+        fwd, acts, obss, states = [], [], [], []
+
+        def drain() -> None:
+            for s in r_cmd.take():
+                assert list(s.name) == names, f"joint_commands names {s.name}"
+                got[(s.header.stamp.sec, s.header.stamp.nanosec)] = list(s.position)
+            fwd.extend(list(s.data) for s in r_fwd.take())
+            acts.extend(list(s.data) for s in r_act.take())
+            obss.extend(list(s.data) for s in r_obs.take())
+            states.extend(json.loads(s.data) for s in r_state.take())
+
+        t_start = time.monotonic()
+        for k in range(N_TICKS):
+            ns = 1_000_000_000 + k * 20_000_000
+            stamp = msgs.time_from_ns(ns)
+            key = (stamp.sec, stamp.nanosec)
+            pos = [0.0] + [0.02 * math.sin(0.3 * k + i) for i in range(12)][::-1]
+            vel = [0.0] + [0.1 * math.cos(0.2 * k + i) for i in range(12)][::-1]
+            pitch = 0.05 * math.sin(0.1 * k)
+            q = [0.0, math.sin(pitch / 2), 0.0, math.cos(pitch / 2)]
+            gyro = [0.01, -0.02, 0.03 * math.cos(0.1 * k)]
+            js = msgs.JointState(
+                header=msgs.Header(stamp=stamp, frame_id=""), name=msg_names, position=pos, velocity=vel,
+                effort=[],
+            )
+            imu = msgs.Imu(header=msgs.Header(stamp=stamp, frame_id="base_link"))
+            imu.orientation = msgs.Quaternion(x=q[0], y=q[1], z=q[2], w=q[3])
+            imu.angular_velocity = msgs.Vector3(x=gyro[0], y=gyro[1], z=gyro[2])
+            steps.append({
+                "stamp": list(key), "cmd": cmd if k == 0 else None, "names": msg_names,
+                "position": pos, "velocity": vel, "orientation": q, "gyro": gyro,
+            })
+            # Discovery may take a while for the first tick: resend the same stamp until answered
+            # (the node answers each stamp once).
+            deadline = time.monotonic() + (15.0 if k == 0 else 3.0)
+            while key not in got:
+                assert time.monotonic() < deadline, f"no /joint_commands for tick {k} stamp {key}"
+                assert node.poll() is None, "node exited"
+                w_cmd.write(msgs.Twist(linear=msgs.Vector3(x=cmd[0], y=cmd[1]), angular=msgs.Vector3(z=cmd[2])))
+                if k == 0:
+                    time.sleep(0.05)  # let the command arrive before the first sensors
+                w_js.write(js)
+                w_imu.write(imu)
+                for _ in range(20):
+                    drain()
+                    if key in got:
+                        break
+                    time.sleep(0.005)
+        print(f"{N_TICKS} lockstep ticks in {time.monotonic() - t_start:.2f} s")
+        time.sleep(0.3)
+        drain()
+
+        # The library's output for the same inputs.
+        rep = subprocess.run(
+            [str(TARGET / "examples" / "replay")],
+            input=json.dumps({"policy_dir": str(POLICY), "params": REPLAY_PARAMS, "steps": steps}),
+            capture_output=True, text=True, check=True,
+        )
+        lib = [json.loads(line) for line in rep.stdout.splitlines()]
+        assert len(lib) == N_TICKS
+        modes = [x["mode"] for x in lib]
+        assert "STANDING" in modes and "WALKING" in modes, modes
+        walking = [x for x in lib if x["policy_ran"]]
+        assert len(walking) >= 20, len(walking)
+        worst = 0.0
+        for x in lib:
+            key = tuple(x["stamp"])
+            assert x["targets"] is not None, x
+            assert key in got, f"node published nothing for {key}"
+            for a, b in zip(got[key], x["targets"], strict=True):
+                worst = max(worst, abs(a - b))
+        assert worst <= 1e-12, f"published targets differ from the library's by {worst}"
+        # action/observation topics: one per policy tick, equal to the library's (f32 exact)
+        assert len(acts) == len(walking) and len(obss) == len(walking), (len(acts), len(obss), len(walking))
+        for a, o, x in zip(acts, obss, walking):
+            assert max(abs(p - q) for p, q in zip(a, x["action"], strict=True)) == 0.0
+            assert max(abs(p - q) for p, q in zip(o, x["observation"], strict=True)) == 0.0
+        # the k = 0 observation: last action 0, clock (0, 1), command scaled by [2, 2, 0.25]
+        o0 = walking[0]["observation"]
+        assert o0[31:43] == [0.0] * 12 and o0[43:45] == [0.0, 1.0], o0
+        # command rate-limited from zero: vx = min(0.4, 1.0 m/s² · 0.02 s), observed × 2
+        assert abs(o0[4] - 2.0 * 0.02) < 1e-6, o0[4:7]
+        assert len(fwd) == len(got), (len(fwd), len(got))
+        assert any(s["mode"] == "WALKING" for s in states), states[-1:]
+        print(f"targets match the library for {len(lib)} ticks (max |diff| {worst}), "
+              f"{len(walking)} policy ticks, states seen {len(states)}")
+
+        # Flood with bad input: NaN, missing joints, wrong lengths, zero quaternion.
+        base = 2_000_000_000
+        for i in range(600):
+            st = msgs.time_from_ns(base + i * 1_000_000)
+            bad = [
+                msgs.JointState(header=msgs.Header(stamp=st), name=msg_names, position=[math.nan] * 13,
+                                velocity=[0.0] * 13, effort=[]),
+                msgs.JointState(header=msgs.Header(stamp=st), name=msg_names[:5], position=[0.0] * 5,
+                                velocity=[0.0] * 5, effort=[]),
+                msgs.JointState(header=msgs.Header(stamp=st), name=msg_names, position=[0.0] * 3,
+                                velocity=[], effort=[]),
+            ][i % 3]
+            w_js.write(bad)
+            imu = msgs.Imu(header=msgs.Header(stamp=st))
+            imu.orientation = msgs.Quaternion(x=0.0, y=0.0, z=0.0, w=0.0)
+            w_imu.write(imu)
+        states.clear()
+        time.sleep(1.0)
+        drain()
+        assert node.poll() is None, "node died under a flood of bad messages"
+        assert states, "no /policy/state after the flood"
+        last = states[-1]
+        assert last["counters"]["rejected_joint_msgs"] > 0, last
+        print(f"after flood: node alive, mode {last['mode']}, rejected js {last['counters']['rejected_joint_msgs']}")
+        print("INNER OK")
+        return 0
+    finally:
+        node.terminate()
+        try:
+            node.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            node.kill()
+        node_log.close()
+        print("---- node log (tail) ----")
+        print(Path("/tmp/policy_node_dds_test.log").read_text()[-3000:])
+
+
+if __name__ == "__main__" and "--inner" in sys.argv:
+    sys.exit(inner())
