@@ -36,14 +36,16 @@ def _netns_available() -> bool:
     return r.returncode == 0
 
 
-def run_in_netns(inner: str, domain: int, timeout: float = 240.0) -> str:
+def run_in_netns(
+    inner: str, domain: int, timeout: float = 240.0, module: str = "test_bridge_dds"
+) -> str:
     if not _netns_available():
         pytest.skip(
             "needs `unshare -n` (root or user namespaces) to keep DDS off the network"
         )
     code = (
         f"import sys; sys.path.insert(0, {str(HERE)!r}); "
-        f"import test_bridge_dds as t; t.{inner}()"
+        f"import {module} as t; t.{inner}()"
     )
     script = (
         "set -e; ip link set lo up; "
