@@ -415,6 +415,7 @@ def inner_lockstep_timeout_without_node() -> None:
     r = dds.Reader(
         dp, Topic(dp, "rt/joint_states", msgs.JointState), dds.sensor_qos(depth=100)
     )
+    video = Path(tempfile.mkdtemp()) / "run.mp4"
     b = Bridge(
         "--lockstep",
         "--ticks",
@@ -425,6 +426,19 @@ def inner_lockstep_timeout_without_node() -> None:
         "0.05",
         "--lockstep-republish",
         "0",
+        # exercise the tester options through the CLI too
+        "--record",
+        str(video),
+        "--record-size",
+        "160x120",
+        "--friction",
+        "0.8",
+        "--push",
+        "0.05:0.05:5,0,0",
+        "--joint-offset",
+        "leg_left_1_joint=0.001",
+        "--acc-noise",
+        "0.01",
     )
     samples = []
     while b.proc.poll() is None:
@@ -435,6 +449,8 @@ def inner_lockstep_timeout_without_node() -> None:
     assert stats["ticks"] == 10, stats
     assert "no matched writer on 'rt/joint_commands'" in log, log
     assert "keeping previous targets" in log
+    assert video.stat().st_size > 1000, "--record wrote a video"
+    assert "recorded 5 frames" in log
     default = _default_pose()
     assert samples, "the bridge published while waiting"
     last = samples[-1]

@@ -120,6 +120,13 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--joint-vel-noise", type=float, default=0.0, metavar="STD")
     g.add_argument("--ft-noise", type=float, default=0.0, metavar="STD")
     g.add_argument(
+        "--joint-offset",
+        type=_pose,
+        default=None,
+        metavar="J=RAD,...",
+        help="constant bias on reported joint positions (encoder offset fault)",
+    )
+    g.add_argument(
         "--command-latency",
         type=float,
         default=0.0,
@@ -267,6 +274,7 @@ def main(argv: list[str] | None = None) -> int:
         faults=FaultConfig(args.command_latency, args.drop_commands),
         pushes=tuple(Push.parse(x) for x in args.push),
         floor_friction=args.friction,
+        joint_offsets=tuple((args.joint_offset or {}).items()),
     )
     sim = Sim(cfg)
     if args.policy is not None and args.control_period is None:

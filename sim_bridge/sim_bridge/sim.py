@@ -135,6 +135,8 @@ class SimConfig:
     faults: FaultConfig = field(default_factory=FaultConfig)
     pushes: tuple[Push, ...] = ()
     floor_friction: float | None = None  # sliding friction of every contact with the floor
+    #: constant bias added to reported joint positions (encoder offset fault), by joint name
+    joint_offsets: tuple[tuple[str, float], ...] = ()
 
 
 # --------------------------------------------------------------------------------------------
@@ -317,6 +319,13 @@ class Sim:
         if self.config.floor_friction is not None:
             self.set_floor_friction(self.config.floor_friction)
 
+        self._joint_offset = np.zeros(m.nu)
+        for name, off in self.config.joint_offsets:
+            if name not in self.joint_index:
+                raise ValueError(f"joint offset for unknown joint {name!r}")
+            if not math.isfinite(off):
+                raise ValueError(f"joint offset for {name} is not finite")
+            self._joint_offset[self.joint_index[name]] = off
         self._push_bodies = [
             _name2id(m, mujoco.mjtObj.mjOBJ_BODY, p.body) for p in self.config.pushes
         ]
@@ -540,7 +549,7 @@ class Sim:
         noise = self.config.noise
         rng = self._noise_rng
 
-        pos = d.qpos[self._qadr].copy()
+        pos = d.qpos[self._qadr] + self._joint_offset
         vel = d.qvel[self._vadr].copy()
         eff = sd[self._effort_idx].copy()
         quat = sd[self._sens["imu_quat"]].copy()

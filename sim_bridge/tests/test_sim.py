@@ -390,3 +390,18 @@ def test_real_time_stepping_keeps_real_time_factor(model):
 def test_config_is_frozen():
     with pytest.raises(dataclasses.FrozenInstanceError):
         SimConfig().floor_friction = 1.0  # type: ignore[misc]
+
+
+def test_joint_offsets_bias_only_the_reported_positions(model):
+    cfg = SimConfig(joint_offsets=(("leg_right_5_joint", 0.02),))
+    biased, ref = Sim(cfg, model=model), Sim(model=model)
+    for _ in range(10):
+        biased.step_control_period()
+        ref.step_control_period()
+    a, b = biased.read_sensors(), ref.read_sensors()
+    i = biased.joint_index["leg_right_5_joint"]
+    assert a.joints.position[i] == pytest.approx(b.joints.position[i] + 0.02, abs=1e-12)
+    np.testing.assert_array_equal(np.delete(a.joints.position, i), np.delete(b.joints.position, i))
+    np.testing.assert_array_equal(biased.data.qpos, ref.data.qpos)  # physics untouched
+    with pytest.raises(ValueError, match="unknown joint"):
+        Sim(SimConfig(joint_offsets=(("nope", 0.1),)), model=model)
