@@ -416,6 +416,14 @@ def inner_lockstep_timeout_without_node() -> None:
         dp, Topic(dp, "rt/joint_states", msgs.JointState), dds.sensor_qos(depth=100)
     )
     video = Path(tempfile.mkdtemp()) / "run.mp4"
+    # a writer on the command topic with the wrong type: must be named in the diagnosis
+    from cyclonedds.pub import DataWriter
+
+    wrong = DataWriter(
+        dp,
+        Topic(dp, "rt/joint_commands", msgs.Float64MultiArray),
+        qos=dds.reliable_qos(),
+    )
     b = Bridge(
         "--lockstep",
         "--ticks",
@@ -448,6 +456,8 @@ def inner_lockstep_timeout_without_node() -> None:
     assert stats["lockstep_timeouts"] == 10, stats
     assert stats["ticks"] == 10, stats
     assert "no matched writer on 'rt/joint_commands'" in log, log
+    assert "has type 'std_msgs::msg::dds_::Float64MultiArray_'" in log, log
+    del wrong
     assert "keeping previous targets" in log
     assert video.stat().st_size > 1000, "--record wrote a video"
     assert "recorded 5 frames" in log

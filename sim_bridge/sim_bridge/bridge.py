@@ -315,6 +315,7 @@ class Bridge:
         self._warn = RateLimitedWarning(log)
         self._ages: list[float] = []
         self._reset_seed = 0
+        self._diagnosed = False
 
     # -- commands ------------------------------------------------------------------------------
 
@@ -494,6 +495,7 @@ class Bridge:
                 ticks += 1
                 self._after_tick()
                 if (sim.time_ns - window_sim) * 1e-9 >= opt.report_every_s:
+                    self._diagnose_silence_once()
                     now = time.perf_counter()
                     rtf = (sim.time_ns - window_sim) * 1e-9 / (now - window_wall)
                     log.info(
@@ -515,6 +517,17 @@ class Bridge:
         )
         self._finish(wall0, ticks * sim.control_period_s, wall_end)
         return s
+
+    def _diagnose_silence_once(self) -> None:
+        """Real time: explain once why no command has arrived (pain point: silent waits)."""
+        st = self.stats
+        if self._diagnosed or st.commands_accepted or st.commands_dropped or st.commands_rejected:
+            return
+        self._diagnosed = True
+        if self.io.matched_command_writers() == 0:
+            log.warning("no /joint_commands yet; holding targets: %s", self.io.diagnose())
+        else:
+            log.warning("a /joint_commands writer is matched but has sent nothing yet")
 
     def _finish(self, wall0: float, sim_elapsed: float, wall_end: float | None = None) -> None:
         s = self.stats

@@ -362,10 +362,11 @@ class RemoteEndpoint:
     participant: str
 
 
-def remote_writers(dp: DomainParticipant, wait_s: float = 0.3) -> list[RemoteEndpoint]:
+def remote_writers(dp: DomainParticipant, wait_s: float = 0.0) -> list[RemoteEndpoint]:
     """Every DDS writer this participant has discovered (its own excluded)."""
     reader = BuiltinDataReader(dp, BuiltinTopicDcpsPublication)
-    time.sleep(wait_s)
+    if wait_s > 0:  # the builtin cache is filled at once; waiting only catches late joiners
+        time.sleep(wait_s)
     own = dp.guid
     out: list[RemoteEndpoint] = []
     for s in reader.read(N=1024):

@@ -40,6 +40,12 @@ class FakeIO:
         out, self.resets = self.resets, []
         return out
 
+    def matched_command_writers(self) -> int:
+        return 0
+
+    def diagnose(self) -> str:
+        return "DIAGNOSIS"
+
 
 def test_lockstep_applies_only_the_command_stamped_for_the_tick():
     sim = Sim()
@@ -167,3 +173,10 @@ def test_contract_period_checks_joint_set(tmp_path):
     (tmp_path / "policy.json").write_text(json.dumps(c))
     with pytest.raises(SystemExit, match="arm_left_1_joint"):
         contract_period(tmp_path, sim.joint_names)
+
+
+def test_realtime_diagnoses_a_silent_command_topic_once(caplog):
+    b = Bridge(Sim(), FakeIO(), BridgeOptions(report_every_s=0.1))
+    with caplog.at_level(logging.WARNING, logger="sim_bridge"):
+        b.run_realtime(duration_s=0.3)
+    assert caplog.text.count("DIAGNOSIS") == 1
