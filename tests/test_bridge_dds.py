@@ -26,7 +26,14 @@ import pytest
 
 HERE = Path(__file__).resolve().parent
 IN_NETNS = os.environ.get("SIM_BRIDGE_TEST_NETNS") == "1"
-DOMAINS = {"agree": 61, "determinism": 62, "realtime": 63, "timeout": 64, "refuse": 65}
+DOMAINS = {
+    "agree": 61,
+    "determinism": 62,
+    "realtime": 63,
+    "timeout": 64,
+    "refuse": 65,
+    "viewer": 66,
+}
 
 
 def _netns_available() -> bool:
@@ -493,6 +500,37 @@ def inner_refuses_non_loopback_config() -> None:
     print("ok refused")
 
 
+def inner_viewer_under_xvfb() -> None:
+    """--viewer opens MuJoCo's passive viewer on a virtual display and steps."""
+    _assert_netns()
+    d = Path(tempfile.mkdtemp())
+    r = subprocess.run(
+        [
+            "xvfb-run",
+            "-a",
+            "-s",
+            "-screen 0 800x600x24",
+            sys.executable,
+            "-m",
+            "sim_bridge.cli",
+            "--viewer",
+            "--duration",
+            "1",
+            "--stats-json",
+            str(d / "s.json"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=d,
+        check=False,
+    )
+    assert r.returncode == 0, r.stdout + r.stderr
+    stats = json.loads((d / "s.json").read_text())
+    assert stats["ticks"] == 50, stats
+    print("ok viewer")
+
+
 # ======================================================================
 # the tests (outside)
 
@@ -522,3 +560,9 @@ def test_bridge_refuses_non_loopback_dds_config():
     assert "ok refused" in run_in_netns(
         "inner_refuses_non_loopback_config", DOMAINS["refuse"]
     )
+
+
+def test_viewer_runs_on_a_virtual_display():
+    if shutil.which("xvfb-run") is None:
+        pytest.skip("xvfb-run not installed (apt-get install xvfb)")
+    assert "ok viewer" in run_in_netns("inner_viewer_under_xvfb", DOMAINS["viewer"])

@@ -9,6 +9,7 @@ import logging
 import os
 import signal
 import sys
+import threading
 from pathlib import Path
 from types import FrameType
 from typing import Any
@@ -349,6 +350,11 @@ def main(argv: list[str] | None = None) -> int:
             recorder.close()
         if viewer is not None:
             viewer.close()
+            # join the viewer's render thread: exiting while it is still in simulate.destroy()
+            # races glfw.terminate (atexit) and segfaults
+            for t in threading.enumerate():
+                if t is not threading.current_thread():
+                    t.join(timeout=5.0)
         io.close()
     log.info(
         "done: %d ticks, %.2f s sim in %.2f s wall (real-time factor %.3f); commands %d "
