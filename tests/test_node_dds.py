@@ -210,6 +210,8 @@ def inner() -> int:
         assert states, "no /policy/state after the flood"
         last = states[-1]
         assert last["counters"]["rejected_joint_msgs"] > 0, last
+        assert last["mode"] == "DAMPING", last
+        assert "invalid input" in json.dumps(last["last_transition"]), last["last_transition"]
         print(f"after flood: node alive, mode {last['mode']}, rejected js {last['counters']['rejected_joint_msgs']}")
         print("INNER OK")
         return 0

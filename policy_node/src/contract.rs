@@ -602,7 +602,7 @@ impl Contract {
     }
 
     /// Joint names in policy order.
-    pub fn joint_names(&self) -> impl Iterator<Item = &str> {
+    pub fn joint_names(&self) -> impl DoubleEndedIterator<Item = &str> + ExactSizeIterator {
         self.joints.iter().map(|j| j.name.as_str())
     }
 

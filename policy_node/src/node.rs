@@ -152,6 +152,9 @@ struct Io {
     action: Publisher<Float32MultiArray>,
 }
 
+/// Most samples taken from one subscription per loop iteration (bounds the work per wake-up).
+const MAX_DRAIN: usize = 1000;
+
 const T_JS: Token = Token(0);
 const T_IMU: Token = Token(1);
 const T_CMD: Token = Token(2);
@@ -406,9 +409,9 @@ pub fn run(
         }
 
         // Drain every subscription (edge-triggered): cheap when empty, robust to missed events.
-        let mut new_js = false;
-        let mut new_imu = false;
-        loop {
+        // Newest stamp of a rejected sensor message (lockstep answers it with a DAMPING tick).
+        let mut rejected: Option<Time> = None;
+        for _ in 0..MAX_DRAIN {
             match io.js.take() {
                 Ok(Some((m, _))) => {
                     let t = if cfg.mode == LoopMode::Lockstep {
@@ -419,9 +422,9 @@ pub fn run(
                     if cfg.mode == LoopMode::Lockstep {
                         lock_now = lock_now.max(t);
                     }
-                    match ctl.on_joint_state(&m, t) {
-                        Ok(()) => new_js = true,
-                        Err(err) => debug!("rejected JointState: {err}"),
+                    if let Err(err) = ctl.on_joint_state(&m, t) {
+                        debug!("rejected JointState: {err}");
+                        rejected = rejected.max(Some(m.header.stamp));
                     }
                 }
                 Ok(None) => break,
@@ -430,7 +433,7 @@ pub fn run(
                 }
             }
         }
-        loop {
+        for _ in 0..MAX_DRAIN {
             match io.imu.take() {
                 Ok(Some((m, _))) => {
                     let t = if cfg.mode == LoopMode::Lockstep {
@@ -441,9 +444,9 @@ pub fn run(
                     if cfg.mode == LoopMode::Lockstep {
                         lock_now = lock_now.max(t);
                     }
-                    match ctl.on_imu(&m, t) {
-                        Ok(()) => new_imu = true,
-                        Err(err) => debug!("rejected Imu: {err}"),
+                    if let Err(err) = ctl.on_imu(&m, t) {
+                        debug!("rejected Imu: {err}");
+                        rejected = rejected.max(Some(m.header.stamp));
                     }
                 }
                 Ok(None) => break,
@@ -476,7 +479,6 @@ pub fn run(
                 ctl.on_base_height(m.pose.pose.position.z, clock_now(&node, lock_now));
             }
         }
-        let _ = (new_js, new_imu);
 
         // Decide whether to tick.
         let tick_at: Option<(f64, Option<Time>)> = match cfg.mode {
@@ -499,7 +501,12 @@ pub fn run(
             LoopMode::Lockstep => {
                 let js = ctl.joint_stamp();
                 let im = ctl.imu_stamp();
+                let active = matches!(ctl.mode(), Mode::Standing | Mode::Walking);
                 match (js, im) {
+                    // invalid input while active: answer at once (the tick goes to DAMPING)
+                    _ if active && rejected.is_some() && last_ticked < rejected => {
+                        rejected.map(|s| (s.as_secs_f64(), Some(s)))
+                    }
                     // a matched pair for a stamp not yet answered
                     (Some(a), Some(b)) if a == b && last_ticked != Some(a) => {
                         Some((a.as_secs_f64(), Some(a)))
