@@ -171,7 +171,7 @@ def inner() -> int:
             assert key in got, f"node published nothing for {key}"
             for a, b in zip(got[key], x["targets"], strict=True):
                 worst = max(worst, abs(a - b))
-        assert worst <= 1e-12, f"published targets differ from the library's by {worst}"
+        assert worst == 0.0, f"published targets differ from the library's by {worst}"
         # action/observation topics: one per policy tick, equal to the library's (f32 exact)
         assert len(acts) == len(walking) and len(obss) == len(walking), (len(acts), len(obss), len(walking))
         for a, o, x in zip(acts, obss, walking):
@@ -211,7 +211,7 @@ def inner() -> int:
         last = states[-1]
         assert last["counters"]["rejected_joint_msgs"] > 0, last
         assert last["mode"] == "DAMPING", last
-        assert "invalid input" in json.dumps(last["last_transition"]), last["last_transition"]
+        assert last["last_transition"]["reason"]["kind"] == "invalid_input", last["last_transition"]
         print(f"after flood: node alive, mode {last['mode']}, rejected js {last['counters']['rejected_joint_msgs']}")
         print("INNER OK")
         return 0
