@@ -401,15 +401,16 @@ class Bridge:
             self._handle_resets()
             snap = sim.read_sensors()
             self.publish(snap)
-            self._await_command(snap.time_ns)
+            self._await_command(snap)
             sim.step_control_period()
             ticks += 1
             self._after_tick()
         self._finish(wall0, ticks * sim.control_period_s)
         return self.stats
 
-    def _await_command(self, t_ns: int) -> None:
+    def _await_command(self, snap: SensorSnapshot) -> None:
         opt = self.opt
+        t_ns = snap.time_ns
         start = time.perf_counter()
         deadline = start + opt.lockstep_timeout_s
         next_republish = (
@@ -430,7 +431,8 @@ class Bridge:
                 return
             if now >= next_republish:
                 # a best-effort sample may have been lost (or the peer joined late)
-                self.publish(self.sim.read_sensors())
+                # the same snapshot: re-reading would draw new noise and break determinism
+                self.publish(snap)
                 self.stats.lockstep_republished += 1
                 next_republish = now + opt.lockstep_republish_s
             wait = min(deadline, next_republish) - now

@@ -223,7 +223,7 @@ class Recorder:
     def __call__(self, sim: Any) -> None:
         if sim.tick % self.every:
             return
-        sim.read_sensors()  # brings derived quantities up to date for rendering
+        sim.ensure_forward()  # derived quantities for rendering (draws no noise)
         self.renderer.update_scene(sim.data, camera=self.cam)
         self.writer.append_data(self.renderer.render())
         self.frames += 1
@@ -338,7 +338,7 @@ def main(argv: list[str] | None = None) -> int:
                 if not viewer.is_running():
                     bridge.stop_event.set()
                     return
-                s.read_sensors()
+                s.ensure_forward()
                 viewer.sync()
 
             bridge.hooks.append(sync)

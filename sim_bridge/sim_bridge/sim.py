@@ -540,10 +540,17 @@ class Sim:
         mujoco.mj_forward(self.model, self.data)
         self._stale = False
 
-    def read_sensors(self) -> SensorSnapshot:
-        """A consistent snapshot of the current state (sensors match qpos/qvel exactly)."""
+    def ensure_forward(self) -> None:
+        """Bring derived quantities up to date if a step made them stale (no noise drawn)."""
         if self._stale:
             self.forward()
+
+    def read_sensors(self) -> SensorSnapshot:
+        """A consistent snapshot of the current state (sensors match qpos/qvel exactly).
+
+        With noise configured every call draws new noise: read once per published sample.
+        """
+        self.ensure_forward()
         d = self.data
         sd = d.sensordata
         noise = self.config.noise
@@ -604,8 +611,7 @@ class Sim:
 
     def contact_wrench_world(self, side: str) -> FloatArray:
         """Sum of floor contact forces on one foot (world frame force), for cross-checks."""
-        if self._stale:
-            self.forward()
+        self.ensure_forward()
         m, d = self.model, self.data
         body = _name2id(m, mujoco.mjtObj.mjOBJ_BODY, self.sole_frames[side])
         total = np.zeros(3)

@@ -25,12 +25,14 @@ class FakeIO:
 
     def __init__(self, script=None) -> None:
         self.published: list[int] = []
+        self.messages: list = []
         self.script = script or (lambda t_ns, n: [])
         self.resets: list[msgs.String] = []
         self.calls = 0
 
     def publish(self, m, clock=True, ground_truth=True) -> None:
         self.published.append(msgs.ns_from_time(m.joint_states.header.stamp))
+        self.messages.append(m)
 
     def take_commands(self, timeout_s=0.0):
         self.calls += 1
@@ -180,3 +182,34 @@ def test_realtime_diagnoses_a_silent_command_topic_once(caplog):
     with caplog.at_level(logging.WARNING, logger="sim_bridge"):
         b.run_realtime(duration_s=0.3)
     assert caplog.text.count("DIAGNOSIS") == 1
+
+
+def test_republishing_a_tick_keeps_lockstep_deterministic():
+    """A republished sample is the same sample: noise is drawn once per tick."""
+    from sim_bridge.sim import NoiseConfig, SimConfig
+
+    cfg = SimConfig(noise=NoiseConfig(gyro_std=0.05, joint_pos_std=0.01))
+
+    def run(answer_after: int) -> tuple[list, FakeIO]:
+        """Answer a tick once the bridge has published it `answer_after` times."""
+        io = FakeIO()
+
+        def script(t_ns, n):
+            if io.published.count(t_ns) < answer_after:
+                return []
+            return [js(t_ns, ["leg_left_3_joint"], [-0.5 + 1e-3 * (t_ns // T)])]
+
+        io.script = script
+        sim = Sim(cfg)
+        opts = BridgeOptions(lockstep=True, lockstep_timeout_s=1.0, lockstep_republish_s=0.005)
+        Bridge(sim, io, opts).run_lockstep(max_ticks=6)
+        return [m.joint_states.position for m in io.messages], io
+
+    direct, _ = run(1)
+    delayed, io = run(3)  # no answer at first: the bridge republishes each tick twice
+    assert len(delayed) > len(direct)
+    dedup = [p for i, p in enumerate(delayed) if i == 0 or io.published[i] != io.published[i - 1]]
+    assert dedup == direct
+    for i in range(1, len(delayed)):
+        if io.published[i] == io.published[i - 1]:
+            assert delayed[i] == delayed[i - 1]  # identical sample, not new noise
