@@ -114,6 +114,11 @@ OBS_SEGMENTS: tuple[tuple[str, int], ...] = (
     ("clock", 2),
 )
 OBS_SIZE = sum(n for _, n in OBS_SEGMENTS)
+OBS_SLICES: dict[str, slice] = {}
+_o = 0
+for _name, _n in OBS_SEGMENTS:
+    OBS_SLICES[_name] = slice(_o, _o + _n)
+    _o += _n
 
 
 class RobotConsts(NamedTuple):

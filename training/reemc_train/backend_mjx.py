@@ -1,0 +1,263 @@
+"""MJX physics backend: the shared MDP as a Brax environment, trained with Brax's own `ppo.train`.
+
+This is the paper's route (Brax PPO on MJX, 8192 envs) for a GPU. The environment holds an
+`mjx.Data`; after each control period it packs (time, qpos, qvel) and MJX's sensordata into the
+same layout the native backend gets from `mujoco.rollout`, and calls the same MDP functions.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import pickle
+import time
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from brax.envs.base import Env, State
+from mujoco import mjx
+
+from reemc_train import mdp
+from reemc_train.ppo_native import PPOConfig
+from reemc_train.robot import Robot, load_robot
+from reemc_train.robot_state import StateLayout, robot_consts, robot_state_from_arrays
+
+
+def patch_jax_for_brax() -> None:
+    """brax 0.14.2's ppo.train calls jax.device_put_replicated, removed in jax 0.10
+    (google/brax#671). Reinstate it when missing (the GPU image may carry a newer jax)."""
+    if hasattr(jax, "device_put_replicated"):
+        return
+    from jax.sharding import Mesh, NamedSharding
+    from jax.sharding import PartitionSpec as P
+
+    def device_put_replicated(x: Any, devices: list[Any]) -> Any:
+        sh = NamedSharding(Mesh(np.array(devices), ("x",)), P("x"))
+        return jax.tree.map(lambda y: jax.device_put(jnp.stack([y] * len(devices)), sh), x)
+
+    jax.device_put_replicated = device_put_replicated  # type: ignore[attr-defined]
+
+
+class ReemcMjxEnv(Env):
+    def __init__(self, robot: Robot, cfg: mdp.EnvConfig) -> None:
+        self.robot, self.cfg = robot, cfg
+        self.rc = robot_consts(robot, cfg)
+        self.lay = StateLayout(robot)
+        self.sys = mjx.put_model(robot.model)
+        self._init_qpos = jnp.asarray(robot.init_qpos)
+        self._default = jnp.asarray(robot.default_q)
+        self._qadr = jnp.asarray(robot.qpos_adr)
+        self._sub = robot.control_substeps
+
+    @property
+    def observation_size(self) -> int:
+        return mdp.OBS_SIZE
+
+    @property
+    def action_size(self) -> int:
+        return self.robot.nu
+
+    @property
+    def backend(self) -> str:
+        return "mjx"
+
+    def _state_vec(self, d: mjx.Data) -> jax.Array:
+        return jnp.concatenate([d.time[None] * 0.0, d.qpos, d.qvel])
+
+    def reset(self, rng: jax.Array) -> State:
+        k_q, k_yaw, k_lat, k_mdp, k_obs = jax.random.split(rng, 5)
+        n = self.cfg.init_joint_noise
+        q = self._default + jax.random.uniform(k_q, self._default.shape, minval=-n, maxval=n)
+        q = jnp.clip(q, self.rc.lower, self.rc.upper)
+        psi = jax.random.uniform(k_yaw, minval=-jnp.pi, maxval=jnp.pi)
+        qpos = self._init_qpos.at[self._qadr].set(q)
+        qpos = qpos.at[3:7].set(jnp.array([jnp.cos(psi / 2), 0.0, 0.0, jnp.sin(psi / 2)]))
+        d = mjx.make_data(self.sys).replace(qpos=qpos, ctrl=self._default)
+        d = mjx.forward(self.sys, d)
+        rs = robot_state_from_arrays(self.lay, self._state_vec(d), d.sensordata)
+        ms = mdp.reset_mdp(self.cfg, self.rc, rs, k_mdp)
+        obs = mdp.observation(self.cfg, self.rc, rs, ms, k_obs)
+        lo, hi = self.cfg.dr.latency_substeps if self.cfg.dr.enabled else (0, 0)
+        info = {
+            "ms": ms,
+            "prev_target": self._default,
+            "latency": jax.random.randint(k_lat, (), lo, hi + 1),
+        }
+        metrics = {f"reward/{k}": jnp.zeros(()) for k in mdp.REWARD_NAMES}
+        return State(d, obs, jnp.zeros(()), jnp.zeros(()), metrics, info)
+
+    def step(self, state: State, action: jax.Array) -> State:
+        target = mdp.action_to_target(self.rc, action)
+        prev, lat = state.info["prev_target"], state.info["latency"]
+
+        def substep(j: int, d: mjx.Data) -> mjx.Data:
+            return mjx.step(self.sys, d.replace(ctrl=jnp.where(j < lat, prev, target)))
+
+        d = jax.lax.fori_loop(0, self._sub, substep, state.pipeline_state)
+        rs = robot_state_from_arrays(self.lay, self._state_vec(d), d.sensordata)
+        out = mdp.step_mdp(self.cfg, self.rc, rs, state.info["ms"], action)
+        d = d.replace(qvel=d.qvel.at[0:2].add(out.push))
+        info = {**state.info, "ms": out.ms, "prev_target": target}
+        metrics = {f"reward/{k}": v for k, v in out.terms.items()}
+        # time limits are Brax's EpisodeWrapper's job; `done` here means a real termination
+        return state.replace(
+            pipeline_state=d,
+            obs=out.obs,
+            reward=out.reward,
+            done=out.done.astype(jnp.float32),
+            metrics=metrics,
+            info=info,
+        )
+
+
+def randomization_fn(robot: Robot, cfg: mdp.EnvConfig, sys: mjx.Model, rng: jax.Array):
+    """Brax's domain-randomisation hook: one `mdp.sample_physics` draw per environment."""
+    nbody, nu = robot.model.nbody, robot.nu
+
+    @jax.vmap
+    def one(key: jax.Array):
+        ps = mdp.sample_physics(cfg, nbody, nu, key)
+        kp = jnp.asarray(robot.kp) * ps.kp_scale
+        kd = jnp.asarray(robot.kd) * ps.kd_scale
+        mass = sys.body_mass * ps.mass_scale
+        return (
+            sys.pair_friction.at[:, :2].set(ps.friction),
+            mass.at[1].add(ps.base_mass_add),
+            sys.body_inertia * ps.mass_scale[:, None],
+            sys.actuator_gainprm.at[:, 0].set(kp),
+            sys.actuator_biasprm.at[:, 1].set(-kp).at[:, 2].set(-kd),
+        )
+
+    fr, mass, inertia, gain, bias = one(rng)
+    fields = {
+        "pair_friction": fr,
+        "body_mass": mass,
+        "body_inertia": inertia,
+        "actuator_gainprm": gain,
+        "actuator_biasprm": bias,
+    }
+    sys_v = sys.tree_replace(fields)
+    in_axes = jax.tree.map(lambda _: None, sys)
+    in_axes = in_axes.tree_replace({k: 0 for k in fields})
+    return sys_v, in_axes
+
+
+def train_mjx(
+    run: Path,
+    env_cfg: mdp.EnvConfig,
+    ppo_cfg: PPOConfig,
+    steps: int,
+    seed: int,
+    prof: dict[str, Any],
+    deadline: float | None,
+) -> None:
+    """Brax PPO on MJX. Writes metrics.csv rows at each eval and a checkpoint.pkl holding the
+    Brax params triple (the exporter reads either route's checkpoint)."""
+    from brax.training.agents.ppo import train as ppo
+
+    from reemc_train.train import MetricsLog, hardware, plot_curves
+
+    patch_jax_for_brax()
+    robot = load_robot()
+    env = ReemcMjxEnv(robot, env_cfg)
+    log = MetricsLog(run / "metrics.csv")
+    t0 = time.time()
+    num_evals = int(prof.get("num_evals", 20))
+
+    def progress(step: int, metrics: dict[str, Any]) -> None:
+        row = {"env_steps": step, "wall_s": time.time() - t0}
+        for k, v in metrics.items():
+            row[k.replace("eval/episode_", "")] = float(np.asarray(v))
+        log.write(row)
+        print(
+            json.dumps(
+                {
+                    "steps": step,
+                    "wall_s": round(row["wall_s"]),
+                    "return": row.get("reward", float("nan")),
+                }
+            ),
+            flush=True,
+        )
+
+    def policy_params_fn(step: int, make_policy: Any, params: Any) -> None:
+        _save(run, params, step, time.time() - t0, ppo_cfg, robot)
+        if deadline is not None and time.time() > deadline:
+            raise TimeoutError("wall-clock budget reached")
+
+    net_factory = functools.partial(make_networks_factory, ppo_cfg=ppo_cfg)
+    try:
+        _, params, _ = ppo.train(
+            environment=env,
+            num_timesteps=steps,
+            num_evals=num_evals,
+            episode_length=int(round(env_cfg.episode_s / robot.control_period_s)),
+            num_envs=ppo_cfg.num_envs,
+            batch_size=int(prof.get("batch_size", 256)),
+            num_minibatches=ppo_cfg.num_minibatches,
+            unroll_length=ppo_cfg.unroll_length,
+            num_updates_per_batch=ppo_cfg.num_updates_per_batch,
+            learning_rate=ppo_cfg.learning_rate,
+            entropy_cost=ppo_cfg.entropy_cost,
+            discounting=ppo_cfg.discounting,
+            gae_lambda=ppo_cfg.gae_lambda,
+            clipping_epsilon=ppo_cfg.clipping_epsilon,
+            max_grad_norm=ppo_cfg.max_grad_norm,
+            reward_scaling=ppo_cfg.reward_scaling,
+            normalize_observations=True,
+            network_factory=net_factory,
+            randomization_fn=functools.partial(randomization_fn, robot, env_cfg)
+            if env_cfg.dr.enabled
+            else None,
+            progress_fn=progress,
+            policy_params_fn=policy_params_fn,
+            seed=seed,
+        )
+        _save(run, params, steps, time.time() - t0, ppo_cfg, robot)
+    except TimeoutError as e:
+        print(f"stopped: {e}; the last checkpoint is kept")
+    (run / "hardware.txt").write_text(hardware() + "\n" + str(jax.devices()) + "\n")
+    plot_curves(run / "metrics.csv", run / "curves.png")
+
+
+def make_networks_factory(
+    obs_size: int, action_size: int, preprocess_observations_fn: Any, ppo_cfg: PPOConfig
+):
+    from brax.training.agents.ppo import networks as ppo_networks
+
+    return ppo_networks.make_ppo_networks(
+        obs_size,
+        action_size,
+        preprocess_observations_fn=preprocess_observations_fn,
+        policy_hidden_layer_sizes=ppo_cfg.policy_hidden,
+        value_hidden_layer_sizes=ppo_cfg.value_hidden,
+    )
+
+
+def _save(run: Path, params: Any, step: int, wall: float, ppo_cfg: PPOConfig, robot: Robot) -> None:
+    """A checkpoint in the same format the native route writes (TrainState fields)."""
+    from brax.training.agents.ppo import losses as ppo_losses
+
+    from reemc_train.ppo_native import TrainState, save_checkpoint
+    from reemc_train.train import hardware
+
+    normalizer, policy, value = params
+    ts = TrainState(
+        params=ppo_losses.PPONetworkParams(policy=policy, value=value),
+        normalizer=normalizer,
+        opt_state=None,
+        env_steps=int(step),
+        iteration=0,
+        wall_s=float(wall),
+        key=jax.random.PRNGKey(0),
+    )
+    save_checkpoint(
+        run / "checkpoint.pkl",
+        ts,
+        {"hardware": hardware() + f" | {jax.devices()}", "mjcf_sha256": robot.mjcf_sha256},
+    )
+    with open(run / "params.pkl", "wb") as f:
+        pickle.dump(jax.device_get(params), f)

@@ -1,0 +1,393 @@
+"""Evaluate an exported policy in plain MuJoCo (not MJX), from the exported files and the MJCF.
+
+    reemc-eval weights/reemc_walk_v1                  # full report into weights/reemc_walk_v1/eval/
+    reemc-eval weights/reemc_walk_v1 --quick          # a few commands, no pictures
+
+The policy runs through `contract.Policy` (numpy, from policy.safetensors) — not through Brax —
+and the observation through the MDP definition training used, built from the exported
+provenance. Reports per command the mean tracking errors, falls, the share of time each foot's
+contact follows the clock, stance-foot slip and base height; a standing-drift test; a lateral
+push test; and writes report.json, plots and a filmstrip.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen rendering; must precede importing mujoco
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+from reemc_train import mdp
+from reemc_train.contract import Policy, load_policy
+from reemc_train.robot import load_robot
+from reemc_train.robot_state import StateLayout, robot_consts, robot_state_from_arrays
+
+GRID_VX = (-0.3, 0.0, 0.5, 1.0)
+GRID_VY = (-0.3, 0.0, 0.3)
+GRID_YAW = (-0.5, 0.0, 0.5)
+CMD = mdp.OBS_SLICES["command"]
+SETTLE_S = 2.0  # tracking errors are averaged after the first 2 s (start from standing)
+
+
+@dataclass
+class Push:
+    start_s: float
+    duration_s: float
+    force_xy: tuple[float, float]
+
+
+@dataclass
+class Trace:
+    t: list[float] = field(default_factory=list)
+    cmd: list[list[float]] = field(default_factory=list)
+    vel: list[list[float]] = field(default_factory=list)  # heading-frame vx, vy, world yaw rate
+    base: list[list[float]] = field(default_factory=list)
+    contact: list[list[bool]] = field(default_factory=list)
+    stance: list[list[bool]] = field(default_factory=list)
+    foot_speed: list[list[float]] = field(default_factory=list)
+    fell: bool = False
+    fall_time: float | None = None
+
+
+def env_config_of(policy_dir: Path) -> mdp.EnvConfig:
+    from reemc_train.train import env_config_from_dict
+
+    prov = json.loads((policy_dir / "provenance.json").read_text())
+    return env_config_from_dict(prov["env_config"])
+
+
+class Evaluator:
+    def __init__(self, policy_dir: Path) -> None:
+        self.robot = load_robot()
+        self.policy: Policy = load_policy(
+            policy_dir, list(self.robot.joint_names), self.robot.mjcf_sha256
+        )
+        self.cfg = env_config_of(policy_dir)
+        self._check_contract()
+        self.lay = StateLayout(self.robot)
+        self._compiled: dict[mdp.EnvConfig, tuple[Any, Any]] = {}
+
+    def _check_contract(self) -> None:
+        """The exported contract and the MDP rebuilt from provenance must agree."""
+        c, cfg = self.policy.meta, self.cfg
+        assert tuple(self.policy.joint_names) == self.robot.joint_names
+        assert np.allclose(self.policy.action_scale, cfg.action_scale)
+        assert abs(c["gait_clock"]["cycle_s"] - cfg.clock.cycle_s) < 1e-9
+        assert [s["name"] for s in c["observation"]["segments"]] == [n for n, _ in mdp.OBS_SEGMENTS]
+
+    def _fns(self, cfg: mdp.EnvConfig) -> tuple[Any, Any]:
+        if cfg not in self._compiled:
+            self._compiled[cfg] = self._compile(cfg)
+        return self._compiled[cfg]
+
+    def _compile(self, cfg: mdp.EnvConfig) -> tuple[Any, Any]:
+        rc = robot_consts(self.robot, cfg)
+        lay = self.lay
+
+        scale = jnp.array(cfg.cmd_obs_scale)
+
+        @jax.jit
+        def reset(state: jax.Array, sens: jax.Array, key: jax.Array, cmd: jax.Array):
+            rs = robot_state_from_arrays(lay, state, sens)
+            ms = mdp.reset_mdp(cfg, rc, rs, key)._replace(command=cmd)
+            return ms, mdp.observation(cfg, rc, rs, ms, None)
+
+        @jax.jit
+        def step(state: jax.Array, sens: jax.Array, ms: mdp.MdpState, action: jax.Array,
+                 next_cmd: jax.Array):
+            rs = robot_state_from_arrays(lay, state, sens)
+            out = mdp.step_mdp(cfg, rc, rs, ms, action)
+            # the evaluator sets the command itself (the MDP would resample it)
+            out = out._replace(ms=out.ms._replace(command=next_cmd),
+                               obs=out.obs.at[CMD].set(next_cmd * scale))
+            phase = mdp.clock_phase(cfg.clock, ms.tick + 1, rc.dt)
+            vel = jnp.concatenate(
+                [
+                    mdp.heading_frame(rs.base_quat, rs.base_linvel),
+                    mdp.quat_rotate(rs.base_quat, rs.gyro)[2:3],
+                ]
+            )
+            extra = {
+                "stance": mdp.desired_stance(cfg.clock, phase),
+                "contact": mdp.contact(rs, rc),
+                "vel": vel,
+                "foot_speed": jnp.linalg.norm(rs.foot_linvel[:, :2], axis=-1),
+                "fell": mdp.terminated(cfg, rc, rs),
+            }
+            return out, extra
+
+        return reset, step
+
+    def run(
+        self,
+        command: Any,
+        duration_s: float = 20.0,
+        dr: bool = False,
+        seed: int = 0,
+        pushes: tuple[Push, ...] = (),
+        frames: list[np.ndarray] | None = None,
+        frame_every: int = 0,
+    ) -> Trace:
+        """One episode from the standing keyframe. `command` is (vx, vy, yaw) or a function of
+        time returning it. The command is written into the MDP state each tick (a fixed
+        command, never resampled)."""
+        cfg = replace(
+            self.cfg, dr=replace(self.cfg.dr, enabled=dr, push_velocity=0.0), cmd_resample_s=1e6
+        )
+        reset, step = self._fns(cfg)
+        r = self.robot
+        if dr:
+            from reemc_train.backend_native import randomize_model
+
+            m = randomize_model(r, cfg, jax.random.PRNGKey(seed))
+        else:
+            m = r.model
+        d = mujoco.MjData(m)
+        mujoco.mj_resetDataKeyframe(m, d, 0)
+        mujoco.mj_forward(m, d)
+        lat = (
+            int(
+                np.random.default_rng(seed).integers(
+                    cfg.dr.latency_substeps[0], cfg.dr.latency_substeps[1] + 1
+                )
+            )
+            if dr
+            else 0
+        )
+
+        def vec() -> np.ndarray:
+            return np.concatenate([[0.0], d.qpos, d.qvel])
+
+        cmd_at = command if callable(command) else (lambda _t, c=tuple(command): c)
+        ms, obs = reset(vec(), d.sensordata.copy(), jax.random.PRNGKey(seed),
+                        np.asarray(cmd_at(0.0), np.float32))
+        prev = r.default_q.copy()
+        base_id = 1
+        renderer = None
+        if frames is not None:
+            renderer = mujoco.Renderer(m, 360, 480)
+        tr = Trace()
+        n = int(round(duration_s / r.control_period_s))
+        for k in range(n):
+            t = k * r.control_period_s
+            action = self.policy.action(np.asarray(obs))
+            target = self.policy.target(action)
+            for j in range(r.control_substeps):
+                ts = t + j * m.opt.timestep
+                d.ctrl[:] = prev if j < lat else target
+                d.xfrc_applied[base_id, :] = 0.0
+                for p in pushes:
+                    if p.start_s <= ts < p.start_s + p.duration_s:
+                        d.xfrc_applied[base_id, 0:2] = p.force_xy
+                mujoco.mj_step(m, d)
+            prev = target
+            cmd_now = ms.command
+            out, ex = step(vec(), d.sensordata.copy(), ms, action,
+                           np.asarray(cmd_at(t + r.control_period_s), np.float32))
+            ms, obs = out.ms, out.obs
+            ex = jax.device_get(ex)
+            tr.t.append(t + r.control_period_s)
+            tr.cmd.append(np.asarray(cmd_now).tolist())
+            tr.vel.append(np.asarray(ex["vel"]).tolist())
+            tr.base.append(d.qpos[:3].tolist())
+            tr.contact.append(np.asarray(ex["contact"]).tolist())
+            tr.stance.append(np.asarray(ex["stance"]).tolist())
+            tr.foot_speed.append(np.asarray(ex["foot_speed"]).tolist())
+            if renderer is not None and frame_every and k % frame_every == 0:
+                renderer.update_scene(d, camera="track")
+                frames.append(renderer.render().copy())
+            if bool(ex["fell"]):
+                tr.fell, tr.fall_time = True, t + r.control_period_s
+                break
+        return tr
+
+
+def summarize(tr: Trace, dt: float) -> dict[str, Any]:
+    t = np.asarray(tr.t)
+    keep = t >= SETTLE_S
+    cmd, vel = np.asarray(tr.cmd), np.asarray(tr.vel)
+    contact, stance = np.asarray(tr.contact, bool), np.asarray(tr.stance, bool)
+    fs = np.asarray(tr.foot_speed)
+    base = np.asarray(tr.base)
+    if keep.sum() == 0:
+        keep = np.ones_like(t, bool)
+    err = np.abs(cmd[keep] - vel[keep]).mean(axis=0)
+    match = (contact[keep] == stance[keep]).mean(axis=0)
+    slip = float((fs[keep] * contact[keep]).sum() / max(contact[keep].sum(), 1))
+    return {
+        "command": cmd[0].tolist(),
+        "fell": tr.fell,
+        "fall_time_s": tr.fall_time,
+        "duration_s": float(t[-1]) if len(t) else 0.0,
+        "err_vx": float(err[0]),
+        "err_vy": float(err[1]),
+        "err_yaw": float(err[2]),
+        "mean_vx": float(vel[keep, 0].mean()),
+        "mean_vy": float(vel[keep, 1].mean()),
+        "mean_yaw": float(vel[keep, 2].mean()),
+        "contact_match_left": float(match[0]),
+        "contact_match_right": float(match[1]),
+        "stance_slip_m_s": slip,
+        "base_height_mean": float(base[keep, 2].mean()),
+        "drift_xy_m": float(np.linalg.norm(base[-1, :2] - base[0, :2])),
+    }
+
+
+def grid_pass(s: dict[str, Any]) -> bool:
+    return (not s["fell"]) and s["err_vx"] <= 0.1 and s["err_vy"] <= 0.1 and s["err_yaw"] <= 0.1
+
+
+def evaluate(policy_dir: Path, out: Path, quick: bool = False, pictures: bool = True) -> dict:
+    ev = Evaluator(policy_dir)
+    dt = ev.robot.control_period_s
+    out.mkdir(parents=True, exist_ok=True)
+    grid = list(itertools.product(GRID_VX, GRID_VY, GRID_YAW))
+    if quick:
+        grid = [(1.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.5, 0.0, 0.5)]
+    report: dict[str, Any] = {"policy": str(policy_dir), "settle_s": SETTLE_S, "duration_s": 20.0}
+    traces: dict[str, Trace] = {}
+    for dr in (False, True):
+        key = "dr_on" if dr else "dr_off"
+        rows = []
+        for i, c in enumerate(grid):
+            tr = ev.run(c, 20.0, dr=dr, seed=i)
+            s = summarize(tr, dt)
+            rows.append(s)
+            if not dr:
+                traces[str(c)] = tr
+        n = len(rows)
+        report[key] = {
+            "grid": rows,
+            "no_fall_share": sum(not r["fell"] for r in rows) / n,
+            "tracking_pass_share": sum(grid_pass(r) for r in rows) / n,
+            "forward_1ms": next((r for r in rows if r["command"] == [1.0, 0.0, 0.0]), None),
+            "standing": next((r for r in rows if r["command"] == [0.0, 0.0, 0.0]), None),
+        }
+    # push robustness: 50 N lateral for 0.2 s while walking at 0.5 m/s
+    trials = []
+    n_push = 4 if quick else 10
+    for i in range(n_push):
+        side = 1.0 if i % 2 == 0 else -1.0
+        start = 5.0 + 0.1 * i  # spread over the gait cycle
+        tr = ev.run(
+            (0.5, 0.0, 0.0), 10.0, seed=100 + i, pushes=(Push(start, 0.2, (0.0, 50.0 * side)),)
+        )
+        trials.append({"start_s": start, "force_y": 50.0 * side, "fell": tr.fell})
+    report["push_50N_0.2s"] = {
+        "trials": trials,
+        "survival_share": sum(not t["fell"] for t in trials) / len(trials),
+    }
+    (out / "report.json").write_text(json.dumps(report, indent=1) + "\n")
+    if pictures:
+        plot_tracking(report, traces, out)
+        plot_contact_schedule(
+            traces.get(str((1.0, 0.0, 0.0))) or next(iter(traces.values())),
+            out / "contact_schedule.png",
+        )
+        filmstrip(ev, out / "filmstrip.png")
+    return report
+
+
+def plot_tracking(report: dict[str, Any], traces: dict[str, Trace], out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = report["dr_off"]["grid"]
+    fig, ax = plt.subplots(1, 4, figsize=(17, 4))
+    for i, (name, lim) in enumerate(
+        (("vx", (-0.4, 1.1)), ("vy", (-0.4, 0.4)), ("yaw", (-0.6, 0.6)))
+    ):
+        c = [r["command"][i] for r in rows]
+        m = [r[f"mean_{name}"] for r in rows]
+        col = ["tab:red" if r["fell"] else "tab:blue" for r in rows]
+        ax[i].scatter(c, m, c=col, alpha=0.7)
+        ax[i].plot(lim, lim, "k--", lw=0.8)
+        ax[i].set_xlabel(f"commanded {name}")
+        ax[i].set_ylabel(f"measured {name} (mean after {SETTLE_S:.0f} s)")
+        ax[i].grid(alpha=0.3)
+    tr = traces.get(str((1.0, 0.0, 0.0)))
+    if tr is not None:
+        t, v, c = np.asarray(tr.t), np.asarray(tr.vel), np.asarray(tr.cmd)
+        ax[3].plot(t, v[:, 0], label="measured vx")
+        ax[3].plot(t, c[:, 0], "k--", label="commanded vx")
+        ax[3].set_xlabel("t (s)")
+        ax[3].set_ylabel("m/s")
+        ax[3].legend()
+        ax[3].grid(alpha=0.3)
+        ax[3].set_title("forward 1.0 m/s")
+    fig.suptitle("velocity tracking, plain MuJoCo, DR off (red: fell)")
+    fig.tight_layout()
+    fig.savefig(out / "tracking.png", dpi=90)
+    plt.close(fig)
+
+
+def plot_contact_schedule(tr: Trace, path: Path, seconds: float = 4.0) -> None:
+    """Measured foot contact against the clock's stance/swing schedule (cf. the paper's gait
+    phase figure)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = np.asarray(tr.t)
+    sel = (t >= SETTLE_S) & (t < SETTLE_S + seconds)
+    contact, stance = np.asarray(tr.contact)[sel], np.asarray(tr.stance)[sel]
+    fig, ax = plt.subplots(2, 1, figsize=(10, 3.5), sharex=True)
+    for i, foot in enumerate(("left", "right")):
+        ax[i].fill_between(t[sel], 0, stance[:, i], step="post", alpha=0.3, label="clock: stance")
+        ax[i].step(t[sel], contact[:, i] * 0.9, where="post", color="k", label="measured contact")
+        ax[i].set_ylabel(foot)
+        ax[i].set_yticks([])
+    ax[0].legend(loc="upper right", fontsize=7)
+    ax[1].set_xlabel("t (s)")
+    fig.suptitle(f"foot contact vs gait clock, command {tr.cmd[0]}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def filmstrip(ev: Evaluator, path: Path, n: int = 6) -> None:
+    """REEM-C walking at 1.0 m/s (the paper's Fig. 2), offscreen."""
+    from PIL import Image
+
+    frames: list[np.ndarray] = []
+    ev.run((1.0, 0.0, 0.0), 4.0 + n * 0.4, frames=frames, frame_every=20)
+    frames = frames[-n:]
+    if not frames:
+        return
+    strip = np.concatenate(frames, axis=1)
+    Image.fromarray(strip).save(path)
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("policy", type=Path)
+    p.add_argument("--out", type=Path, help="default: <policy>/eval")
+    p.add_argument("--quick", action="store_true")
+    p.add_argument("--no-pictures", action="store_true")
+    a = p.parse_args(argv)
+    rep = evaluate(a.policy, a.out or a.policy / "eval", a.quick, not a.no_pictures)
+    for k in ("dr_off", "dr_on"):
+        r = rep[k]
+        f = r["forward_1ms"]
+        print(
+            f"{k}: no-fall {r['no_fall_share']:.0%}, tracking pass {r['tracking_pass_share']:.0%}"
+            + (f", 1.0 m/s: err_vx {f['err_vx']:.3f} fell {f['fell']}" if f else "")
+        )
+    print(f"push 50 N: survival {rep['push_50N_0.2s']['survival_share']:.0%}")
+
+
+if __name__ == "__main__":
+    main()

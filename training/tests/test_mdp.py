@@ -1,0 +1,225 @@
+"""The MDP's pure functions on constructed states: every reward term, observation, clock."""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from reemc_train import mdp
+from reemc_train.robot import Robot
+from reemc_train.robot_state import robot_consts
+
+CFG = mdp.EnvConfig(dr=mdp.DomainRandomization(enabled=False))
+
+
+@pytest.fixture(scope="module")
+def rc(robot: Robot) -> mdp.RobotConsts:
+    return robot_consts(robot, CFG)
+
+
+def standing(rc: mdp.RobotConsts, **kw: object) -> mdp.RobotState:
+    w = rc.mass * 9.81
+    rs = mdp.RobotState(
+        base_pos=jnp.array([0.0, 0.0, 0.8]),
+        base_quat=jnp.array([1.0, 0.0, 0.0, 0.0]),
+        base_linvel=jnp.zeros(3),
+        gyro=jnp.zeros(3),
+        q=rc.default_q,
+        qd=jnp.zeros(12),
+        tau=jnp.zeros(12),
+        foot_force=jnp.array([w / 2, w / 2]),
+        foot_linvel=jnp.zeros((2, 3)),
+        foot_pos=jnp.array([[0.0, 0.075, 0.0], [0.0, -0.075, 0.0]]),
+        head_pos=jnp.array([0.0, 0.0, 1.48]),
+    )
+    return rs._replace(**kw)  # type: ignore[arg-type]
+
+
+def mstate(rc: mdp.RobotConsts, cmd=(0.0, 0.0, 0.0), tick: int = 0, **kw: object) -> mdp.MdpState:
+    ms = mdp.MdpState(
+        command=jnp.asarray(cmd, jnp.float32),
+        tick=jnp.asarray(tick, jnp.int32),
+        last_action=jnp.zeros(12),
+        last_qd=jnp.zeros(12),
+        last_last_qd=jnp.zeros(12),
+        last_contact=jnp.array([True, True]),
+        next_push_tick=jnp.asarray(10**6, jnp.int32),
+        rng=jax.random.PRNGKey(0),
+    )
+    return ms._replace(**kw)  # type: ignore[arg-type]
+
+
+def terms(rc, rs, ms, action=None, done=False) -> dict[str, float]:
+    a = jnp.zeros(12) if action is None else action
+    t = mdp.reward_terms(CFG, rc, rs, ms, a, jnp.asarray(done))
+    return {k: float(v) for k, v in t.items()}
+
+
+def quat_axis_angle(axis, angle) -> jnp.ndarray:
+    axis = np.asarray(axis, float) / np.linalg.norm(axis)
+    return jnp.asarray(np.r_[math.cos(angle / 2), math.sin(angle / 2) * axis])
+
+
+def test_there_are_seventeen_terms(rc) -> None:
+    assert len(terms(rc, standing(rc), mstate(rc))) == 17 == len(mdp.REWARD_NAMES)
+
+
+def test_perfect_standing_scores_tracking_only(rc) -> None:
+    t = terms(rc, standing(rc), mstate(rc, tick=0))  # tick+1 is double support
+    assert t["lin_vel_tracking"] == pytest.approx(3.0)
+    assert t["yaw_rate_tracking"] == pytest.approx(3.0)
+    for k in ("lin_vel_z", "ang_vel_xy", "orientation", "torque", "action_rate", "stand_still",
+              "termination", "contact_force", "gait_phase", "joint_vel_rate", "pose",
+              "base_height", "swing_velocity"):
+        assert t[k] == pytest.approx(0.0, abs=1e-6), k
+    # double support, half the weight on each foot: 0.02 * (0.5 + 0.5)
+    assert t["stance_contact"] == pytest.approx(0.02, rel=1e-4)
+    assert t["head_over_base"] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_velocity_tracking_kernels(rc) -> None:
+    ms = mstate(rc, cmd=(1.0, 0.0, 0.5))
+    t = terms(rc, standing(rc), ms)
+    assert t["lin_vel_tracking"] == pytest.approx(3 * math.exp(-1 / CFG.tracking_sigma), rel=1e-5)
+    assert t["yaw_rate_tracking"] == pytest.approx(3 * math.exp(-0.25 / CFG.tracking_sigma), rel=1e-5)
+    # velocity is measured in the heading frame: a robot facing +y walking along +y tracks vx
+    q = quat_axis_angle([0, 0, 1], math.pi / 2)
+    rs = standing(rc, base_quat=q, base_linvel=jnp.array([0.0, 1.0, 0.0]), gyro=jnp.array([0, 0, 0.5]))
+    t = terms(rc, rs, ms)
+    assert t["lin_vel_tracking"] == pytest.approx(3.0, rel=1e-5)
+    assert t["yaw_rate_tracking"] == pytest.approx(3.0, rel=1e-5)
+
+
+def test_penalties_signs_and_magnitudes(rc) -> None:
+    ms = mstate(rc, cmd=(0.5, 0.0, 0.0))
+    t = terms(rc, standing(rc, base_linvel=jnp.array([0.5, 0, 0.3])), ms)
+    assert t["lin_vel_z"] == pytest.approx(-2 * 0.09, rel=1e-5)
+    t = terms(rc, standing(rc, gyro=jnp.array([0.3, 0.4, 0.0])), ms)
+    assert t["ang_vel_xy"] == pytest.approx(-0.1 * 0.25, rel=1e-5)
+    t = terms(rc, standing(rc, base_quat=quat_axis_angle([1, 0, 0], 0.1)), ms)
+    assert t["orientation"] == pytest.approx(-10 * 0.01, rel=1e-4)
+    tau = jnp.array([3.0, 4.0] + [0.0] * 10)
+    t = terms(rc, standing(rc, tau=tau), ms)
+    assert t["torque"] == pytest.approx(-0.0002 * (5.0 + 7.0), rel=1e-5)
+    t = terms(rc, standing(rc), ms, action=jnp.full(12, 0.5))
+    assert t["action_rate"] == pytest.approx(-0.01 * 12 * 0.25, rel=1e-5)
+    t = terms(rc, standing(rc), ms, done=True)
+    assert t["termination"] == -1.0
+    w = rc.mass * 9.81
+    t = terms(rc, standing(rc, foot_force=jnp.array([1600.0, w / 2])), ms)
+    assert t["contact_force"] == pytest.approx(-0.01 * 100.0, rel=1e-4)
+    qd = jnp.full(12, 1.0)
+    t = terms(rc, standing(rc, qd=qd), ms)  # from rest: (1-0)^2 + (1-0+0)^2 per joint
+    assert t["joint_vel_rate"] == pytest.approx(-0.001 * 24.0, rel=1e-5)
+    dq = rc.default_q + 0.1
+    t = terms(rc, standing(rc, q=dq), ms)
+    assert t["pose"] == pytest.approx(-0.4 * 12 * 0.01, rel=1e-4)
+    t = terms(rc, standing(rc, head_pos=jnp.array([0.3, 0.4, 1.4])), ms)
+    assert t["head_over_base"] == pytest.approx(-2 * 0.25, rel=1e-5)
+    t = terms(rc, standing(rc, base_pos=jnp.array([0, 0, 0.7])), ms)
+    assert t["base_height"] == pytest.approx(-100 * 0.01, rel=1e-4)
+
+
+def test_stand_still_only_below_threshold(rc) -> None:
+    rs = standing(rc, q=rc.default_q + 0.1)
+    assert terms(rc, rs, mstate(rc, cmd=(0.05, 0, 0)))["stand_still"] == pytest.approx(-0.5 * 1.2, rel=1e-4)
+    assert terms(rc, rs, mstate(rc, cmd=(0.3, 0, 0)))["stand_still"] == 0.0
+
+
+def _tick_in(rc, lo: float, hi: float) -> int:
+    """A tick whose *next* phase lies in [lo, hi)."""
+    cyc = CFG.clock.cycle_s / rc.dt
+    for k in range(int(cyc)):
+        ph = ((k + 1) * rc.dt / CFG.clock.cycle_s) % 1
+        if lo <= ph < hi:
+            return k
+    raise AssertionError
+
+
+def test_clock_terms_follow_the_schedule(rc) -> None:
+    d = CFG.clock.double_support_s / CFG.clock.cycle_s
+    k_left_swing = _tick_in(rc, d + 0.05, 0.45)
+    w = rc.mass * 9.81
+    ms = mstate(rc, tick=k_left_swing)
+    # right foot carries the weight, left foot swings fast: both terms positive
+    good = standing(rc, foot_force=jnp.array([0.0, w]),
+                    foot_linvel=jnp.array([[1.0, 0, 0], [0, 0, 0]]))
+    t = terms(rc, good, ms)
+    assert t["stance_contact"] == pytest.approx(0.02 * 1.0, rel=1e-4)
+    assert t["swing_velocity"] == pytest.approx(0.2 * 1.0, rel=1e-4)
+    # the wrong foot in the air: both negative
+    bad = standing(rc, foot_force=jnp.array([w, 0.0]),
+                   foot_linvel=jnp.array([[0, 0, 0], [1.0, 0, 0]]))
+    t = terms(rc, bad, ms)
+    assert t["stance_contact"] == pytest.approx(-0.02, rel=1e-4)
+    assert t["swing_velocity"] == pytest.approx(-0.2, rel=1e-4)
+    # lifting the left foot as the clock asks is a phase change: +1; lifting the right is not
+    assert terms(rc, good, ms)["gait_phase"] == 1.0
+    assert terms(rc, bad, ms)["gait_phase"] == 0.0
+    assert terms(rc, standing(rc), ms)["gait_phase"] == 0.0  # nothing changed
+
+
+def test_clock_phase_and_schedule() -> None:
+    c = mdp.WALK_CLOCK
+    assert c.cycle_s == pytest.approx(1.0)
+    assert mdp.PAPER_CLOCK.cycle_s == pytest.approx(2.2)
+    dt = 0.02
+    assert float(mdp.clock_phase(c, jnp.asarray(0), dt)) == 0.0
+    assert float(mdp.clock_phase(c, jnp.asarray(25), dt)) == pytest.approx(0.5)
+    assert float(mdp.clock_phase(c, jnp.asarray(50), dt)) == pytest.approx(0.0, abs=1e-6)
+    s = lambda p: tuple(bool(x) for x in mdp.desired_stance(c, jnp.asarray(p)))  # noqa: E731
+    assert s(0.05) == (True, True)  # double support [0, 0.1)
+    assert s(0.3) == (False, True)  # left swing
+    assert s(0.55) == (True, True)
+    assert s(0.8) == (True, False)  # right swing
+    x = mdp.clock_inputs(jnp.asarray(0.25))
+    assert np.allclose(x, [1.0, 0.0], atol=1e-6)
+
+
+def test_observation_layout_and_scaling(rc) -> None:
+    assert mdp.OBS_SIZE == 45
+    q = quat_axis_angle([0, 1, 0], 0.2)  # pitched forward by 0.2 rad
+    qj = rc.default_q + jnp.arange(12) * 0.01
+    qd = jnp.arange(12) * 0.1
+    la = jnp.linspace(-1, 1, 12)
+    rs = standing(rc, base_quat=q, gyro=jnp.array([0.1, 0.2, 0.4]), q=qj, qd=qd)
+    ms = mstate(rc, cmd=(0.5, -0.2, 0.4), tick=10, last_action=la)
+    o = np.asarray(mdp.observation(CFG, rc, rs, ms, None))
+    S = mdp.OBS_SLICES
+    assert o[S["yaw_rate"]] == pytest.approx([0.25 * 0.4])
+    assert o[S["projected_gravity"]] == pytest.approx([math.sin(0.2), 0, -math.cos(0.2)], abs=1e-6)
+    assert o[S["command"]] == pytest.approx([1.0, -0.4, 0.1], abs=1e-6)
+    assert o[S["joint_pos"]] == pytest.approx(np.arange(12) * 0.01, abs=1e-6)
+    assert o[S["joint_vel"]] == pytest.approx(np.asarray(qd), abs=1e-6)
+    assert o[S["last_action"]] == pytest.approx(np.asarray(la), abs=1e-6)
+    ph = 10 * 0.02 / 1.0
+    assert o[S["clock"]] == pytest.approx([math.sin(2 * math.pi * ph), math.cos(2 * math.pi * ph)], abs=1e-6)
+
+
+def test_termination(rc) -> None:
+    assert not bool(mdp.terminated(CFG, rc, standing(rc)))
+    assert bool(mdp.terminated(CFG, rc, standing(rc, base_pos=jnp.array([0, 0, 0.69]))))
+    assert bool(mdp.terminated(CFG, rc, standing(rc, base_quat=quat_axis_angle([1, 0, 0], 0.9))))
+    q = rc.default_q.at[3].set(rc.upper[3] + 0.1)
+    assert bool(mdp.terminated(CFG, rc, standing(rc, q=q)))
+    crossed = jnp.array([[0.0, -0.02, 0.0], [0.0, 0.02, 0.0]])
+    assert bool(mdp.terminated(CFG, rc, standing(rc, foot_pos=crossed)))
+    assert bool(mdp.terminated(CFG, rc, standing(rc, q=rc.default_q.at[0].set(jnp.nan))))
+
+
+def test_action_to_target_clamps(rc) -> None:
+    t = mdp.action_to_target(rc, jnp.ones(12))
+    assert np.all(np.asarray(t) <= np.asarray(rc.upper) + 1e-7)
+    assert np.allclose(mdp.action_to_target(rc, jnp.zeros(12)), rc.default_q)
+
+
+def test_commands_within_ranges_with_zero_share() -> None:
+    keys = jax.random.split(jax.random.PRNGKey(0), 4000)
+    c = np.asarray(jax.vmap(lambda k: mdp.sample_command(CFG, k))(keys))
+    assert np.all(c >= np.array(CFG.cmd_lower) - 1e-6) and np.all(c <= np.array(CFG.cmd_upper) + 1e-6)
+    zero = np.all(c == 0, axis=1).mean()
+    assert 0.08 < zero < 0.16  # 10 % forced plus the chance all three axes were zeroed

@@ -1,0 +1,78 @@
+"""The CPU training route end to end, and the two physics backends agreeing on one MDP."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+from reemc_train import mdp
+from reemc_train.robot import Robot
+from reemc_train.train import main as train_main
+
+NO_DR = mdp.EnvConfig(dr=mdp.DomainRandomization(enabled=False))
+
+
+def test_cpu_smoke_training_improves_return_and_resumes(tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    steps = 64 * 20 * 25
+    train_main(["--profile", "smoke", "--run", str(run), "--steps", str(steps), "--quiet",
+                "--no-dr", "--export", str(tmp_path / "pol")])
+    rows = list(csv.DictReader(open(run / "metrics.csv")))
+    ret = [float(r["reward_per_step"]) for r in rows]
+    first, last = np.mean(ret[:5]), np.mean(ret[-5:])
+    assert last > first + 0.3, (first, last)
+    assert (run / "checkpoint.pkl").is_file() and (run / "curves.png").is_file()
+    assert (tmp_path / "pol" / "policy.safetensors").is_file()
+    # resume continues from the checkpoint instead of starting over
+    train_main(["--profile", "smoke", "--run", str(run), "--steps", str(steps + 64 * 20 * 2),
+                "--quiet"])
+    rows2 = list(csv.DictReader(open(run / "metrics.csv")))
+    assert len(rows2) == len(rows) + 2
+    assert int(rows2[-1]["env_steps"]) == steps + 64 * 20 * 2
+
+
+def test_native_and_mjx_backends_agree(robot: Robot) -> None:
+    """Same initial state, same actions: both backends give the same RobotState, observation and
+    reward through the one MDP definition (MJX's contact solver differs slightly from C)."""
+    from mujoco import mjx
+
+    from reemc_train.robot_state import StateLayout, robot_consts, robot_state_from_arrays
+
+    lay, rc, m = StateLayout(robot), robot_consts(robot, NO_DR), robot.model
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, 0)
+    mx = mjx.put_model(m)
+    dx = mjx.put_data(m, d)
+    step_x = jax.jit(lambda dx, u: jax.lax.fori_loop(
+        0, robot.control_substeps, lambda _, x: mjx.step(mx, x.replace(ctrl=u)), dx))
+    fsum_c, fsum_x = [], []
+    for k in range(10):
+        u = robot.default_q + 0.03 * np.sin(0.3 * k + np.arange(12))
+        d.ctrl[:] = u
+        for _ in range(robot.control_substeps):
+            mujoco.mj_step(m, d)
+        dx = step_x(dx, jnp.asarray(u, jnp.float32))
+        vec_c = np.concatenate([[0.0], d.qpos, d.qvel])
+        vec_x = np.concatenate([[0.0], np.asarray(dx.qpos), np.asarray(dx.qvel)])
+        rs_c = robot_state_from_arrays(lay, jnp.asarray(vec_c), jnp.asarray(d.sensordata))
+        rs_x = robot_state_from_arrays(lay, jnp.asarray(vec_x), dx.sensordata)
+        # float32 MJX vs float64 C and different contact solvers: millimetres and milliradians
+        assert np.allclose(rs_c.q, rs_x.q, atol=1e-2), k
+        assert np.allclose(rs_c.base_pos, rs_x.base_pos, atol=5e-3), k
+        # instantaneous contact forces differ per solver; compare their means below
+        fsum_c.append(np.asarray(rs_c.foot_force))
+        fsum_x.append(np.asarray(rs_x.foot_force))
+        assert np.allclose(rs_c.tau, rs_x.tau, rtol=0.1, atol=5.0), k
+        assert np.allclose(rs_c.head_pos, rs_x.head_pos, atol=5e-3), k
+        ms = mdp.reset_mdp(NO_DR, rc, rs_c, jax.random.PRNGKey(1))
+        oc = mdp.observation(NO_DR, rc, rs_c, ms, None)
+        ox = mdp.observation(NO_DR, rc, rs_x, ms, None)
+        assert np.allclose(oc[:4], ox[:4], atol=2e-2) and np.allclose(oc[7:19], ox[7:19], atol=1e-2)
+    fc, fx = np.mean(fsum_c, axis=0), np.mean(fsum_x, axis=0)
+    assert abs(fc.sum() - robot.mass * 9.81) < 0.1 * robot.mass * 9.81
+    assert np.allclose(fc, fx, rtol=0.15), (fc, fx)
