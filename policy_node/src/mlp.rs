@@ -7,13 +7,18 @@
 //! nalgebra's own `gemv` and an f64 reference in the tests. SiLU uses a branch-free
 //! polynomial `exp` (Cephes `expf`, ≈1 ulp) that vectorises, instead of calling libm 512 times.
 //!
+//! The whole forward pass runs inside `pulp`'s safe run-time CPU dispatch: on x86-64 with
+//! AVX2/FMA the same plain Rust loops are compiled a second time with those features enabled
+//! (8-wide instead of SSE2's 4-wide), without `unsafe` in this crate and without build flags.
+//! Both paths do the same operations in the same order, so they give identical results (tested).
+//!
 //! [`Mlp::forward`] allocates nothing.
 
 use crate::contract::Weights;
 use nalgebra::{DMatrix, DVector};
 
-/// Outputs computed together per pass over a layer's columns.
-pub const BLOCK: usize = 32;
+/// Buffers are padded to a multiple of this.
+const BLOCK: usize = 128;
 
 /// One dense layer, `y = W x + b`.
 #[derive(Debug, Clone)]
@@ -26,6 +31,7 @@ pub struct Layer {
 /// The whole inference function of the exported policy.
 #[derive(Debug, Clone)]
 pub struct Mlp {
+    arch: pulp::Arch,
     mean: Vec<f32>,
     std: Vec<f32>,
     layers: Vec<Layer>,
@@ -51,6 +57,7 @@ impl Mlp {
             .unwrap_or(0);
         let width = width.div_ceil(BLOCK) * BLOCK;
         Mlp {
+            arch: pulp::Arch::new(),
             mean: weights.obs_mean.clone(),
             std: weights.obs_std.clone(),
             layers,
@@ -77,28 +84,19 @@ impl Mlp {
     /// builder sizes them from the same contract).
     pub fn forward(&mut self, obs: &[f32], loc: &mut [f32]) {
         assert_eq!(obs.len(), self.mean.len(), "observation size");
-        let rows = self.output_size();
-        assert_eq!(loc.len(), rows, "output size");
-        let (mut x, mut y) = (&mut self.buf_a, &mut self.buf_b);
-        for ((xi, o), (m, s)) in x.iter_mut().zip(obs).zip(self.mean.iter().zip(&self.std)) {
-            *xi = (o - m) / s;
-        }
-        let last = self.layers.len() - 1;
-        for (l, layer) in self.layers.iter().enumerate() {
-            let (rows, cols) = layer.w.shape();
-            gemv_bias(
-                layer.w.as_slice(),
-                rows,
-                layer.b.as_slice(),
-                &x[..cols],
-                &mut y[..rows],
-            );
-            if l != last {
-                silu_in_place(&mut y[..rows]);
-            }
-            std::mem::swap(&mut x, &mut y);
-        }
-        loc.copy_from_slice(&x[..rows]);
+        assert_eq!(loc.len(), self.output_size(), "output size");
+        let arch = self.arch;
+        arch.dispatch(Forward {
+            mlp: self,
+            obs,
+            loc,
+        });
+    }
+
+    /// Use this CPU dispatch instead of the detected one (tests compare the paths).
+    pub fn with_arch(mut self, arch: pulp::Arch) -> Mlp {
+        self.arch = arch;
+        self
     }
 
     /// The deterministic action `a = tanh(loc)`.
@@ -110,42 +108,115 @@ impl Mlp {
     }
 }
 
-/// `y = W x + b` for column-major `W` (`rows × x.len()`).
-#[inline]
-pub fn gemv_bias(w: &[f32], rows: usize, b: &[f32], x: &[f32], y: &mut [f32]) {
-    debug_assert_eq!(w.len(), rows * x.len());
-    let mut r0 = 0;
-    while r0 + BLOCK <= rows {
-        let mut acc = [0.0f32; BLOCK];
-        acc.copy_from_slice(&b[r0..r0 + BLOCK]);
-        for (i, &xi) in x.iter().enumerate() {
-            let col: &[f32; BLOCK] = w[i * rows + r0..i * rows + r0 + BLOCK]
-                .try_into()
-                .expect("block");
-            for k in 0..BLOCK {
-                acc[k] += xi * col[k];
-            }
+struct Forward<'a> {
+    mlp: &'a mut Mlp,
+    obs: &'a [f32],
+    loc: &'a mut [f32],
+}
+
+impl pulp::WithSimd for Forward<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        // Accumulators: 64 rows (16 xmm / 8 ymm registers) for SSE2 and AVX2, 128 rows
+        // (8 zmm) for AVX-512 (measured best on an AMD EPYC, see BENCHMARKS.md).
+        let max_block = (8 * std::mem::size_of::<S::f32s>() / std::mem::size_of::<f32>()).max(64);
+        // Plain loops: inlined into pulp's `#[target_feature]` function, they auto-vectorise
+        // for the dispatched instruction set.
+        let m = self.mlp;
+        let (mut x, mut y) = (&mut m.buf_a, &mut m.buf_b);
+        for ((xi, o), (mu, s)) in x.iter_mut().zip(self.obs).zip(m.mean.iter().zip(&m.std)) {
+            *xi = (o - mu) / s;
         }
-        y[r0..r0 + BLOCK].copy_from_slice(&acc);
-        r0 += BLOCK;
-    }
-    if r0 < rows {
-        // Remainder rows (e.g. the 12 outputs): a narrower accumulator.
-        let n = rows - r0;
-        let mut acc = [0.0f32; BLOCK];
-        acc[..n].copy_from_slice(&b[r0..rows]);
-        for (i, &xi) in x.iter().enumerate() {
-            let col = &w[i * rows + r0..i * rows + rows];
-            for (a, c) in acc[..n].iter_mut().zip(col) {
-                *a += xi * c;
+        let last = m.layers.len() - 1;
+        for (l, layer) in m.layers.iter().enumerate() {
+            let (rows, cols) = layer.w.shape();
+            gemv_bias(
+                layer.w.as_slice(),
+                rows,
+                layer.b.as_slice(),
+                &x[..cols],
+                &mut y[..rows],
+                max_block,
+            );
+            if l != last {
+                silu_in_place(&mut y[..rows]);
             }
+            std::mem::swap(&mut x, &mut y);
         }
-        y[r0..rows].copy_from_slice(&acc[..n]);
+        let rows = self.loc.len();
+        self.loc.copy_from_slice(&x[..rows]);
     }
 }
 
+/// `y = W x + b` for column-major `W` (`rows × x.len()`).
+///
+/// Rows are done in register-resident blocks of 128/64/32/16/8 outputs (then one by one; the
+/// largest block is `max_block`, chosen as 8 vector registers of the instruction set), streaming
+/// the matrix columns; two columns are added per step so the accumulator dependency chain is
+/// half as long.
+#[inline(always)]
+pub fn gemv_bias(w: &[f32], rows: usize, b: &[f32], x: &[f32], y: &mut [f32], max_block: usize) {
+    assert_eq!(w.len(), rows * x.len(), "matrix size");
+    assert!(b.len() >= rows && y.len() >= rows, "bias/output size");
+    let mut r0 = 0;
+    while max_block >= 128 && r0 + 128 <= rows {
+        block::<128>(w, rows, r0, b, x, y);
+        r0 += 128;
+    }
+    while max_block >= 64 && r0 + 64 <= rows {
+        block::<64>(w, rows, r0, b, x, y);
+        r0 += 64;
+    }
+    while r0 + 32 <= rows {
+        block::<32>(w, rows, r0, b, x, y);
+        r0 += 32;
+    }
+    if r0 + 16 <= rows {
+        block::<16>(w, rows, r0, b, x, y);
+        r0 += 16;
+    }
+    if r0 + 8 <= rows {
+        block::<8>(w, rows, r0, b, x, y);
+        r0 += 8;
+    }
+    while r0 < rows {
+        block::<1>(w, rows, r0, b, x, y);
+        r0 += 1;
+    }
+}
+
+#[inline(always)]
+fn block<const B: usize>(w: &[f32], rows: usize, r0: usize, b: &[f32], x: &[f32], y: &mut [f32]) {
+    let mut acc = [0.0f32; B];
+    acc.copy_from_slice(&b[r0..r0 + B]);
+    let col = |i: usize| -> &[f32; B] {
+        w[i * rows + r0..i * rows + r0 + B]
+            .try_into()
+            .expect("block")
+    };
+    let n = x.len();
+    let mut i = 0;
+    while i + 1 < n {
+        let (c0, c1) = (col(i), col(i + 1));
+        let (x0, x1) = (x[i], x[i + 1]);
+        for k in 0..B {
+            acc[k] += x0 * c0[k] + x1 * c1[k];
+        }
+        i += 2;
+    }
+    if i < n {
+        let c0 = col(i);
+        for k in 0..B {
+            acc[k] += x[i] * c0[k];
+        }
+    }
+    y[r0..r0 + B].copy_from_slice(&acc);
+}
+
 /// SiLU `x · σ(x)` over a slice.
-#[inline]
+#[inline(always)]
 pub fn silu_in_place(v: &mut [f32]) {
     for x in v.iter_mut() {
         *x /= 1.0 + exp_f32(-*x);
@@ -263,7 +334,15 @@ mod tests {
 
     #[test]
     fn gemv_matches_nalgebra() {
-        for (rows, cols) in [(128, 45), (12, 128), (128, 128), (33, 7), (5, 3)] {
+        for (rows, cols) in [
+            (128, 45),
+            (12, 128),
+            (128, 128),
+            (256, 9),
+            (200, 17),
+            (33, 7),
+            (5, 3),
+        ] {
             let mut g = Lcg(rows as u64 * 31 + cols as u64);
             let w = DMatrix::<f32>::from_fn(rows, cols, |_, _| g.next());
             let b = DVector::<f32>::from_fn(rows, |_, _| g.next());
@@ -271,7 +350,24 @@ mod tests {
             let mut want = b.clone();
             want.gemv(1.0, &w, &x, 1.0);
             let mut got = vec![0.0; rows];
-            gemv_bias(w.as_slice(), rows, b.as_slice(), x.as_slice(), &mut got);
+            gemv_bias(
+                w.as_slice(),
+                rows,
+                b.as_slice(),
+                x.as_slice(),
+                &mut got,
+                128,
+            );
+            let mut got32 = vec![0.0; rows];
+            gemv_bias(
+                w.as_slice(),
+                rows,
+                b.as_slice(),
+                x.as_slice(),
+                &mut got32,
+                32,
+            );
+            assert_eq!(got, got32, "block size does not change the result");
             for (g, w) in got.iter().zip(want.iter()) {
                 assert!((g - w).abs() < 1e-5, "{rows}x{cols}: {g} vs {w}");
             }
@@ -299,6 +395,21 @@ mod tests {
             worst > 0.0,
             "suspiciously exact: is the reference the same code?"
         );
+    }
+
+    #[test]
+    fn dispatched_and_scalar_paths_agree_exactly() {
+        let w = weights(&[45, 128, 128, 128, 128, 12], 21);
+        let mut fast = Mlp::new(&w);
+        let mut scalar = Mlp::new(&w).with_arch(pulp::Arch::Scalar);
+        let mut g = Lcg(4);
+        for _ in 0..20 {
+            let obs: Vec<f32> = (0..45).map(|_| g.next() * 3.0).collect();
+            let (mut a, mut b) = ([0.0f32; 12], [0.0f32; 12]);
+            fast.act(&obs, &mut a);
+            scalar.act(&obs, &mut b);
+            assert_eq!(a, b);
+        }
     }
 
     #[test]

@@ -1,0 +1,105 @@
+//! Per-call latency percentiles of the MLP and of a whole WALKING tick (timing each call on
+//! its own, so the median stays meaningful on a loaded machine where batch means are not).
+//!
+//! `cargo run --release -p policy_node --example latency [-- N]`
+
+use msgs::geometry_msgs::Quaternion;
+use msgs::sensor_msgs::{Imu, JointState};
+use policy_node::command::CommandParams;
+use policy_node::contract::Policy;
+use policy_node::mlp::Mlp;
+use policy_node::safety::{Mode, SafetyParams};
+use std::hint::black_box;
+use std::path::Path;
+use std::time::Instant;
+
+fn pct(mut v: Vec<u64>) -> String {
+    v.sort_unstable();
+    let p = |q: f64| v[((v.len() - 1) as f64 * q) as usize] as f64 / 1000.0;
+    format!(
+        "p50 {:.2} µs  p90 {:.2}  p99 {:.2}  min {:.2}  (n={})",
+        p(0.5),
+        p(0.9),
+        p(0.99),
+        p(0.0),
+        v.len()
+    )
+}
+
+fn main() -> anyhow::Result<()> {
+    let n: usize = std::env::args()
+        .nth(1)
+        .map(|s| s.parse())
+        .transpose()?
+        .unwrap_or(200_000);
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../weights/random_init");
+    let p = Policy::load(&dir)?;
+    println!("cpu dispatch: {:?}", pulp::Arch::new());
+
+    let mut archs = vec![("dispatched", pulp::Arch::new())];
+    #[cfg(target_arch = "x86_64")]
+    if let Some(v3) = pulp::x86::V3::try_new() {
+        archs.push(("AVX2 (V3)", pulp::x86::Arch::V3(v3)));
+    }
+    archs.push(("scalar/SSE2", pulp::Arch::Scalar));
+    for (label, arch) in archs {
+        let mut mlp = Mlp::new(&p.weights).with_arch(arch);
+        let obs: Vec<f32> = (0..mlp.input_size())
+            .map(|i| (i as f32 * 0.37).sin())
+            .collect();
+        let mut out = vec![0.0f32; mlp.output_size()];
+        for _ in 0..10_000 {
+            mlp.act(black_box(&obs), &mut out);
+        }
+        let mut t = Vec::with_capacity(n);
+        for _ in 0..n {
+            let t0 = Instant::now();
+            mlp.act(black_box(&obs), &mut out);
+            t.push(t0.elapsed().as_nanos() as u64);
+            black_box(&out);
+        }
+        println!("mlp  ({label:11}): {}", pct(t));
+    }
+
+    let names: Vec<String> = p.contract.joint_names().rev().map(String::from).collect();
+    let k = names.len();
+    let mut js = JointState {
+        name: names,
+        position: (0..k).map(|i| 0.01 * i as f64).collect(),
+        velocity: vec![0.1; k],
+        ..Default::default()
+    };
+    let imu = Imu {
+        orientation: Quaternion {
+            x: 0.0,
+            y: 0.05,
+            z: 0.0,
+            w: 0.99875,
+        },
+        ..Default::default()
+    };
+    let params = SafetyParams {
+        stand_ramp_s: 0.0,
+        stand_settle_s: 0.0,
+        ..SafetyParams::from_contract(&p.contract)
+    };
+    let mut ctl = policy_node::tick::Controller::new(p, params, CommandParams::default());
+    let mut now = 0.0;
+    let mut t = Vec::with_capacity(n);
+    for i in 0..n + 1000 {
+        now += 0.02;
+        js.position[0] = 0.01 * (i % 7) as f64;
+        let t0 = Instant::now();
+        ctl.on_joint_state(black_box(&js), now).unwrap();
+        ctl.on_imu(black_box(&imu), now).unwrap();
+        let r = ctl.tick(now);
+        black_box(ctl.targets());
+        let dt = t0.elapsed().as_nanos() as u64;
+        if i >= 1000 {
+            assert_eq!(r.mode, Mode::Walking);
+            t.push(dt);
+        }
+    }
+    println!("tick (on_joint_state + on_imu + tick, WALKING): {}", pct(t));
+    Ok(())
+}
