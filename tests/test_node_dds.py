@@ -43,18 +43,29 @@ def _build() -> None:
         )
 
 
-def test_node_against_cyclone_in_private_netns() -> None:
+def _run_inner(flag: str, domain: int) -> None:
     assert POLICY.joinpath("policy.json").exists(), f"missing exported policy {POLICY}"
     _build()
-    env = dict(os.environ, ROS_DOMAIN_ID="41", ROS_DISTRO="jazzy")
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_DISTRO="jazzy")
+    env.pop("ROS_AUTOMATIC_DISCOVERY_RANGE", None)
     r = subprocess.run(
-        ["unshare", "-n", "bash", "-c", f"ip link set lo up && exec {sys.executable} {__file__} --inner"],
+        ["unshare", "-n", "bash", "-c", f"ip link set lo up && exec {sys.executable} {__file__} {flag}"],
         cwd=ROOT, env=env, capture_output=True, text=True, timeout=180,
     )
     sys.stdout.write(r.stdout[-6000:])
     sys.stderr.write(r.stderr[-6000:])
-    assert r.returncode == 0, f"inner DDS test failed (rc {r.returncode})"
+    assert r.returncode == 0, f"inner DDS test {flag} failed (rc {r.returncode})"
     assert "INNER OK" in r.stdout
+
+
+def test_node_against_cyclone_in_private_netns() -> None:
+    """Lockstep: published targets equal the library's; flood of bad input."""
+    _run_inner("--inner", 41)
+
+
+def test_node_realtime_sim_time_operator_graph_rosout() -> None:
+    """Real-time loop on /clock, operator walk/stop, ROS graph entry and /rosout."""
+    _run_inner("--inner-realtime", 42)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -226,5 +237,116 @@ def inner() -> int:
         print(Path("/tmp/policy_node_dds_test.log").read_text()[-3000:])
 
 
+def inner_realtime() -> int:
+    sys.path.insert(0, str(ROOT / "sim_bridge"))
+    os.environ.setdefault(
+        "CYCLONEDDS_URI", (ROOT / "sim_bridge" / "sim_bridge" / "cyclone-loopback.xml").as_uri()
+    )
+    from cyclonedds.pub import DataWriter
+    from cyclonedds.topic import Topic
+
+    from sim_bridge import dds, msgs
+
+    contract = json.loads((POLICY / "policy.json").read_text())
+    names = [j["name"] for j in contract["joints"]]
+    defaults = [j["default"] for j in contract["joints"]]
+    domain = int(os.environ["ROS_DOMAIN_ID"])
+    log_path = Path("/tmp/policy_node_dds_rt.log")
+    node_log = open(log_path, "w")
+    node = subprocess.Popen(
+        [str(TARGET / "policy_node"), "--policy-dir", str(POLICY), "--mode", "realtime", "--use-sim-time",
+         "-p", "stand_ramp_s=0.2", "-p", "stand_settle_s=0.0", "-p", "auto_walk=false",
+         "-p", "sensor_timeout_s=0.2", "-p", "state_rate_hz=20"],
+        cwd=ROOT, stdout=node_log, stderr=subprocess.STDOUT,
+        env=dict(os.environ, RUST_LOG="info,rustdds=error,ros2_client=warn"),
+    )
+    try:
+        dp = dds.make_participant(domain)
+        T = lambda n, t: Topic(dp, dds.dds_topic_name(n), t)  # noqa: E731
+        w_clock = DataWriter(dp, Topic(dp, "rt/clock", msgs.Clock), qos=dds.sensor_qos())
+        w_js = DataWriter(dp, T("/joint_states", msgs.JointState), qos=dds.sensor_qos())
+        w_imu = DataWriter(dp, T("/imu/data", msgs.Imu), qos=dds.sensor_qos())
+        w_op = DataWriter(dp, T("/policy/operator", msgs.String), qos=dds.reliable_qos(depth=10))
+        r_cmd = dds.Reader(dp, T("/joint_commands", msgs.JointState), dds.sensor_qos(depth=200))
+        r_state = dds.Reader(dp, T("/policy/state", msgs.String), dds.reliable_qos(depth=200))
+        r_graph = dds.Reader(dp, Topic(dp, "ros_discovery_info", msgs.ParticipantEntitiesInfo),
+                             dds.discovery_qos(depth=50))
+        r_log = dds.Reader(dp, Topic(dp, "rt/rosout", msgs.Log), dds.rosout_qos())
+        cmds, states, graph, logs = [], [], [], []
+
+        def drain() -> None:
+            cmds.extend((time.monotonic(), s) for s in r_cmd.take(max_samples=500))
+            states.extend(json.loads(s.data) for s in r_state.take(max_samples=500))
+            graph.extend(r_graph.take())
+            logs.extend(r_log.take(max_samples=500))
+
+        sim_ns = 5_000_000_000
+
+        def run_for(seconds: float) -> None:
+            nonlocal sim_ns
+            t_end = time.monotonic() + seconds
+            nxt = time.monotonic()
+            while time.monotonic() < t_end:
+                assert node.poll() is None, "node exited"
+                sim_ns += 20_000_000
+                st = msgs.time_from_ns(sim_ns)
+                w_clock.write(msgs.Clock(clock=st))
+                w_js.write(msgs.JointState(header=msgs.Header(stamp=st), name=list(names),
+                                           position=list(defaults), velocity=[0.0] * 12, effort=[]))
+                imu = msgs.Imu(header=msgs.Header(stamp=st, frame_id="base_link"))
+                w_imu.write(imu)
+                drain()
+                nxt += 0.02
+                time.sleep(max(0.0, nxt - time.monotonic()))
+
+        run_for(3.0)
+        standing = [s for s in states if s["mode"] == "STANDING"]
+        assert standing, f"never STANDING: {states[-1:]}"
+        assert not any(s["mode"] == "WALKING" for s in states), "walked without the operator"
+        # /joint_commands at the contract period (50 Hz), stamped with sim time near ours
+        recent = [c for c in cmds if c[0] > time.monotonic() - 2.0]
+        rate = len(recent) / 2.0
+        assert 40 <= rate <= 60, f"/joint_commands at {rate} Hz"
+        last_stamp = msgs.ns_from_time(cmds[-1][1].header.stamp)
+        assert abs(last_stamp - sim_ns) < 300_000_000, (last_stamp, sim_ns)
+        assert list(cmds[-1][1].name) == names
+        for p, d in zip(cmds[-1][1].position, defaults, strict=True):
+            assert abs(p - d) < 1e-9, "standing at the default pose"
+
+        w_op.write(msgs.String(data="walk"))
+        run_for(1.0)
+        assert any(s["mode"] == "WALKING" for s in states), states[-1:]
+        w_op.write(msgs.String(data="stop"))
+        run_for(0.5)
+        last = states[-1]
+        assert last["mode"] == "DAMPING" and last["last_transition"]["reason"]["kind"] == "operator_stop", last
+        overruns = last["loop"]["overruns"]
+        print(f"realtime: {rate:.1f} Hz commands, overruns {overruns}, skipped {last['loop']['skipped_ticks']}, "
+              f"max tick {last['loop']['max_tick_us']} us")
+
+        # the node is in the ROS graph and logs to /rosout
+        time.sleep(0.3)
+        drain()
+        nodes = {(n.node_namespace, n.node_name) for g in graph for n in g.node_entities_info_seq}
+        assert ("/", "policy_node") in nodes, nodes
+        texts = [m.msg for m in logs if m.name.endswith("policy_node")]
+        assert any("STANDING → WALKING" in t for t in texts), texts[-5:]
+        assert any(m.level == msgs.LOG_WARN and "DAMPING" in m.msg for m in logs), "DAMPING logged at WARN"
+        print(f"graph nodes {sorted(nodes)}; {len(texts)} /rosout lines from the node")
+        print("INNER OK")
+        return 0
+    finally:
+        node.terminate()
+        try:
+            node.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            node.kill()
+        node_log.close()
+        print("---- node log (tail) ----")
+        print(log_path.read_text()[-3000:])
+
+
 if __name__ == "__main__" and "--inner" in sys.argv:
     sys.exit(inner())
+if __name__ == "__main__" and "--inner-realtime" in sys.argv:
+    sys.exit(inner_realtime())

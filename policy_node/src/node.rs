@@ -11,6 +11,7 @@ use log::{debug, error, info, warn};
 use msgs::builtin_interfaces::Time;
 use msgs::geometry_msgs::{Twist, TwistStamped};
 use msgs::nav_msgs::Odometry;
+use msgs::rosgraph_msgs::Clock;
 use msgs::sensor_msgs::{Imu, JointState};
 use msgs::std_msgs::{Float32MultiArray, Float64MultiArray, Header, MultiArrayLayout};
 use ros2_client::dds::rustdds::mio1::{Events, Interest, Poll, Token};
@@ -145,6 +146,7 @@ struct Io {
     cmd_stamped: Option<Subscription<TwistStamped>>,
     operator: Subscription<msgs::std_msgs::String>,
     height: Option<Subscription<Odometry>>,
+    clock: Option<Subscription<Clock>>,
     joint_commands: Publisher<JointState>,
     forward: Option<Publisher<Float64MultiArray>>,
     state: Publisher<msgs::std_msgs::String>,
@@ -161,6 +163,7 @@ const T_CMD: Token = Token(2);
 const T_CMDS: Token = Token(3);
 const T_OP: Token = Token(4);
 const T_H: Token = Token(5);
+const T_CLOCK: Token = Token(6);
 
 /// Counters of the loop itself.
 #[derive(Debug, Clone, Copy, Default, Serialize)]
@@ -268,6 +271,12 @@ pub fn run(
     let t_h = (!cfg.base_height_topic.is_empty())
         .then(|| topic(&cfg.base_height_topic, "nav_msgs", "Odometry", &SENSOR_QOS))
         .transpose()?;
+    // Our own /clock reader with the right type (ros2-client's built-in one declares
+    // builtin_interfaces/Time, which a strict peer such as Cyclone does not match).
+    let t_clock = cfg
+        .use_sim_time
+        .then(|| topic("/clock", "rosgraph_msgs", "Clock", &SENSOR_QOS))
+        .transpose()?;
     let t_jc = topic(
         &cfg.joint_commands_topic,
         "sensor_msgs",
@@ -324,6 +333,10 @@ pub fn run(
             .map(|t| node.create_subscription(&t, Some(SENSOR_QOS)))
             .transpose()
             .map_err(e("subscribe base height"))?,
+        clock: t_clock
+            .map(|t| node.create_subscription(&t, Some(SENSOR_QOS)))
+            .transpose()
+            .map_err(e("subscribe clock"))?,
         joint_commands: node
             .create_publisher(&t_jc, Some(COMMAND_OUT_QOS))
             .map_err(e("publish joint commands"))?,
@@ -357,6 +370,9 @@ pub fn run(
     if let Some(s) = io.height.as_mut() {
         poll.registry().register(s, T_H, Interest::READABLE)?;
     }
+    if let Some(s) = io.clock.as_mut() {
+        poll.registry().register(s, T_CLOCK, Interest::READABLE)?;
+    }
 
     let names: Vec<String> = ctl
         .policy()
@@ -389,10 +405,13 @@ pub fn run(
     let mut lock_now = 0.0f64;
     let start = Instant::now();
 
-    let clock_now = |node: &Node, lockstep_now: f64| -> f64 {
+    // Latest /clock (use_sim_time); the real-time loop does not tick before the first one.
+    let mut sim_time: Option<Time> = None;
+    let mut warned_no_clock = false;
+    let clock_now = |sim_time: Option<Time>, lockstep_now: f64| -> f64 {
         match cfg.mode {
             LoopMode::Lockstep => lockstep_now,
-            LoopMode::Realtime if cfg.use_sim_time => node.time_now().to_nanos() as f64 * 1e-9,
+            LoopMode::Realtime if cfg.use_sim_time => sim_time.map_or(0.0, |t| t.as_secs_f64()),
             LoopMode::Realtime => start.elapsed().as_secs_f64(),
         }
     };
@@ -408,6 +427,16 @@ pub fn run(
             }
         }
 
+        if let Some(s) = &io.clock {
+            for _ in 0..MAX_DRAIN {
+                match s.take() {
+                    Ok(Some((m, _))) => sim_time = Some(m.clock),
+                    Ok(None) => break,
+                    Err(err) => debug!("undecodable Clock: {err:?}"),
+                }
+            }
+        }
+
         // Drain every subscription (edge-triggered): cheap when empty, robust to missed events.
         // Newest stamp of a rejected sensor message (lockstep answers it with a DAMPING tick).
         let mut rejected: Option<Time> = None;
@@ -417,7 +446,7 @@ pub fn run(
                     let t = if cfg.mode == LoopMode::Lockstep {
                         m.header.stamp.as_secs_f64()
                     } else {
-                        clock_now(&node, lock_now)
+                        clock_now(sim_time, lock_now)
                     };
                     if cfg.mode == LoopMode::Lockstep {
                         lock_now = lock_now.max(t);
@@ -439,7 +468,7 @@ pub fn run(
                     let t = if cfg.mode == LoopMode::Lockstep {
                         m.header.stamp.as_secs_f64()
                     } else {
-                        clock_now(&node, lock_now)
+                        clock_now(sim_time, lock_now)
                     };
                     if cfg.mode == LoopMode::Lockstep {
                         lock_now = lock_now.max(t);
@@ -454,13 +483,15 @@ pub fn run(
             }
         }
         while let Ok(Some((m, _))) = io.cmd.take() {
-            if let Err(err) = ctl.on_command(from_twist(&m), clock_now(&node, lock_now)) {
+            if let Err(err) = ctl.on_command(from_twist(&m), clock_now(sim_time, lock_now)) {
                 warn!("{err}");
             }
         }
         if let Some(s) = &io.cmd_stamped {
             while let Ok(Some((m, _))) = s.take() {
-                if let Err(err) = ctl.on_command(from_twist(&m.twist), clock_now(&node, lock_now)) {
+                if let Err(err) =
+                    ctl.on_command(from_twist(&m.twist), clock_now(sim_time, lock_now))
+                {
                     warn!("{err}");
                 }
             }
@@ -476,7 +507,7 @@ pub fn run(
         }
         if let Some(s) = &io.height {
             while let Ok(Some((m, _))) = s.take() {
-                ctl.on_base_height(m.pose.pose.position.z, clock_now(&node, lock_now));
+                ctl.on_base_height(m.pose.pose.position.z, clock_now(sim_time, lock_now));
             }
         }
 
@@ -493,7 +524,15 @@ pub fn run(
                         next_deadline += period * (skipped as u32);
                     }
                     next_deadline += period;
-                    Some((clock_now(&node, lock_now), None))
+                    if cfg.use_sim_time && sim_time.is_none() {
+                        if !warned_no_clock {
+                            warn!("use_sim_time: waiting for /clock before the first tick");
+                            warned_no_clock = true;
+                        }
+                        None
+                    } else {
+                        Some((clock_now(sim_time, lock_now), None))
+                    }
                 } else {
                     None
                 }
@@ -529,12 +568,9 @@ pub fn run(
             if stamp.is_some() {
                 last_ticked = stamp;
             }
-            let header_stamp = stamp.unwrap_or_else(|| {
-                Time::from_nanos(if cfg.use_sim_time {
-                    node.time_now().to_nanos()
-                } else {
-                    node.time_now_not_simulated().to_nanos()
-                })
+            let header_stamp = stamp.unwrap_or_else(|| match (cfg.use_sim_time, sim_time) {
+                (true, Some(t)) => t,
+                _ => Time::from_nanos(node.time_now_not_simulated().to_nanos()),
             });
             publish_tick(&io, &ctl, &report, &names, header_stamp, &mut stats);
             stats.max_tick_us = stats.max_tick_us.max(t0.elapsed().as_micros() as u64);
@@ -550,7 +586,7 @@ pub fn run(
                 last_state = Instant::now();
             }
         } else if last_state.elapsed() >= state_every {
-            publish_state(&io, &ctl, clock_now(&node, lock_now), &stats);
+            publish_state(&io, &ctl, clock_now(sim_time, lock_now), &stats);
             last_state = Instant::now();
         }
     }
