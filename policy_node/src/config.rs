@@ -404,6 +404,30 @@ mod tests {
         assert!(NodeConfig::default().merge_yaml("[1, 2", "f.yaml").is_err());
     }
 
+    /// The shipped example file names every parameter with its default value.
+    #[test]
+    fn shipped_params_file_is_complete_and_default() {
+        let text = include_str!("../config/policy_node.yaml");
+        let mut c = NodeConfig::default();
+        c.merge_yaml(text, "policy_node.yaml").unwrap();
+        let want = NodeConfig {
+            policy_dir: "weights/random_init".into(),
+            mode: LoopMode::Lockstep,
+            ..NodeConfig::default()
+        };
+        assert_eq!(c, want);
+        let listed: Vec<&str> = text
+            .lines()
+            .filter_map(|l| l.trim_start().split_once(':').map(|(k, _)| k))
+            .collect();
+        for (k, _) in NodeConfig::default().entries() {
+            assert!(
+                listed.contains(&k.as_str()),
+                "{k} missing from config/policy_node.yaml"
+            );
+        }
+    }
+
     #[test]
     fn env_vars() {
         assert_eq!(domain_id(None), Ok(0));

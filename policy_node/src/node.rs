@@ -666,3 +666,52 @@ fn publish_state(io: &Io, ctl: &Controller, now: f64, stats: &LoopStats) {
         Err(e) => error!("state JSON: {e}"),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn topic_names_map_to_dds_names() {
+        let node = NodeName::new("/", "policy_node").unwrap();
+        let dds = |t: &str, ns: &str| topic_name(t, ns).unwrap().to_dds_name("rt", &node, "");
+        assert_eq!(dds("/joint_states", "/"), "rt/joint_states");
+        assert_eq!(dds("/imu/data", "/"), "rt/imu/data");
+        assert_eq!(
+            dds("/leg_position_controller/commands", "/"),
+            "rt/leg_position_controller/commands"
+        );
+        assert_eq!(dds("cmd_vel", "/robot"), "rt/robot/cmd_vel");
+        assert!(topic_name("/bad name", "/").is_err());
+    }
+
+    #[test]
+    fn parameters_become_ros_values() {
+        use serde_yaml::Value as Y;
+        assert_eq!(ros_value(&Y::Bool(true)), ParameterValue::Boolean(true));
+        assert_eq!(
+            ros_value(&serde_yaml::from_str("2").unwrap()),
+            ParameterValue::Integer(2)
+        );
+        assert_eq!(
+            ros_value(&serde_yaml::from_str("0.5").unwrap()),
+            ParameterValue::Double(0.5)
+        );
+        assert_eq!(
+            ros_value(&serde_yaml::from_str("[1.0, 2]").unwrap()),
+            ParameterValue::DoubleArray(vec![1.0, 2.0])
+        );
+        assert_eq!(
+            ros_value(&serde_yaml::from_str("[a, b]").unwrap()),
+            ParameterValue::StringArray(vec!["a".into(), "b".into()])
+        );
+        assert_eq!(
+            ros_value(&Y::Sequence(vec![])),
+            ParameterValue::StringArray(vec![])
+        );
+        // every node parameter has a representable value
+        for (k, v) in NodeConfig::default().entries() {
+            assert_ne!(ros_value(&v), ParameterValue::NotSet, "{k}");
+        }
+    }
+}

@@ -1,0 +1,37 @@
+# ROS 2 parameters file for policy_node (also usable with `ros2 run --params-file`).
+# Every value here is the built-in default, except policy_dir and mode.
+policy_node:
+  ros__parameters:
+    policy_dir: weights/random_init      # folder with policy.json + policy.safetensors
+    mode: lockstep                       # realtime | lockstep
+    use_sim_time: false                  # follow /clock (rosgraph_msgs/Clock)
+    node_name: policy_node
+    namespace: /
+    # topics
+    joint_states_topic: /joint_states
+    imu_topic: /imu/data
+    cmd_vel_topic: /cmd_vel
+    cmd_vel_stamped_topic: /cmd_vel_stamped   # "" = not subscribed
+    joint_commands_topic: /joint_commands
+    publish_forward_commands: false
+    forward_commands_topic: /leg_position_controller/commands
+    state_topic: /policy/state
+    observation_topic: /policy/observation
+    action_topic: /policy/action
+    operator_topic: /policy/operator          # std_msgs/String: walk | stop | reset
+    base_height_topic: ""                     # nav_msgs/Odometry (pose z) for the fall check; "" = off
+    state_rate_hz: 10.0
+    # safety
+    sensor_timeout_s: 0.1
+    stand_ramp_s: 2.0
+    stand_settle_s: 0.5
+    auto_walk: true
+    max_tilt_rad: -1.0                        # < 0: the contract's safety_hints.max_tilt_rad
+    min_base_height_m: -1.0                   # < 0: the contract's safety_hints.min_base_height_m
+    damping: soften                           # soften | hold
+    # commands
+    cmd_timeout_s: 0.5
+    cmd_max_rate: [1.0, 1.0, 2.0]             # m/s², m/s², rad/s²
+    # robot checks
+    expected_joints: []                       # the robot's joint names; [] = not checked
+    mjcf_path: ""                             # e.g. sim_bridge/sim_bridge/model/reemc.xml; "" = not checked
