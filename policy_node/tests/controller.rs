@@ -523,7 +523,14 @@ fn non_finite_network_output_is_caught_by_the_target_guard() {
     for (i, k) in w.layers[0].kernel.iter_mut().enumerate() {
         *k = if i % 2 == 0 { 3e38 } else { -3e38 };
     }
-    let mut ctl = Controller::new(Policy { contract: c, weights: w }, params(), CommandParams::default());
+    let mut ctl = Controller::new(
+        Policy {
+            contract: c,
+            weights: w,
+        },
+        params(),
+        CommandParams::default(),
+    );
     let mut t = 0.0;
     let mut before = None;
     for _ in 0..100 {
@@ -533,10 +540,20 @@ fn non_finite_network_output_is_caught_by_the_target_guard() {
             before = ctl.targets().map(|x| x.to_vec());
         }
         if r.mode == Mode::Damping {
-            assert!(ctl.action().iter().any(|a| !a.is_finite()), "the network did produce NaN");
+            assert!(
+                ctl.action().iter().any(|a| !a.is_finite()),
+                "the network did produce NaN"
+            );
             let tr = r.transitions.last().unwrap();
-            assert_eq!((tr.from, tr.reason.clone()), (Mode::Walking, Reason::NonFiniteTarget));
-            assert_eq!(ctl.targets().map(|x| x.to_vec()), before, "previous finite targets kept");
+            assert_eq!(
+                (tr.from, tr.reason.clone()),
+                (Mode::Walking, Reason::NonFiniteTarget)
+            );
+            assert_eq!(
+                ctl.targets().map(|x| x.to_vec()),
+                before,
+                "previous finite targets kept"
+            );
             assert_targets_safe(&ctl);
             // and DAMPING afterwards follows the measured pose, still finite
             step(&mut ctl, t);
