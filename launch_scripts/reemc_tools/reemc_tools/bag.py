@@ -1,0 +1,442 @@
+"""rosbag2 MCAP record and play without a ROS installation.
+
+A bag is a rosbag2 *directory*: `metadata.yaml` plus one `.mcap` file (profile `ros2`, one
+`ros2msg` schema per type with its nested definitions, CDR message encoding, channel metadata
+`offered_qos_profiles`), written and read with `rosbags` 0.11.9 — the files `ros2 bag`, rosbags
+and Foxglove open. Message payloads are exactly the DDS payloads (CDR little-endian with the
+4-byte encapsulation header), produced and decoded by the Cyclone twins in `sim_bridge.msgs`.
+
+`reemc-bag record [-o DIR] [TOPIC ...]` and `reemc-bag play DIR [--rate R] [--loop]
+[--topics ...] [--remap FROM:=TO]`. Both apply the loopback DDS config first.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from cyclonedds._clayer import ddspy_take as _ddspy_take  # raw CDR take (pinned 11.0.1)
+from rosbags.highlevel import AnyReader
+from rosbags.interfaces import (
+    Qos,
+    QosDurability,
+    QosHistory,
+    QosLiveliness,
+    QosReliability,
+    QosTime,
+)
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.typesys import Stores, get_typestore
+from sim_bridge import msgs
+
+from reemc_tools.topics import DEFAULT_RECORD, KNOWN_TOPICS, TopicSpec, ros_type_of_dds
+
+log = logging.getLogger("reemc_bag")
+
+_TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+_ZERO = QosTime(0, 0)
+
+
+def offered_qos(spec: TopicSpec, depth: int = 1) -> Qos:
+    return Qos(
+        QosHistory.KEEP_LAST,
+        depth,
+        QosReliability.BEST_EFFORT if spec.sensor else QosReliability.RELIABLE,
+        QosDurability.TRANSIENT_LOCAL if spec.transient_local else QosDurability.VOLATILE,
+        _ZERO,
+        _ZERO,
+        QosLiveliness.AUTOMATIC,
+        _ZERO,
+        False,
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# files (no DDS)
+
+
+class BagWriter:
+    """A rosbag2 MCAP bag directory being written. Thread-safe `write`."""
+
+    def __init__(self, path: Path | str) -> None:
+        self.path = Path(path)
+        if self.path.exists():
+            raise FileExistsError(f"bag {self.path} exists")
+        self._w = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
+        self._w.open()
+        self._conns: dict[str, Any] = {}
+        self._lock = threading.Lock()
+        self.counts: dict[str, int] = {}
+        self._closed = False
+
+    def add_topic(self, spec: TopicSpec, name: str | None = None) -> None:
+        topic = name or spec.name
+        with self._lock:
+            if topic in self._conns:
+                return
+            self._conns[topic] = self._w.add_connection(
+                topic,
+                spec.ros_type,
+                typestore=_TYPESTORE,
+                offered_qos_profiles=[offered_qos(spec)],
+            )
+            self.counts[topic] = 0
+
+    def write(self, topic: str, t_ns: int, cdr: bytes) -> None:
+        with self._lock:
+            if self._closed:
+                return
+            self._w.write(self._conns[topic], int(t_ns), cdr)
+            self.counts[topic] += 1
+
+    def write_msg(self, topic: str, t_ns: int, msg: Any) -> None:
+        self.write(topic, t_ns, msg.serialize())
+
+    def close(self) -> None:
+        with self._lock:
+            if not self._closed:
+                self._closed = True
+                self._w.close()
+
+    def __enter__(self) -> BagWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+@dataclass(frozen=True)
+class BagMessage:
+    topic: str
+    ros_type: str
+    t_ns: int  # log time
+    cdr: bytes
+
+    def decode(self) -> Any:
+        """The Cyclone twin of the message (known types only)."""
+        return msgs.ROS_TYPES[self.ros_type].deserialize(self.cdr)
+
+
+def bag_topics(path: Path | str) -> dict[str, str]:
+    with AnyReader([Path(path)]) as r:
+        return {c.topic: c.msgtype for c in r.connections}
+
+
+def read_bag(path: Path | str, topics: Iterable[str] | None = None) -> Iterator[BagMessage]:
+    """Messages in log-time order (a bag directory or a bare .mcap)."""
+    wanted = set(topics) if topics is not None else None
+    with AnyReader([Path(path)]) as r:
+        conns = [c for c in r.connections if wanted is None or c.topic in wanted]
+        for c, t, raw in r.messages(connections=conns):
+            yield BagMessage(c.topic, c.msgtype, int(t), bytes(raw))
+
+
+def parse_remaps(items: Sequence[str]) -> dict[str, str]:
+    out = {}
+    for it in items:
+        a, sep, b = it.partition(":=")
+        if not sep or not a.startswith("/") or not b.startswith("/"):
+            raise ValueError(f"remap {it!r}: expected /from:=/to")
+        out[a] = b
+    return out
+
+
+def schedule(messages: Sequence[BagMessage], rate: float) -> list[tuple[float, BagMessage]]:
+    """(offset in wall seconds from the start, message) honouring the original timing."""
+    if rate <= 0:
+        raise ValueError(f"rate must be > 0, got {rate}")
+    if not messages:
+        return []
+    t0 = messages[0].t_ns
+    return [((m.t_ns - t0) / 1e9 / rate, m) for m in messages]
+
+
+# ---------------------------------------------------------------------------------------------
+# DDS
+
+
+def _participant() -> Any:
+    from sim_bridge import dds
+
+    dds.configure_cyclone()
+    return dds.make_participant(dds.domain_id_from_env())
+
+
+def resolve_specs(dp: Any, topics: Sequence[str], wait_s: float = 1.0) -> dict[str, TopicSpec]:
+    """Topic names -> specs: the project's table, else the type a discovered writer offers."""
+    from sim_bridge import dds
+
+    out: dict[str, TopicSpec] = {}
+    unknown = [t for t in topics if t not in KNOWN_TOPICS]
+    found: dict[str, str] = {}
+    if unknown:
+        deadline = time.monotonic() + wait_s
+        while time.monotonic() < deadline and len(found) < len(unknown):
+            for w in dds.remote_writers(dp, wait_s=0.2):
+                ros = ros_type_of_dds(w.type_name)
+                if w.topic.startswith("rt/") and ros:
+                    found[w.topic[2:]] = ros
+    for t in topics:
+        if t in KNOWN_TOPICS:
+            out[t] = KNOWN_TOPICS[t]
+        elif t in found:
+            out[t] = TopicSpec(t, found[t], sensor=False)
+        else:
+            log.warning("%s: unknown topic and no writer seen; not recorded", t)
+    return out
+
+
+class Recorder:
+    """Records DDS topics into a BagWriter as the samples arrive (listener callbacks, so the
+    log times follow arrival order across topics)."""
+
+    def __init__(
+        self,
+        dp: Any,
+        bag: BagWriter,
+        specs: Iterable[TopicSpec],
+        on_message: Callable[[str, Any, int], None] | None = None,
+    ) -> None:
+        from cyclonedds.core import Listener
+        from cyclonedds.sub import DataReader
+        from cyclonedds.topic import Topic
+        from sim_bridge import dds
+
+        self.bag = bag
+        self._readers: list[Any] = []
+        self._by_name: dict[str, Any] = {}
+        self._on_message = on_message
+        self.last_arrival = time.monotonic()
+        for spec in specs:
+            bag.add_topic(spec)
+            # best effort matches every writer; a deep history so a slow recorder lags, not drops
+            qos = dds.sensor_qos(depth=100_000)
+            if spec.transient_local:
+                qos = dds.rosout_qos()
+            topic = Topic(dp, dds.dds_topic_name(spec.name), spec.twin)
+            listener = Listener(on_data_available=self._make_cb(spec.name, spec.twin))
+            r = DataReader(dp, topic, qos=qos, listener=listener)
+            self._readers.append(r)
+            self._by_name[spec.name] = r
+
+    def wait_matched(self, names: Iterable[str], timeout_s: float) -> bool:
+        """Wait until each named topic's reader has matched a writer (discovery done)."""
+        want = [self._by_name[n] for n in names]
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if all(r.get_subscription_matched_status().current_count > 0 for r in want):
+                return True
+            time.sleep(0.02)
+        return False
+
+    def _make_cb(self, name: str, twin: type) -> Callable[[Any], None]:
+        """Take raw CDR (no Python decode/encode round trip: the recorder must keep up with a
+        lockstep run); decode only when a callback wants the message."""
+        from cyclonedds.core import InstanceState, SampleState, ViewState
+
+        mask = SampleState.Any | ViewState.Any | InstanceState.Any
+
+        def cb(reader: Any) -> None:
+            ret = _ddspy_take(reader._ref, mask, 256)
+            if isinstance(ret, int):
+                return
+            t = time.time_ns()
+            self.last_arrival = time.monotonic()
+            for data, info in ret:
+                if not info.valid_data:
+                    continue
+                self.bag.write(name, t, bytes(data))
+                if self._on_message is not None:
+                    self._on_message(name, twin.deserialize(data), t)
+
+        return cb
+
+    def wait_idle(self, idle_s: float = 0.5, max_s: float = 30.0) -> None:
+        """Wait until nothing arrived for idle_s (the recorder caught up), at most max_s."""
+        end = time.monotonic() + max_s
+        while time.monotonic() < end and time.monotonic() - self.last_arrival < idle_s:
+            time.sleep(0.05)
+
+    def close(self) -> None:
+        self._readers.clear()
+        self.bag.close()
+
+
+class Player:
+    """Publishes a bag's messages with their original spacing / rate."""
+
+    def __init__(
+        self,
+        dp: Any,
+        messages: Sequence[BagMessage],
+        remap: dict[str, str] | None = None,
+        depth: int = 100,
+    ) -> None:
+        from cyclonedds.pub import DataWriter
+        from cyclonedds.topic import Topic
+        from sim_bridge import dds
+
+        remap = remap or {}
+        self.messages = [m for m in messages if m.ros_type in msgs.ROS_TYPES]
+        skipped = {m.topic for m in messages if m.ros_type not in msgs.ROS_TYPES}
+        for t in sorted(skipped):
+            log.warning("%s: type has no Cyclone twin; skipped", t)
+        self._writers: dict[str, Any] = {}
+        self._decoded: list[Any] = [
+            msgs.ROS_TYPES[m.ros_type].deserialize(m.cdr) for m in self.messages
+        ]
+        for m in self.messages:
+            if m.topic in self._writers:
+                continue
+            spec = KNOWN_TOPICS.get(m.topic, TopicSpec(m.topic, m.ros_type, sensor=False))
+            qos = dds.sensor_qos(depth=depth) if spec.sensor else dds.reliable_qos(depth)
+            out = remap.get(m.topic, m.topic)
+            typ = msgs.ROS_TYPES[m.ros_type]
+            self._writers[m.topic] = DataWriter(
+                dp, Topic(dp, dds.dds_topic_name(out), typ), qos=qos
+            )
+        self.published = 0
+
+    def wait_for_readers(self, timeout_s: float, topics: Iterable[str] | None = None) -> bool:
+        want = list(topics) if topics is not None else list(self._writers)
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if all(
+                self._writers[t].get_publication_matched_status().current_count > 0
+                for t in want
+                if t in self._writers
+            ):
+                return True
+            time.sleep(0.05)
+        return False
+
+    def play(
+        self,
+        rate: float = 1.0,
+        loop: bool = False,
+        stop: threading.Event | None = None,
+        between: Callable[[], None] | None = None,
+    ) -> int:
+        """Publish every message at its time / rate; returns how many were published."""
+        plan = schedule(self.messages, rate)
+        stop = stop or threading.Event()
+        while not stop.is_set():
+            start = time.monotonic()
+            for (off, m), msg in zip(plan, self._decoded, strict=True):
+                while not stop.is_set():
+                    wait = start + off - time.monotonic()
+                    if wait <= 0:
+                        break
+                    if between is not None:
+                        between()
+                    time.sleep(min(wait, 0.01))
+                if stop.is_set():
+                    break
+                self._writers[m.topic].write(msg)
+                self.published += 1
+            if not loop:
+                break
+        return self.published
+
+
+# ---------------------------------------------------------------------------------------------
+# CLI
+
+
+def _cmd_record(a: argparse.Namespace) -> int:
+    topics = a.topics or DEFAULT_RECORD
+    out = Path(a.output or time.strftime("rosbag2_%Y_%m_%d-%H_%M_%S"))
+    dp = _participant()
+    specs = resolve_specs(dp, topics)
+    bag = BagWriter(out)
+    rec = Recorder(dp, bag, specs.values())
+    stop = threading.Event()
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    print(f"recording {len(specs)} topics into {out} (Ctrl-C to stop)", file=sys.stderr)
+    t_end = time.monotonic() + a.duration if a.duration else None
+    while not stop.is_set() and (t_end is None or time.monotonic() < t_end):
+        stop.wait(0.1)
+    rec.close()
+    for t, n in sorted(bag.counts.items()):
+        print(f"  {t}: {n}", file=sys.stderr)
+    return 0
+
+
+def _cmd_play(a: argparse.Namespace) -> int:
+    messages = list(read_bag(a.bag, a.topics or None))
+    if not messages:
+        print(f"{a.bag}: no messages on the selected topics", file=sys.stderr)
+        return 1
+    dp = _participant()
+    player = Player(dp, messages, parse_remaps(a.remap))
+    if a.wait_for_readers > 0 and not player.wait_for_readers(a.wait_for_readers):
+        print("warning: not every topic has a reader yet; playing anyway", file=sys.stderr)
+    stop = threading.Event()
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    n = player.play(rate=a.rate, loop=a.loop, stop=stop)
+    time.sleep(0.2)  # let reliable writers deliver the tail
+    print(f"published {n} messages", file=sys.stderr)
+    return 0
+
+
+def _cmd_info(a: argparse.Namespace) -> int:
+    counts: dict[str, int] = {}
+    types = bag_topics(a.bag)
+    first = last = None
+    for m in read_bag(a.bag):
+        counts[m.topic] = counts.get(m.topic, 0) + 1
+        first = m.t_ns if first is None else first
+        last = m.t_ns
+    dur = (last - first) / 1e9 if first is not None and last is not None else 0.0
+    print(f"{a.bag}: {sum(counts.values())} messages, {dur:.3f} s")
+    for t in sorted(types):
+        print(f"  {t:40s} {types[t]:40s} {counts.get(t, 0)}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="bag", description=__doc__.split("\n\n")[0])
+    sub = p.add_subparsers(dest="cmd", required=True)
+    r = sub.add_parser("record", help="record topics into a rosbag2 MCAP directory")
+    r.add_argument("topics", nargs="*", help=f"default: {' '.join(DEFAULT_RECORD)}")
+    r.add_argument("-o", "--output", help="bag directory (must not exist)")
+    r.add_argument("--duration", type=float, default=0.0, help="stop after S seconds")
+    r.set_defaults(fn=_cmd_record)
+    q = sub.add_parser("play", help="publish a bag's messages with their original timing")
+    q.add_argument("bag", help="bag directory or .mcap file")
+    q.add_argument("--rate", type=float, default=1.0, help="speed factor (2 = twice as fast)")
+    q.add_argument("--loop", action="store_true")
+    q.add_argument("--topics", nargs="*", default=[], help="only these topics")
+    q.add_argument("--remap", action="append", default=[], metavar="FROM:=TO")
+    q.add_argument(
+        "--wait-for-readers",
+        type=float,
+        default=2.0,
+        metavar="S",
+        help="wait up to S for a reader on every topic before playing",
+    )
+    q.set_defaults(fn=_cmd_play)
+    i = sub.add_parser("info", help="topics, types and counts")
+    i.add_argument("bag")
+    i.set_defaults(fn=_cmd_info)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s")
+    a = build_parser().parse_args(argv)
+    return int(a.fn(a))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

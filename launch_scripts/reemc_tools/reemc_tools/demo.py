@@ -1,0 +1,472 @@
+"""Sim-in-the-loop demo: sim_bridge + policy_node + a scripted /cmd_vel sequence.
+
+Starts the MuJoCo bridge and the Rust policy node (lockstep by default, `--realtime` for the wall
+clock) inside a private network namespace, drives stand → forward 1.0 m/s → turn → side-step →
+stop on /cmd_vel, records every topic into a rosbag2 MCAP, and prints a summary (distance walked,
+tracking error per segment from /sim/ground_truth, falls, safety-state changes from
+/policy/state) and writes it with a tracking plot into the output folder.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from reemc_tools import netns
+from reemc_tools.topics import (
+    DEFAULT_RECORD,
+    KNOWN_TOPICS,
+    ROOT,
+    TRAINED_POLICY,
+    default_policy,
+    is_trained,
+    node_binary,
+)
+
+MJCF = ROOT / "sim_bridge" / "sim_bridge" / "model" / "reemc.xml"
+FALL_HEIGHT_M = 0.7
+
+
+@dataclass(frozen=True)
+class Segment:
+    name: str
+    duration_s: float
+    command: tuple[float, float, float]  # vx, vy, yaw_rate
+
+
+SCRIPT: tuple[Segment, ...] = (
+    Segment("stand", 4.0, (0.0, 0.0, 0.0)),  # includes the node's stand-up ramp (~2.5 s)
+    Segment("forward", 10.0, (1.0, 0.0, 0.0)),
+    Segment("turn", 6.0, (0.0, 0.0, 0.5)),
+    Segment("side-step", 6.0, (0.0, 0.3, 0.0)),
+    Segment("stop", 4.0, (0.0, 0.0, 0.0)),
+)
+
+
+def segment_at(script: Sequence[Segment], t: float) -> tuple[int, Segment]:
+    acc = 0.0
+    for i, s in enumerate(script):
+        acc += s.duration_s
+        if t < acc:
+            return i, s
+    return len(script) - 1, script[-1]
+
+
+def segment_starts(script: Sequence[Segment]) -> list[float]:
+    out, acc = [], 0.0
+    for s in script:
+        out.append(acc)
+        acc += s.duration_s
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# summary (pure)
+
+
+@dataclass
+class Track:
+    """What the demo keeps of a run (sim time in s)."""
+
+    t: list[float] = field(default_factory=list)
+    x: list[float] = field(default_factory=list)
+    y: list[float] = field(default_factory=list)
+    z: list[float] = field(default_factory=list)
+    yaw: list[float] = field(default_factory=list)
+    vx: list[float] = field(default_factory=list)  # base frame
+    vy: list[float] = field(default_factory=list)
+    wz: list[float] = field(default_factory=list)
+    states: list[dict[str, Any]] = field(default_factory=list)
+
+    def add_odometry(self, m: Any) -> None:
+        from sim_bridge import msgs
+
+        p, q = m.pose.pose.position, m.pose.pose.orientation
+        self.t.append(msgs.ns_from_time(m.header.stamp) / 1e9)
+        self.x.append(p.x)
+        self.y.append(p.y)
+        self.z.append(p.z)
+        self.yaw.append(math.atan2(2 * (q.w * q.z + q.x * q.y), 1 - 2 * (q.y * q.y + q.z * q.z)))
+        self.vx.append(m.twist.twist.linear.x)
+        self.vy.append(m.twist.twist.linear.y)
+        self.wz.append(m.twist.twist.angular.z)
+
+
+def _sorted_track(tr: Track) -> Track:
+    idx = sorted(range(len(tr.t)), key=lambda i: tr.t[i])
+    seen: set[float] = set()
+    keep = []
+    for i in idx:
+        if tr.t[i] not in seen:  # lockstep republishes a tick's sample
+            seen.add(tr.t[i])
+            keep.append(i)
+    out = Track(states=tr.states)
+    for f in ("t", "x", "y", "z", "yaw", "vx", "vy", "wz"):
+        setattr(out, f, [getattr(tr, f)[i] for i in keep])
+    return out
+
+
+def transitions(states: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Distinct `last_transition`s seen on /policy/state, in order."""
+    out: list[dict[str, Any]] = []
+    seen: set[tuple[Any, ...]] = set()
+    for s in states:
+        tr = s.get("last_transition")
+        if not tr:
+            continue
+        key = (tr.get("from"), tr.get("to"), tr.get("at"))
+        if key not in seen:
+            seen.add(key)
+            out.append(tr)
+    return sorted(out, key=lambda tr: tr.get("at", 0.0))
+
+
+def summarize(track: Track, script: Sequence[Segment], settle_s: float = 1.0) -> dict[str, Any]:
+    """Distance, tracking error per segment (skipping the first `settle_s` of each), falls and
+    safety transitions."""
+    tr = _sorted_track(track)
+    n = len(tr.t)
+    path = sum(math.hypot(tr.x[i + 1] - tr.x[i], tr.y[i + 1] - tr.y[i]) for i in range(n - 1))
+    net = math.hypot(tr.x[-1] - tr.x[0], tr.y[-1] - tr.y[0]) if n else 0.0
+    falls = sum(1 for i in range(1, n) if tr.z[i] < FALL_HEIGHT_M <= tr.z[i - 1]) + (
+        1 if n and tr.z[0] < FALL_HEIGHT_M else 0
+    )
+    segs = []
+    starts = segment_starts(script)
+    for s, t0 in zip(script, starts, strict=True):
+        lo, hi = t0 + min(settle_s, s.duration_s / 2), t0 + s.duration_s
+        ii = [i for i in range(n) if lo <= tr.t[i] < hi]
+        row: dict[str, Any] = {"name": s.name, "command": list(s.command), "samples": len(ii)}
+        if ii:
+            mean = [sum(v[i] for i in ii) / len(ii) for v in (tr.vx, tr.vy, tr.wz)]
+            err = [
+                math.sqrt(sum((v[i] - c) ** 2 for i in ii) / len(ii))
+                for v, c in zip((tr.vx, tr.vy, tr.wz), s.command, strict=True)
+            ]
+            dx = tr.x[ii[-1]] - tr.x[ii[0]]
+            dy = tr.y[ii[-1]] - tr.y[ii[0]]
+            row.update(
+                measured_mean=mean,
+                rms_error=err,
+                mean_abs_error=[abs(m - c) for m, c in zip(mean, s.command, strict=True)],
+                displacement_m=math.hypot(dx, dy),
+                min_height_m=min(tr.z[i] for i in ii),
+            )
+        segs.append(row)
+    trs = transitions(tr.states)
+    modes = [s.get("mode") for s in tr.states]
+    return {
+        "sim_time_s": tr.t[-1] - tr.t[0] if n else 0.0,
+        "ground_truth_samples": n,
+        "distance_walked_m": path,
+        "net_displacement_m": net,
+        "final_position": [tr.x[-1], tr.y[-1]] if n else None,
+        "min_height_m": min(tr.z) if n else None,
+        "falls": falls,
+        "segments": segs,
+        "transitions": trs,
+        "fall_transitions": [
+            t for t in trs if (t.get("reason") or {}).get("kind") in ("fall", "base_too_low")
+        ],
+        "final_mode": modes[-1] if modes else None,
+    }
+
+
+def format_summary(s: dict[str, Any], policy: Path, trained: bool) -> str:
+    lines = [
+        "=" * 78,
+        f"policy: {policy}" + ("" if trained else "   *** NOT A TRAINED POLICY ***"),
+        f"sim time {s['sim_time_s']:.2f} s, distance walked {s['distance_walked_m']:.2f} m "
+        f"(net {s['net_displacement_m']:.2f} m), min base height {s['min_height_m']:.3f} m, "
+        f"falls {s['falls']}",
+        f"{'segment':10s} {'cmd vx vy wz':>18s} {'measured mean':>20s} {'rms err':>20s}",
+    ]
+    for r in s["segments"]:
+        c = " ".join(f"{v:5.2f}" for v in r["command"])
+        if "measured_mean" in r:
+            m = " ".join(f"{v:6.2f}" for v in r["measured_mean"])
+            e = " ".join(f"{v:6.2f}" for v in r["rms_error"])
+        else:
+            m = e = "(no data)"
+        lines.append(f"{r['name']:10s} {c:>18s} {m:>20s} {e:>20s}")
+    lines.append("safety transitions (/policy/state):")
+    for t in s["transitions"]:
+        reason = (t.get("reason") or {}).get("kind", "?")
+        lines.append(f"  t={t.get('at', 0.0):7.3f} s  {t.get('from')} -> {t.get('to')}  ({reason})")
+    if not s["transitions"]:
+        lines.append("  (none seen)")
+    lines.append(f"final mode: {s['final_mode']}")
+    lines.append("=" * 78)
+    return "\n".join(lines)
+
+
+def plot(track: Track, script: Sequence[Segment], path: Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tr = _sorted_track(track)
+    starts = segment_starts(script)
+
+    def cmd(i: int) -> list[float]:
+        return [segment_at(script, t)[1].command[i] for t in tr.t]
+
+    fig, ax = plt.subplots(5, 1, figsize=(10, 12), constrained_layout=True)
+    for k, (lab, v) in enumerate(
+        (("vx (m/s)", tr.vx), ("vy (m/s)", tr.vy), ("yaw rate (rad/s)", tr.wz))
+    ):
+        ax[k].plot(tr.t, v, label="measured (ground truth, base frame)", lw=0.8)
+        ax[k].plot(tr.t, cmd(k), label="command (script)", lw=1.5)
+        ax[k].set_ylabel(lab)
+    ax[0].legend(loc="upper right", fontsize=8)
+    ax[3].plot(tr.t, tr.z, lw=0.8)
+    ax[3].axhline(FALL_HEIGHT_M, color="r", ls="--", lw=0.8)
+    ax[3].set_ylabel("base z (m)")
+    for a in ax[:4]:
+        for s, t0 in zip(script, starts, strict=True):
+            a.axvline(t0, color="0.7", lw=0.5)
+            a.text(t0, a.get_ylim()[1], s.name, fontsize=7, va="top")
+        a.set_xlabel("sim time (s)")
+    ax[4].plot(tr.x, tr.y)
+    ax[4].set_aspect("equal", adjustable="datalim")
+    ax[4].set_xlabel("x (m)")
+    ax[4].set_ylabel("y (m)")
+    fig.suptitle(title)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+# ---------------------------------------------------------------------------------------------
+# the run (DDS; inside the namespace)
+
+
+def _twist(c: Sequence[float]) -> Any:
+    from sim_bridge import msgs
+
+    return msgs.Twist(
+        linear=msgs.Vector3(x=c[0], y=c[1], z=0.0), angular=msgs.Vector3(x=0.0, y=0.0, z=c[2])
+    )
+
+
+def run(a: argparse.Namespace) -> int:
+    from cyclonedds.pub import DataWriter
+    from cyclonedds.topic import Topic
+    from sim_bridge import dds
+
+    from reemc_tools.bag import BagWriter, Recorder
+
+    policy = Path(a.policy) if a.policy else default_policy()
+    trained = is_trained(policy)
+    banner = (
+        f"POLICY {policy}"
+        if trained
+        else f"*** POLICY {policy}: NOT TRAINED (random weights; {TRAINED_POLICY.name} "
+        "missing) — the robot will not walk ***"
+    )
+    print("#" * 78 + "\n" + banner + "\n" + "#" * 78, flush=True)
+    if a.viewer and not os.environ.get("DISPLAY"):
+        print("--viewer needs a display (DISPLAY is not set)", file=sys.stderr)
+        return 2
+    out = Path(a.out or ROOT / "out" / time.strftime("demo_%Y%m%d_%H%M%S"))
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "netns.pid").write_text(str(os.getpid()))
+    script = SCRIPT
+    total = sum(s.duration_s for s in script)
+    if a.duration:
+        total = a.duration
+    dds_note = dds.configure_cyclone()
+    where = "private namespace (lo only)" if netns.in_private_netns() else "HOST namespace"
+    print(
+        f"network: {where}, DDS {dds_note}, ROS_DOMAIN_ID={dds.domain_id_from_env()}",
+        flush=True,
+    )
+    env = dict(os.environ, ROS_DISTRO="jazzy")
+    env.setdefault("RUST_LOG", "info,rustdds=error,ros2_client=warn")
+    mode = "realtime" if a.realtime else "lockstep"
+    node_cmd = [
+        str(node_binary()),
+        "--policy-dir",
+        str(policy),
+        "--mode",
+        mode,
+        "-p",
+        "base_height_topic=/sim/ground_truth",
+        "-p",
+        f"mjcf_path={MJCF}",
+    ]
+    for p in a.param:
+        node_cmd += ["-p", p]
+    bridge_cmd = [
+        sys.executable,
+        "-m",
+        "sim_bridge.cli",
+        "--duration",
+        str(total),
+        "--seed",
+        str(a.seed),
+        "--policy",
+        str(policy),
+        "--stats-json",
+        str(out / "bridge_stats.json"),
+        "--wait-for-peer",
+        "30",
+    ]
+    if not a.realtime:
+        bridge_cmd.append("--lockstep")
+    if a.viewer:
+        bridge_cmd.append("--viewer")
+    for b in a.bridge_arg:
+        bridge_cmd.append(b)
+
+    dp = dds.make_participant(dds.domain_id_from_env())
+    track = Track()
+    lock = threading.Lock()
+    sim_t = [0.0]
+
+    def on_message(topic: str, m: Any, _t: int) -> None:
+        with lock:
+            if topic == "/sim/ground_truth":
+                track.add_odometry(m)
+                sim_t[0] = max(sim_t[0], track.t[-1])
+            elif topic == "/policy/state":
+                with contextlib.suppress(ValueError):
+                    track.states.append(json.loads(m.data))
+
+    bag = None if a.no_bag else BagWriter(out / "bag")
+    specs = [KNOWN_TOPICS[t] for t in DEFAULT_RECORD] + [KNOWN_TOPICS["/rosout"]]
+    if bag is None:
+        specs = [KNOWN_TOPICS["/sim/ground_truth"], KNOWN_TOPICS["/policy/state"]]
+        bag = _NullBag()
+    rec = Recorder(dp, bag, specs, on_message=on_message)  # type: ignore[arg-type]
+    cmd_w = DataWriter(
+        dp,
+        Topic(dp, dds.dds_topic_name("/cmd_vel"), _twist((0, 0, 0)).__class__),
+        qos=dds.reliable_qos(),
+    )
+    node_log = (out / "policy_node.log").open("w")
+    bridge_log = (out / "sim_bridge.log").open("w")
+    # The bridge waits (lockstep) for the node's command writer before tick 0; starting the node
+    # only once the recorder has matched the bridge's writers keeps tick 0 in the bag.
+    bridge = subprocess.Popen(bridge_cmd, stdout=bridge_log, stderr=subprocess.STDOUT, env=env)
+    if not rec.wait_matched(["/sim/ground_truth", "/joint_states", "/imu/data"], 30.0):
+        print("warning: the recorder saw no bridge writers within 30 s", flush=True)
+    node = subprocess.Popen(node_cmd, stdout=node_log, stderr=subprocess.STDOUT, env=env)
+    stop = threading.Event()
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    t_wall = time.monotonic()
+    last_seg = -1
+    rc = 0
+    try:
+        while bridge.poll() is None and not stop.is_set():
+            if node.poll() is not None:
+                print(f"policy_node exited ({node.returncode}); see {out}/policy_node.log")
+                rc = 1
+                break
+            with lock:
+                t = sim_t[0]
+            i, seg = segment_at(script, t)
+            if i != last_seg:
+                print(f"t={t:6.2f} s  {seg.name:10s} cmd_vel {seg.command}", flush=True)
+                last_seg = i
+            cmd_w.write(_twist(seg.command))
+            time.sleep(0.002 if not a.realtime else 0.02)
+        if stop.is_set():
+            bridge.send_signal(signal.SIGINT)
+        brc = bridge.wait(timeout=30)
+        if brc != 0 and not stop.is_set():
+            print(f"sim_bridge exited {brc}; see {out}/sim_bridge.log")
+            rc = 1
+        time.sleep(0.3)
+    finally:
+        for p in (node, bridge):
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+                try:
+                    p.wait(timeout=5)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    p.wait()
+        rec.wait_idle()
+        rec.close()
+        node_log.close()
+        bridge_log.close()
+    wall = time.monotonic() - t_wall
+    with lock:
+        if not track.t:
+            print(f"no ground truth received; see {out}/*.log")
+            return 1
+        s = summarize(track, script)
+        s.update(
+            policy=str(policy),
+            trained_policy=trained,
+            mode=mode,
+            wall_time_s=wall,
+            seed=a.seed,
+            bag=None if a.no_bag else str(out / "bag"),
+        )
+        if isinstance(bag, BagWriter):
+            s["bag_message_counts"] = dict(bag.counts)
+        text = format_summary(s, policy, trained)
+        plot(track, script, out / "tracking.png", f"{policy.name} ({mode})")
+    (out / "summary.json").write_text(json.dumps(s, indent=1))
+    (out / "summary.txt").write_text(text + "\n")
+    print(text)
+    print(f"wall time {wall:.1f} s (x{s['sim_time_s'] / max(wall, 1e-9):.1f} real time)")
+    print(f"output: {out}/ (bag/, tracking.png, summary.json, summary.txt, *.log)")
+    if not trained:
+        print(banner)
+    return rc
+
+
+class _NullBag:
+    counts: dict[str, int]
+
+    def __init__(self) -> None:
+        self.counts = {}
+
+    def add_topic(self, *_: Any) -> None:
+        pass
+
+    def write(self, *_: Any) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="demo", description=__doc__.split("\n\n")[0])
+    p.add_argument("--realtime", action="store_true", help="wall-clock pacing (default lockstep)")
+    p.add_argument("--policy", help="policy folder (default weights/reemc_walk_v1, else random)")
+    p.add_argument("--viewer", action="store_true", help="MuJoCo viewer (needs DISPLAY)")
+    p.add_argument("--out", help="output folder (default out/demo_<time>)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--duration", type=float, default=0.0, help="cut the script short (sim s)")
+    p.add_argument("--no-bag", action="store_true", help="do not record a bag")
+    p.add_argument("--param", "-p", action="append", default=[], help="policy_node NAME=VALUE")
+    p.add_argument("--bridge-arg", action="append", default=[], help="extra sim_bridge arg")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    a = build_parser().parse_args(argv)
+    netns.reexec_in_netns()
+    return run(a)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
