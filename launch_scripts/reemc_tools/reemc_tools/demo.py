@@ -285,7 +285,11 @@ def run(a: argparse.Namespace) -> int:
     (out / "netns.pid").write_text(str(os.getpid()))
     script = SCRIPT
     total = sum(s.duration_s for s in script)
-    if a.duration:
+    if a.interactive:  # the user drives with launch_scripts/teleop --join OUT
+        a.realtime = True
+        total = a.duration or 0.0
+        script = (Segment("teleop", total or 1e9, (0.0, 0.0, 0.0)),)
+    elif a.duration:
         total = a.duration
     dds_note = dds.configure_cyclone()
     where = "private namespace (lo only)" if netns.in_private_netns() else "HOST namespace"
@@ -313,8 +317,6 @@ def run(a: argparse.Namespace) -> int:
         sys.executable,
         "-m",
         "sim_bridge.cli",
-        "--duration",
-        str(total),
         "--seed",
         str(a.seed),
         "--policy",
@@ -324,6 +326,8 @@ def run(a: argparse.Namespace) -> int:
         "--wait-for-peer",
         "30",
     ]
+    if total:
+        bridge_cmd += ["--duration", str(total)]
     if not a.realtime:
         bridge_cmd.append("--lockstep")
     if a.viewer:
@@ -379,6 +383,16 @@ def run(a: argparse.Namespace) -> int:
             with lock:
                 t = sim_t[0]
             i, seg = segment_at(script, t)
+            if a.interactive:
+                if last_seg < 0:
+                    print(
+                        f"interactive: drive with `launch_scripts/teleop --join {out}` "
+                        "in another terminal; Ctrl-C here to stop",
+                        flush=True,
+                    )
+                    last_seg = 0
+                time.sleep(0.05)
+                continue
             if i != last_seg:
                 print(f"t={t:6.2f} s  {seg.name:10s} cmd_vel {seg.command}", flush=True)
                 last_seg = i
@@ -457,6 +471,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--duration", type=float, default=0.0, help="cut the script short (sim s)")
     p.add_argument("--no-bag", action="store_true", help="do not record a bag")
+    p.add_argument(
+        "--interactive",
+        action="store_true",
+        help="real time, no script: drive with `launch_scripts/teleop --join OUT`",
+    )
     p.add_argument("--param", "-p", action="append", default=[], help="policy_node NAME=VALUE")
     p.add_argument("--bridge-arg", action="append", default=[], help="extra sim_bridge arg")
     return p

@@ -1,0 +1,67 @@
+"""ROS 2 (Jazzy) launch file: the MuJoCo bridge and the policy node, as `launch_scripts/demo` runs
+them (without the scripted /cmd_vel: drive with teleop_twist_keyboard or `launch_scripts/teleop`).
+
+    ros2 launch launch_scripts/reemc_sim.launch.py                      # real time
+    ros2 launch launch_scripts/reemc_sim.launch.py lockstep:=true       # deterministic
+    ros2 launch launch_scripts/reemc_sim.launch.py policy:=weights/random_init viewer:=true
+
+Needs the repository set up (`launch_scripts/demo` does it once: .venv + cargo build). Both
+processes are plain executables, not ament packages, hence ExecuteProcess. They keep DDS on
+loopback unless ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET; a ROS 2 graph on the same host sees them
+with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and the same ROS_DOMAIN_ID.
+"""
+
+import os
+
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument, ExecuteProcess, OpaqueFunction
+from launch.substitutions import LaunchConfiguration
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def _default_policy() -> str:
+    trained = os.path.join(REPO, "weights", "reemc_walk_v1")
+    if os.path.exists(os.path.join(trained, "policy.json")):
+        return trained
+    return os.path.join(REPO, "weights", "random_init")
+
+
+def _processes(context, *args, **kwargs):  # noqa: ANN001, ANN002, ANN003, ANN202
+    policy = LaunchConfiguration("policy").perform(context)
+    lockstep = LaunchConfiguration("lockstep").perform(context).lower() == "true"
+    viewer = LaunchConfiguration("viewer").perform(context).lower() == "true"
+    seed = LaunchConfiguration("seed").perform(context)
+    python = os.path.join(REPO, ".venv", "bin", "python")
+    node_bin = os.path.join(REPO, "target", "release", "policy_node")
+    mjcf = os.path.join(REPO, "sim_bridge", "sim_bridge", "model", "reemc.xml")
+
+    bridge_cmd = [python, "-m", "sim_bridge.cli", "--policy", policy, "--seed", seed]
+    if lockstep:
+        bridge_cmd += ["--lockstep", "--wait-for-peer", "30"]
+    if viewer:
+        bridge_cmd.append("--viewer")
+    node_cmd = [
+        node_bin, "--policy-dir", policy, "--mode", "lockstep" if lockstep else "realtime",
+        "-p", "base_height_topic=/sim/ground_truth", "-p", f"mjcf_path={mjcf}",
+    ]
+    env = {"ROS_DISTRO": os.environ.get("ROS_DISTRO", "jazzy")}
+    return [
+        ExecuteProcess(cmd=bridge_cmd, name="sim_bridge", output="screen", additional_env=env),
+        ExecuteProcess(cmd=node_cmd, name="policy_node", output="screen", additional_env=env),
+    ]
+
+
+def generate_launch_description() -> LaunchDescription:
+    return LaunchDescription(
+        [
+            DeclareLaunchArgument("policy", default_value=_default_policy(),
+                                  description="weights/<policy> folder"),
+            DeclareLaunchArgument("lockstep", default_value="false",
+                                  description="deterministic lockstep instead of real time"),
+            DeclareLaunchArgument("viewer", default_value="false",
+                                  description="MuJoCo viewer (needs a display)"),
+            DeclareLaunchArgument("seed", default_value="0"),
+            OpaqueFunction(function=_processes),
+        ]
+    )
