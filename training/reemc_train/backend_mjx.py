@@ -101,7 +101,8 @@ class ReemcMjxEnv(Env):
         out = mdp.step_mdp(self.cfg, self.rc, rs, state.info["ms"], action)
         d = d.replace(qvel=d.qvel.at[0:2].add(out.push))
         info = {**state.info, "ms": out.ms, "prev_target": target}
-        metrics = {f"reward/{k}": v for k, v in out.terms.items()}
+        # keep what Brax's wrappers put in the metrics dict; the scan carry must keep its shape
+        metrics = {**state.metrics, **{f"reward/{k}": v for k, v in out.terms.items()}}
         # time limits are Brax's EpisodeWrapper's job; `done` here means a real termination
         return state.replace(
             pipeline_state=d,
@@ -189,12 +190,24 @@ def train_mjx(
             raise TimeoutError("wall-clock budget reached")
 
     net_factory = functools.partial(make_networks_factory, ppo_cfg=ppo_cfg)
+    restore = None
+    if (run / "checkpoint.pkl").exists():  # continue any route's checkpoint (CPU runs too)
+        from reemc_train.ppo_native import brax_params, load_checkpoint
+
+        ts, _ = load_checkpoint(run / "checkpoint.pkl")
+        restore = brax_params(ts)
+        print(f"resuming from {run / 'checkpoint.pkl'} ({ts.env_steps:,} steps before)")
+    episode_length = int(
+        prof.get("episode_length", round(env_cfg.episode_s / robot.control_period_s))
+    )
     try:
         _, params, _ = ppo.train(
             environment=env,
             num_timesteps=steps,
             num_evals=num_evals,
-            episode_length=int(round(env_cfg.episode_s / robot.control_period_s)),
+            episode_length=episode_length,
+            num_eval_envs=int(prof.get("num_eval_envs", 128)),
+            restore_params=restore,
             num_envs=ppo_cfg.num_envs,
             batch_size=int(prof.get("batch_size", 256)),
             num_minibatches=ppo_cfg.num_minibatches,

@@ -103,13 +103,19 @@ class Evaluator:
             return ms, mdp.observation(cfg, rc, rs, ms, None)
 
         @jax.jit
-        def step(state: jax.Array, sens: jax.Array, ms: mdp.MdpState, action: jax.Array,
-                 next_cmd: jax.Array):
+        def step(
+            state: jax.Array,
+            sens: jax.Array,
+            ms: mdp.MdpState,
+            action: jax.Array,
+            next_cmd: jax.Array,
+        ):
             rs = robot_state_from_arrays(lay, state, sens)
             out = mdp.step_mdp(cfg, rc, rs, ms, action)
             # the evaluator sets the command itself (the MDP would resample it)
-            out = out._replace(ms=out.ms._replace(command=next_cmd),
-                               obs=out.obs.at[CMD].set(next_cmd * scale))
+            out = out._replace(
+                ms=out.ms._replace(command=next_cmd), obs=out.obs.at[CMD].set(next_cmd * scale)
+            )
             phase = mdp.clock_phase(cfg.clock, ms.tick + 1, rc.dt)
             vel = jnp.concatenate(
                 [
@@ -169,8 +175,12 @@ class Evaluator:
             return np.concatenate([[0.0], d.qpos, d.qvel])
 
         cmd_at = command if callable(command) else (lambda _t, c=tuple(command): c)
-        ms, obs = reset(vec(), d.sensordata.copy(), jax.random.PRNGKey(seed),
-                        np.asarray(cmd_at(0.0), np.float32))
+        ms, obs = reset(
+            vec(),
+            d.sensordata.copy(),
+            jax.random.PRNGKey(seed),
+            np.asarray(cmd_at(0.0), np.float32),
+        )
         prev = r.default_q.copy()
         base_id = 1
         renderer = None
@@ -192,8 +202,13 @@ class Evaluator:
                 mujoco.mj_step(m, d)
             prev = target
             cmd_now = ms.command
-            out, ex = step(vec(), d.sensordata.copy(), ms, action,
-                           np.asarray(cmd_at(t + r.control_period_s), np.float32))
+            out, ex = step(
+                vec(),
+                d.sensordata.copy(),
+                ms,
+                action,
+                np.asarray(cmd_at(t + r.control_period_s), np.float32),
+            )
             ms, obs = out.ms, out.obs
             ex = jax.device_get(ex)
             tr.t.append(t + r.control_period_s)

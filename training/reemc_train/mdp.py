@@ -60,6 +60,14 @@ class RewardWeights:
     base_height: float = -100.0
 
 
+# The paper's weights on the two clock-indicator terms (0.02, 0.2) are too small to shape a gait
+# against 3 + 3 of tracking: at 17M steps of the first run the feet chattered in and out of
+# contact ~15 times a second and skated 0.3-0.4 m/s in stance (training/runs/reemc_walk_v1/
+# changes.json). The shipped configuration raises them; `PAPER_REWARDS` stays selectable.
+PAPER_REWARDS = RewardWeights()
+WALK_REWARDS = dataclasses.replace(PAPER_REWARDS, stance_contact=0.5, swing_velocity=0.5)
+
+
 @dataclasses.dataclass(frozen=True)
 class DomainRandomization:
     enabled: bool = True
@@ -80,7 +88,7 @@ class DomainRandomization:
 @dataclasses.dataclass(frozen=True)
 class EnvConfig:
     clock: GaitClock = WALK_CLOCK
-    rewards: RewardWeights = RewardWeights()
+    rewards: RewardWeights = WALK_REWARDS
     dr: DomainRandomization = DomainRandomization()
     # command ranges (paper): vx, vy, yaw rate; scaling in the observation
     cmd_lower: tuple[float, float, float] = (-0.3, -0.3, -0.5)
@@ -157,6 +165,8 @@ class MdpState(NamedTuple):
     last_qd: jax.Array  # (12,)
     last_last_qd: jax.Array  # (12,)
     last_contact: jax.Array  # (2,) bool, measured
+    segment: jax.Array  # int32, clock segment (0 double, 1 left swing, 2 double, 3 right swing)
+    segment_rewarded: jax.Array  # bool, this segment's gait-phase reward was paid
     next_push_tick: jax.Array  # int32
     rng: jax.Array
 
@@ -212,6 +222,12 @@ def clock_phase(clock: GaitClock, tick: jax.Array, dt: float) -> jax.Array:
 
 def clock_inputs(phase: jax.Array) -> jax.Array:
     return jnp.stack([jnp.sin(2 * jnp.pi * phase), jnp.cos(2 * jnp.pi * phase)])
+
+
+def clock_segment(clock: GaitClock, phase: jax.Array) -> jax.Array:
+    """0 double support, 1 left swing, 2 double support, 3 right swing."""
+    d = clock.double_support_s / clock.cycle_s
+    return jnp.searchsorted(jnp.array([d, 0.5, 0.5 + d]), phase, side="right").astype(jnp.int32)
 
 
 def desired_stance(clock: GaitClock, phase: jax.Array) -> jax.Array:
@@ -315,6 +331,7 @@ def reward_terms(
     now_contact = contact(rs, rc)
     changed = jnp.any(now_contact != ms.last_contact)
     matches = jnp.all(now_contact == stance)
+    fresh = ~ms.segment_rewarded | (clock_segment(cfg.clock, phase) != ms.segment)
     standing_cmd = jnp.linalg.norm(cmd) < cfg.stand_still_threshold
     dq = rs.q - rc.default_q
     qd1, qd2 = ms.last_qd, ms.last_last_qd
@@ -334,7 +351,9 @@ def reward_terms(
         "swing_velocity": w.swing_velocity * jnp.sum(-sign * speed2),
         "contact_force": w.contact_force
         * jnp.sum(jnp.maximum(rs.foot_force - cfg.max_contact_force, 0.0)),
-        "gait_phase": w.gait_phase * (changed & matches),
+        # once per clock segment, when the feet change into the pattern it asks for: a step
+        # taken on time. Paying every matching change would pay a chattering foot many times.
+        "gait_phase": w.gait_phase * (changed & matches & fresh),
         "joint_vel_rate": w.joint_vel_rate
         * (jnp.sum((rs.qd - qd1) ** 2) + jnp.sum((rs.qd - 2 * qd1 + qd2) ** 2)),
         "pose": w.pose * jnp.sum(dq**2),
@@ -386,6 +405,8 @@ def reset_mdp(cfg: EnvConfig, rc: RobotConsts, rs: RobotState, rng: jax.Array) -
         last_qd=rs.qd,
         last_last_qd=rs.qd,
         last_contact=contact(rs, rc),
+        segment=jnp.zeros((), jnp.int32),
+        segment_rewarded=jnp.ones((), bool),  # standing still in double support earns nothing
         next_push_tick=_next_push(cfg, rc, jnp.zeros((), jnp.int32), k_push),
         rng=k_next,
     )
@@ -416,6 +437,9 @@ def step_mdp(
     terms = reward_terms(cfg, rc, rs, ms, action, done)
     reward = sum(terms.values())
     tick = ms.tick + 1
+    phase = clock_phase(cfg.clock, tick, rc.dt)
+    seg = clock_segment(cfg.clock, phase)
+    paid = (seg == ms.segment) & ms.segment_rewarded
     rng, k_cmd, k_noise, k_push, k_dir = jax.random.split(ms.rng, 5)
     resample = jnp.mod(tick, int(round(cfg.cmd_resample_s / rc.dt))) == 0
     command = jnp.where(resample, sample_command(cfg, k_cmd), ms.command)
@@ -430,6 +454,8 @@ def step_mdp(
         last_qd=rs.qd,
         last_last_qd=ms.last_qd,
         last_contact=contact(rs, rc),
+        segment=seg,
+        segment_rewarded=paid | (terms["gait_phase"] != 0),
         next_push_tick=next_push,
         rng=rng,
     )

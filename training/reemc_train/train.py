@@ -35,6 +35,22 @@ PROFILES: dict[str, dict[str, Any]] = {
         "num_minibatches": 32,
         "unroll_length": 20,
         "num_updates_per_batch": 4,
+        "batch_size": 256,
+        "num_evals": 20,
+        "num_eval_envs": 128,
+    },
+    # the GPU route shrunk until it runs on a CPU in minutes: tests the device script's path
+    "gpu-tiny": {
+        "backend": "mjx",
+        "num_envs": 16,
+        "steps": 16 * 4 * 5 * 4,
+        "num_minibatches": 4,
+        "unroll_length": 5,
+        "num_updates_per_batch": 2,
+        "batch_size": 16,
+        "num_evals": 2,
+        "num_eval_envs": 4,
+        "episode_length": 40,
     },
     # 2 cores: native MuJoCo physics, Brax PPO losses
     "cpu": {
@@ -144,6 +160,42 @@ def env_config_from_dict(d: dict[str, Any]) -> mdp.EnvConfig:
     return mdp.EnvConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
 
 
+def set_rewards(
+    run: Path, saved: dict[str, Any], env_cfg: mdp.EnvConfig, changes: list[str]
+) -> mdp.EnvConfig:
+    """Change reward weights of a run in progress, recording when and why in changes.json."""
+    from reemc_train.ppo_native import load_checkpoint
+
+    steps = 0
+    if (run / "checkpoint.pkl").exists():
+        steps = int(load_checkpoint(run / "checkpoint.pkl")[0].env_steps)
+    new = {}
+    for c in changes:
+        k, v = c.split("=", 1)
+        if k not in mdp.REWARD_NAMES:
+            raise SystemExit(
+                f"--set-reward: unknown term {k!r}; terms: {', '.join(mdp.REWARD_NAMES)}"
+            )
+        new[k] = float(v)
+    old = {k: getattr(env_cfg.rewards, k) for k in new}
+    env_cfg = dataclasses.replace(env_cfg, rewards=dataclasses.replace(env_cfg.rewards, **new))
+    saved["env"] = dataclasses.asdict(env_cfg)
+    (run / "config.json").write_text(json.dumps(saved, indent=1))
+    log_file = run / "changes.json"
+    log = json.loads(log_file.read_text()) if log_file.exists() else []
+    log.append(
+        {
+            "at_env_steps": steps,
+            "time": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+            "reward_weights": {k: [old[k], new[k]] for k in new},
+            "note": os.environ.get("REEMC_CHANGE_NOTE", ""),
+        }
+    )
+    log_file.write_text(json.dumps(log, indent=1) + "\n")
+    print(f"reward weights changed at {steps:,} steps: {new}")
+    return env_cfg
+
+
 def run_native(
     run: Path,
     env_cfg: mdp.EnvConfig,
@@ -224,6 +276,19 @@ def main(argv: list[str] | None = None) -> None:
         default="walk",
         help="gait timing: walk (0.1/0.4 s, default) or the paper's 0.35/0.75 s",
     )
+    p.add_argument(
+        "--rewards",
+        choices=["walk", "paper"],
+        default="walk",
+        help="reward weights: walk (stronger clock terms, default) or the paper's",
+    )
+    p.add_argument(
+        "--set-reward",
+        action="append",
+        default=[],
+        metavar="TERM=WEIGHT",
+        help="change a reward weight of an existing run (recorded in changes.json)",
+    )
     p.add_argument("--no-dr", action="store_true", help="train without domain randomisation")
     p.add_argument("--checkpoint-every", type=int, default=10, help="iterations")
     p.add_argument("--minutes", type=float, help="stop (and checkpoint) after this wall time")
@@ -245,9 +310,12 @@ def main(argv: list[str] | None = None) -> None:
             **{k: tuple(v) if isinstance(v, list) else v for k, v in saved["ppo"].items()}
         )
         prof = saved["profile"]
+        if a.set_reward:
+            env_cfg = set_rewards(run, saved, env_cfg, a.set_reward)
     else:
         env_cfg = mdp.EnvConfig(
             clock=mdp.WALK_CLOCK if a.clock == "walk" else mdp.PAPER_CLOCK,
+            rewards=mdp.WALK_REWARDS if a.rewards == "walk" else mdp.PAPER_REWARDS,
             dr=mdp.DomainRandomization(enabled=not a.no_dr),
         )
         ppo_cfg = PPOConfig(

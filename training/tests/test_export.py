@@ -56,7 +56,11 @@ def test_contract_content(exported, robot: Robot) -> None:
     assert [j["name"] for j in c["joints"]] == list(robot.joint_names)
     assert np.allclose([j["default"] for j in c["joints"]], robot.default_q)
     assert sum(s["size"] for s in c["observation"]["segments"]) == 45
-    assert c["commands"]["lower"] == [-0.3, -0.3, -0.5] and c["commands"]["upper"] == [1.0, 0.3, 0.5]
+    assert c["commands"]["lower"] == [-0.3, -0.3, -0.5] and c["commands"]["upper"] == [
+        1.0,
+        0.3,
+        0.5,
+    ]
     assert c["commands"]["scale"] == [2.0, 2.0, 0.25]
     assert c["control_period_s"] == 0.02
     assert c["mjcf"]["sha256"] == robot.mjcf_sha256
@@ -69,7 +73,10 @@ def test_shipped_random_policy_is_current(robot: Robot) -> None:
     """weights/random_init is what the Rust node is built against: it must load here."""
     pol = load_policy(REPO / "weights/random_init", list(robot.joint_names), robot.mjcf_sha256)
     tv = json.loads((REPO / "weights/random_init/test_vectors.json").read_text())
-    assert np.max(np.abs(pol.action(np.asarray(tv["obs"], np.float32)) - np.asarray(tv["action"]))) < 1e-5
+    assert (
+        np.max(np.abs(pol.action(np.asarray(tv["obs"], np.float32)) - np.asarray(tv["action"])))
+        < 1e-5
+    )
 
 
 def _copy(src: Path, dst: Path) -> Path:

@@ -14,6 +14,24 @@ from reemc_train.robot import Robot
 from reemc_train.robot_state import robot_consts
 
 CFG = mdp.EnvConfig(dr=mdp.DomainRandomization(enabled=False))
+W = CFG.rewards
+
+
+def test_paper_weights_are_the_published_ones() -> None:
+    p = mdp.PAPER_REWARDS
+    assert (p.lin_vel_tracking, p.yaw_rate_tracking, p.lin_vel_z, p.ang_vel_xy) == (3, 3, -2, -0.1)
+    assert (p.orientation, p.torque, p.action_rate, p.stand_still) == (-10, -0.0002, -0.01, -0.5)
+    assert (p.termination, p.stance_contact, p.swing_velocity, p.contact_force) == (
+        -1,
+        0.02,
+        0.2,
+        -0.01,
+    )
+    assert (p.gait_phase, p.joint_vel_rate, p.pose, p.head_over_base) == (1, -0.001, -0.4, -2)
+    assert p.base_height == -100
+    # the shipped configuration differs only in the two clock-indicator weights
+    diff = {n for n in mdp.REWARD_NAMES if getattr(p, n) != getattr(mdp.WALK_REWARDS, n)}
+    assert diff == {"stance_contact", "swing_velocity"}
 
 
 @pytest.fixture(scope="module")
@@ -47,6 +65,8 @@ def mstate(rc: mdp.RobotConsts, cmd=(0.0, 0.0, 0.0), tick: int = 0, **kw: object
         last_qd=jnp.zeros(12),
         last_last_qd=jnp.zeros(12),
         last_contact=jnp.array([True, True]),
+        segment=jnp.asarray(0, jnp.int32),
+        segment_rewarded=jnp.asarray(True),
         next_push_tick=jnp.asarray(10**6, jnp.int32),
         rng=jax.random.PRNGKey(0),
     )
@@ -72,12 +92,24 @@ def test_perfect_standing_scores_tracking_only(rc) -> None:
     t = terms(rc, standing(rc), mstate(rc, tick=0))  # tick+1 is double support
     assert t["lin_vel_tracking"] == pytest.approx(3.0)
     assert t["yaw_rate_tracking"] == pytest.approx(3.0)
-    for k in ("lin_vel_z", "ang_vel_xy", "orientation", "torque", "action_rate", "stand_still",
-              "termination", "contact_force", "gait_phase", "joint_vel_rate", "pose",
-              "base_height", "swing_velocity"):
+    for k in (
+        "lin_vel_z",
+        "ang_vel_xy",
+        "orientation",
+        "torque",
+        "action_rate",
+        "stand_still",
+        "termination",
+        "contact_force",
+        "gait_phase",
+        "joint_vel_rate",
+        "pose",
+        "base_height",
+        "swing_velocity",
+    ):
         assert t[k] == pytest.approx(0.0, abs=1e-6), k
-    # double support, half the weight on each foot: 0.02 * (0.5 + 0.5)
-    assert t["stance_contact"] == pytest.approx(0.02, rel=1e-4)
+    # double support, half the weight on each foot: w * (0.5 + 0.5)
+    assert t["stance_contact"] == pytest.approx(W.stance_contact, rel=1e-4)
     assert t["head_over_base"] == pytest.approx(0.0, abs=1e-9)
 
 
@@ -85,10 +117,14 @@ def test_velocity_tracking_kernels(rc) -> None:
     ms = mstate(rc, cmd=(1.0, 0.0, 0.5))
     t = terms(rc, standing(rc), ms)
     assert t["lin_vel_tracking"] == pytest.approx(3 * math.exp(-1 / CFG.tracking_sigma), rel=1e-5)
-    assert t["yaw_rate_tracking"] == pytest.approx(3 * math.exp(-0.25 / CFG.tracking_sigma), rel=1e-5)
+    assert t["yaw_rate_tracking"] == pytest.approx(
+        3 * math.exp(-0.25 / CFG.tracking_sigma), rel=1e-5
+    )
     # velocity is measured in the heading frame: a robot facing +y walking along +y tracks vx
     q = quat_axis_angle([0, 0, 1], math.pi / 2)
-    rs = standing(rc, base_quat=q, base_linvel=jnp.array([0.0, 1.0, 0.0]), gyro=jnp.array([0, 0, 0.5]))
+    rs = standing(
+        rc, base_quat=q, base_linvel=jnp.array([0.0, 1.0, 0.0]), gyro=jnp.array([0, 0, 0.5])
+    )
     t = terms(rc, rs, ms)
     assert t["lin_vel_tracking"] == pytest.approx(3.0, rel=1e-5)
     assert t["yaw_rate_tracking"] == pytest.approx(3.0, rel=1e-5)
@@ -126,7 +162,9 @@ def test_penalties_signs_and_magnitudes(rc) -> None:
 
 def test_stand_still_only_below_threshold(rc) -> None:
     rs = standing(rc, q=rc.default_q + 0.1)
-    assert terms(rc, rs, mstate(rc, cmd=(0.05, 0, 0)))["stand_still"] == pytest.approx(-0.5 * 1.2, rel=1e-4)
+    assert terms(rc, rs, mstate(rc, cmd=(0.05, 0, 0)))["stand_still"] == pytest.approx(
+        -0.5 * 1.2, rel=1e-4
+    )
     assert terms(rc, rs, mstate(rc, cmd=(0.3, 0, 0)))["stand_still"] == 0.0
 
 
@@ -146,21 +184,42 @@ def test_clock_terms_follow_the_schedule(rc) -> None:
     w = rc.mass * 9.81
     ms = mstate(rc, tick=k_left_swing)
     # right foot carries the weight, left foot swings fast: both terms positive
-    good = standing(rc, foot_force=jnp.array([0.0, w]),
-                    foot_linvel=jnp.array([[1.0, 0, 0], [0, 0, 0]]))
+    good = standing(
+        rc, foot_force=jnp.array([0.0, w]), foot_linvel=jnp.array([[1.0, 0, 0], [0, 0, 0]])
+    )
     t = terms(rc, good, ms)
-    assert t["stance_contact"] == pytest.approx(0.02 * 1.0, rel=1e-4)
-    assert t["swing_velocity"] == pytest.approx(0.2 * 1.0, rel=1e-4)
+    assert t["stance_contact"] == pytest.approx(W.stance_contact, rel=1e-4)
+    assert t["swing_velocity"] == pytest.approx(W.swing_velocity, rel=1e-4)
     # the wrong foot in the air: both negative
-    bad = standing(rc, foot_force=jnp.array([w, 0.0]),
-                   foot_linvel=jnp.array([[0, 0, 0], [1.0, 0, 0]]))
+    bad = standing(
+        rc, foot_force=jnp.array([w, 0.0]), foot_linvel=jnp.array([[0, 0, 0], [1.0, 0, 0]])
+    )
     t = terms(rc, bad, ms)
-    assert t["stance_contact"] == pytest.approx(-0.02, rel=1e-4)
-    assert t["swing_velocity"] == pytest.approx(-0.2, rel=1e-4)
+    assert t["stance_contact"] == pytest.approx(-W.stance_contact, rel=1e-4)
+    assert t["swing_velocity"] == pytest.approx(-W.swing_velocity, rel=1e-4)
     # lifting the left foot as the clock asks is a phase change: +1; lifting the right is not
     assert terms(rc, good, ms)["gait_phase"] == 1.0
     assert terms(rc, bad, ms)["gait_phase"] == 0.0
     assert terms(rc, standing(rc), ms)["gait_phase"] == 0.0  # nothing changed
+
+
+def test_gait_phase_pays_once_per_segment(rc) -> None:
+    """A foot chattering in and out of contact must not be paid again and again."""
+    d = CFG.clock.double_support_s / CFG.clock.cycle_s
+    k = _tick_in(rc, d + 0.05, 0.4)
+    w = rc.mass * 9.81
+    ms = mstate(rc, tick=k)
+    lifted = standing(rc, foot_force=jnp.array([0.0, w]))
+    out = mdp.step_mdp(CFG, rc, lifted, ms, jnp.zeros(12))
+    assert float(out.terms["gait_phase"]) == 1.0
+    assert int(out.ms.segment) == 1 and bool(out.ms.segment_rewarded)
+    down = mdp.step_mdp(CFG, rc, standing(rc), out.ms, jnp.zeros(12))  # foot taps down
+    assert float(down.terms["gait_phase"]) == 0.0
+    up = mdp.step_mdp(CFG, rc, lifted, down.ms, jnp.zeros(12))  # and lifts again: not paid
+    assert float(up.terms["gait_phase"]) == 0.0
+    # an episode starts in double support having been "paid": standing earns nothing
+    ms0 = mdp.reset_mdp(CFG, rc, standing(rc), jax.random.PRNGKey(0))
+    assert float(mdp.step_mdp(CFG, rc, standing(rc), ms0, jnp.zeros(12)).terms["gait_phase"]) == 0
 
 
 def test_clock_phase_and_schedule() -> None:
@@ -197,7 +256,9 @@ def test_observation_layout_and_scaling(rc) -> None:
     assert o[S["joint_vel"]] == pytest.approx(np.asarray(qd), abs=1e-6)
     assert o[S["last_action"]] == pytest.approx(np.asarray(la), abs=1e-6)
     ph = 10 * 0.02 / 1.0
-    assert o[S["clock"]] == pytest.approx([math.sin(2 * math.pi * ph), math.cos(2 * math.pi * ph)], abs=1e-6)
+    assert o[S["clock"]] == pytest.approx(
+        [math.sin(2 * math.pi * ph), math.cos(2 * math.pi * ph)], abs=1e-6
+    )
 
 
 def test_termination(rc) -> None:
@@ -220,6 +281,8 @@ def test_action_to_target_clamps(rc) -> None:
 def test_commands_within_ranges_with_zero_share() -> None:
     keys = jax.random.split(jax.random.PRNGKey(0), 4000)
     c = np.asarray(jax.vmap(lambda k: mdp.sample_command(CFG, k))(keys))
-    assert np.all(c >= np.array(CFG.cmd_lower) - 1e-6) and np.all(c <= np.array(CFG.cmd_upper) + 1e-6)
+    assert np.all(c >= np.array(CFG.cmd_lower) - 1e-6) and np.all(
+        c <= np.array(CFG.cmd_upper) + 1e-6
+    )
     zero = np.all(c == 0, axis=1).mean()
     assert 0.08 < zero < 0.16  # 10 % forced plus the chance all three axes were zeroed

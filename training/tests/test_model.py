@@ -41,8 +41,11 @@ def test_total_mass(robot: Robot) -> None:
     # pal_mjlab's REEM-C: 81.17 kg (legs 25.18 + base with lumped upper body 56.00)
     assert abs(robot.mass - 81.17) < 0.05
     legs = sum(
-        robot.model.body_mass[mujoco.mj_name2id(robot.model, mujoco.mjtObj.mjOBJ_BODY, f"leg_{s}_{i}_link")]
-        for s in ("left", "right") for i in range(1, 7)
+        robot.model.body_mass[
+            mujoco.mj_name2id(robot.model, mujoco.mjtObj.mjOBJ_BODY, f"leg_{s}_{i}_link")
+        ]
+        for s in ("left", "right")
+        for i in range(1, 7)
     )
     assert abs(legs - 25.18) < 0.05
 
@@ -128,5 +131,6 @@ def test_only_feet_collide(robot: Robot) -> None:
     m = robot.model
     assert np.all(m.geom_contype == 0) and np.all(m.geom_conaffinity == 0)
     names = {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) for g in m.pair_geom1} | {
-        mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) for g in m.pair_geom2}
+        mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) for g in m.pair_geom2
+    }
     assert names == {"left_foot", "right_foot", "floor"}

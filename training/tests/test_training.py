@@ -20,8 +20,20 @@ NO_DR = mdp.EnvConfig(dr=mdp.DomainRandomization(enabled=False))
 def test_cpu_smoke_training_improves_return_and_resumes(tmp_path: Path) -> None:
     run = tmp_path / "run"
     steps = 64 * 20 * 25
-    train_main(["--profile", "smoke", "--run", str(run), "--steps", str(steps), "--quiet",
-                "--no-dr", "--export", str(tmp_path / "pol")])
+    train_main(
+        [
+            "--profile",
+            "smoke",
+            "--run",
+            str(run),
+            "--steps",
+            str(steps),
+            "--quiet",
+            "--no-dr",
+            "--export",
+            str(tmp_path / "pol"),
+        ]
+    )
     rows = list(csv.DictReader(open(run / "metrics.csv")))
     ret = [float(r["reward_per_step"]) for r in rows]
     first, last = np.mean(ret[:5]), np.mean(ret[-5:])
@@ -29,8 +41,9 @@ def test_cpu_smoke_training_improves_return_and_resumes(tmp_path: Path) -> None:
     assert (run / "checkpoint.pkl").is_file() and (run / "curves.png").is_file()
     assert (tmp_path / "pol" / "policy.safetensors").is_file()
     # resume continues from the checkpoint instead of starting over
-    train_main(["--profile", "smoke", "--run", str(run), "--steps", str(steps + 64 * 20 * 2),
-                "--quiet"])
+    train_main(
+        ["--profile", "smoke", "--run", str(run), "--steps", str(steps + 64 * 20 * 2), "--quiet"]
+    )
     rows2 = list(csv.DictReader(open(run / "metrics.csv")))
     assert len(rows2) == len(rows) + 2
     assert int(rows2[-1]["env_steps"]) == steps + 64 * 20 * 2
@@ -48,8 +61,11 @@ def test_native_and_mjx_backends_agree(robot: Robot) -> None:
     mujoco.mj_resetDataKeyframe(m, d, 0)
     mx = mjx.put_model(m)
     dx = mjx.put_data(m, d)
-    step_x = jax.jit(lambda dx, u: jax.lax.fori_loop(
-        0, robot.control_substeps, lambda _, x: mjx.step(mx, x.replace(ctrl=u)), dx))
+    step_x = jax.jit(
+        lambda dx, u: jax.lax.fori_loop(
+            0, robot.control_substeps, lambda _, x: mjx.step(mx, x.replace(ctrl=u)), dx
+        )
+    )
     fsum_c, fsum_x = [], []
     for k in range(10):
         u = robot.default_q + 0.03 * np.sin(0.3 * k + np.arange(12))
