@@ -195,8 +195,9 @@ def resolve_specs(dp: Any, topics: Sequence[str], wait_s: float = 1.0) -> dict[s
 
 
 class Recorder:
-    """Records DDS topics into a BagWriter as the samples arrive (listener callbacks, so the
-    log times follow arrival order across topics)."""
+    """Records DDS topics into a BagWriter as the samples arrive (listener callbacks). Log times
+    are the DDS source timestamps (when the publisher wrote, host clock), so a replay keeps the
+    original order across topics."""
 
     def __init__(
         self,
@@ -248,11 +249,14 @@ class Recorder:
             ret = _ddspy_take(reader._ref, mask, 256)
             if isinstance(ret, int):
                 return
-            t = time.time_ns()
+            now = time.time_ns()
             self.last_arrival = time.monotonic()
             for data, info in ret:
                 if not info.valid_data:
                     continue
+                # log time = the writer's source timestamp (same host clock): the original
+                # order and spacing across topics even when the recorder takes in batches
+                t = int(info.source_timestamp) if info.source_timestamp > 0 else now
                 self.bag.write(name, t, bytes(data))
                 if self._on_message is not None:
                     self._on_message(name, twin.deserialize(data), t)
@@ -279,7 +283,14 @@ class Player:
         messages: Sequence[BagMessage],
         remap: dict[str, str] | None = None,
         depth: int = 100,
+        answer_topic: str | None = None,
+        sync_topics: Sequence[str] = ("/joint_states", "/imu/data"),
+        answer_timeout_s: float = 1.0,
     ) -> None:
+        """`answer_topic` (e.g. /joint_commands): lockstep replay — once a header stamp has been
+        published on every `sync_topics` topic in the bag, wait (up to answer_timeout_s) for a
+        message on answer_topic with that stamp before going on (a lockstep node answers each
+        sensor stamp once and skips stamps that arrive in a burst)."""
         from cyclonedds.pub import DataWriter
         from cyclonedds.topic import Topic
         from sim_bridge import dds
@@ -304,6 +315,41 @@ class Player:
                 dp, Topic(dp, dds.dds_topic_name(out), typ), qos=qos
             )
         self.published = 0
+        self.answered = 0
+        self.unanswered: list[int] = []
+        self._answer: Any = None
+        self._answers: set[int] = set()
+        self.answer_timeout_s = answer_timeout_s
+        present = {m.topic for m in self.messages}
+        self._sync = [t for t in sync_topics if t in present]
+        if answer_topic is not None and self._sync:
+            self._answer = dds.Reader(
+                dp,
+                Topic(dp, dds.dds_topic_name(answer_topic), msgs.JointState),
+                dds.reliable_qos(1000),
+            )
+        self._pending: dict[int, set[str]] = {}
+
+    def _wait_answer(self, stamp: int, stop: threading.Event) -> None:
+        end = time.monotonic() + self.answer_timeout_s
+        while stamp not in self._answers and time.monotonic() < end and not stop.is_set():
+            for m in self._answer.take(0.005, 1000):
+                self._answers.add(msgs.ns_from_time(m.header.stamp))
+        if stamp in self._answers:
+            self.answered += 1
+        else:
+            self.unanswered.append(stamp)
+            log.warning("no answer for stamp %d ns within %.2f s", stamp, self.answer_timeout_s)
+
+    def _after_publish(self, topic: str, msg: Any, stop: threading.Event) -> None:
+        if self._answer is None or topic not in self._sync:
+            return
+        stamp = msgs.ns_from_time(msg.header.stamp)
+        seen = self._pending.setdefault(stamp, set())
+        seen.add(topic)
+        if len(seen) == len(self._sync):
+            del self._pending[stamp]
+            self._wait_answer(stamp, stop)
 
     def wait_for_readers(self, timeout_s: float, topics: Iterable[str] | None = None) -> bool:
         want = list(topics) if topics is not None else list(self._writers)
@@ -342,6 +388,9 @@ class Player:
                     break
                 self._writers[m.topic].write(msg)
                 self.published += 1
+                t_before = time.monotonic()
+                self._after_publish(m.topic, msg, stop)
+                start += time.monotonic() - t_before  # waiting shifts the rest of the plan
             if not loop:
                 break
         return self.published
@@ -377,7 +426,7 @@ def _cmd_play(a: argparse.Namespace) -> int:
         print(f"{a.bag}: no messages on the selected topics", file=sys.stderr)
         return 1
     dp = _participant()
-    player = Player(dp, messages, parse_remaps(a.remap))
+    player = Player(dp, messages, parse_remaps(a.remap), answer_topic=a.lockstep or None)
     if a.wait_for_readers > 0 and not player.wait_for_readers(a.wait_for_readers):
         print("warning: not every topic has a reader yet; playing anyway", file=sys.stderr)
     stop = threading.Event()
@@ -386,6 +435,8 @@ def _cmd_play(a: argparse.Namespace) -> int:
     n = player.play(rate=a.rate, loop=a.loop, stop=stop)
     time.sleep(0.2)  # let reliable writers deliver the tail
     print(f"published {n} messages", file=sys.stderr)
+    if a.lockstep:
+        print(f"answered {player.answered}, unanswered {len(player.unanswered)}", file=sys.stderr)
     return 0
 
 
@@ -424,6 +475,13 @@ def build_parser() -> argparse.ArgumentParser:
         default=2.0,
         metavar="S",
         help="wait up to S for a reader on every topic before playing",
+    )
+    q.add_argument(
+        "--lockstep",
+        metavar="ANSWER_TOPIC",
+        default="",
+        help="after each /joint_states+/imu/data stamp wait for ANSWER_TOPIC (e.g. "
+        "/joint_commands) with that stamp: replay sensors into a lockstep node",
     )
     q.set_defaults(fn=_cmd_play)
     i = sub.add_parser("info", help="topics, types and counts")

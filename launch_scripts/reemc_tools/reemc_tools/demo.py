@@ -55,6 +55,22 @@ SCRIPT: tuple[Segment, ...] = (
 )
 
 
+def parse_script(text: str) -> tuple[Segment, ...]:
+    """'name:duration:vx,vy,wz;...' (e.g. 'stand:4:0,0,0;walk:10:1,0,0')."""
+    out = []
+    for part in text.split(";"):
+        if not part.strip():
+            continue
+        name, dur, cmd = part.strip().split(":")
+        c = [float(v) for v in cmd.split(",")]
+        if len(c) != 3:
+            raise ValueError(f"segment {part!r}: command needs vx,vy,wz")
+        out.append(Segment(name, float(dur), (c[0], c[1], c[2])))
+    if not out:
+        raise ValueError("empty script")
+    return tuple(out)
+
+
 def segment_at(script: Sequence[Segment], t: float) -> tuple[int, Segment]:
     acc = 0.0
     for i, s in enumerate(script):
@@ -283,7 +299,7 @@ def run(a: argparse.Namespace) -> int:
     out = Path(a.out or ROOT / "out" / time.strftime("demo_%Y%m%d_%H%M%S"))
     out.mkdir(parents=True, exist_ok=True)
     (out / "netns.pid").write_text(str(os.getpid()))
-    script = SCRIPT
+    script = parse_script(a.script) if a.script else SCRIPT
     total = sum(s.duration_s for s in script)
     if a.interactive:  # the user drives with launch_scripts/teleop --join OUT
         a.realtime = True
@@ -471,6 +487,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--duration", type=float, default=0.0, help="cut the script short (sim s)")
     p.add_argument("--no-bag", action="store_true", help="do not record a bag")
+    p.add_argument(
+        "--script", help="command segments 'name:seconds:vx,vy,wz;...' (default: the demo's)"
+    )
     p.add_argument(
         "--interactive",
         action="store_true",

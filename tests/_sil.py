@@ -1,0 +1,171 @@
+"""Helpers for the sim-in-the-loop tests (bridge + Rust node over DDS, inside `unshare -n`).
+
+The namespace plumbing (`run_in_netns`, `_assert_netns`, `Bridge`) is test_bridge_dds's; this
+adds the Rust node as a process and an observer participant that only reads (it must not write
+/joint_commands: the bridge takes any such writer for the node).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import test_bridge_dds as h
+
+ROOT = Path(__file__).resolve().parent.parent
+RANDOM_POLICY = ROOT / "weights" / "random_init"
+TRAINED_POLICY = ROOT / "weights" / "reemc_walk_v1"
+MJCF = ROOT / "sim_bridge" / "sim_bridge" / "model" / "reemc.xml"
+
+run_in_netns = h.run_in_netns
+assert_netns = h._assert_netns
+Bridge = h.Bridge
+
+
+def node_binary() -> Path:
+    for p in (ROOT / "target" / "release" / "policy_node", ROOT / "target" / "debug" / "policy_node"):
+        if p.exists():
+            return p
+    subprocess.run(["cargo", "build", "-p", "policy_node", "--bins"], cwd=ROOT, check=True)
+    return ROOT / "target" / "debug" / "policy_node"
+
+
+class NodeProc:
+    """policy_node as a subprocess with its log in a temp file."""
+
+    def __init__(self, policy: Path, mode: str, *params: str) -> None:
+        self.dir = Path(tempfile.mkdtemp(prefix="policy_node_test_"))
+        self.log_path = self.dir / "node.log"
+        self._log = self.log_path.open("w")
+        cmd = [str(node_binary()), "--policy-dir", str(policy), "--mode", mode]
+        for p in params:
+            cmd += ["-p", p]
+        self.proc = subprocess.Popen(
+            cmd,
+            stdout=self._log,
+            stderr=subprocess.STDOUT,
+            env=dict(os.environ, ROS_DISTRO="jazzy", RUST_LOG="info,rustdds=error,ros2_client=warn"),
+        )
+
+    def stop(self) -> str:
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        self._log.close()
+        return self.log_path.read_text()
+
+    def log(self) -> str:
+        self._log.flush()
+        return self.log_path.read_text()
+
+
+class Observer:
+    """Reads the node's and the bridge's topics; writes /cmd_vel and /policy/operator only."""
+
+    def __init__(self) -> None:
+        from cyclonedds.pub import DataWriter
+        from cyclonedds.topic import Topic
+        from sim_bridge import dds, msgs
+
+        dds.configure_cyclone()
+        self.msgs = msgs
+        self.dp = dp = dds.make_participant(dds.domain_id_from_env())
+
+        def rd(name: str, typ: type, reliable: bool) -> Any:
+            q = dds.reliable_qos(100_000) if reliable else dds.sensor_qos(depth=100_000)
+            return dds.Reader(dp, Topic(dp, dds.dds_topic_name(name), typ), q)
+
+        self.js = rd("/joint_states", msgs.JointState, False)
+        self.imu = rd("/imu/data", msgs.Imu, False)
+        self.gt = rd("/sim/ground_truth", msgs.Odometry, False)
+        self.cmds = rd("/joint_commands", msgs.JointState, True)
+        self.obs = rd("/policy/observation", msgs.Float32MultiArray, True)
+        self.act = rd("/policy/action", msgs.Float32MultiArray, True)
+        self.state = rd("/policy/state", msgs.String, True)
+        self.cmd_vel = DataWriter(
+            dp, Topic(dp, dds.dds_topic_name("/cmd_vel"), msgs.Twist), qos=dds.reliable_qos()
+        )
+        self.operator = DataWriter(
+            dp, Topic(dp, dds.dds_topic_name("/policy/operator"), msgs.String),
+            qos=dds.reliable_qos(10),
+        )
+        self.got: dict[str, list[Any]] = {
+            k: [] for k in ("js", "imu", "gt", "cmds", "obs", "act", "state")
+        }
+
+    def twist(self, vx: float, vy: float, wz: float) -> None:
+        m = self.msgs
+        self.cmd_vel.write(
+            m.Twist(linear=m.Vector3(x=vx, y=vy, z=0.0), angular=m.Vector3(x=0.0, y=0.0, z=wz))
+        )
+
+    def send_operator(self, req: str) -> None:
+        self.operator.write(self.msgs.String(data=req))
+
+    def poll(self, timeout_s: float = 0.0) -> None:
+        first = True
+        for k in ("js", "imu", "gt", "cmds", "obs", "act", "state"):
+            r = getattr(self, k)
+            while True:
+                batch = r.take(timeout_s if first else 0.0, max_samples=1024)
+                first = False
+                if not batch:
+                    break
+                if k == "state":
+                    batch = [json.loads(s.data) for s in batch]
+                self.got[k].extend(batch)
+
+    def drain(self, idle_s: float = 1.0, max_s: float = 10.0) -> None:
+        """Poll until nothing new arrived for idle_s."""
+        end = time.monotonic() + max_s
+        last_n, last_t = -1, time.monotonic()
+        while time.monotonic() < end:
+            self.poll(0.05)
+            n = sum(len(v) for v in self.got.values())
+            if n != last_n:
+                last_n, last_t = n, time.monotonic()
+            elif time.monotonic() - last_t >= idle_s:
+                return
+
+    def modes(self) -> list[str]:
+        out: list[str] = []
+        for s in self.got["state"]:
+            if not out or out[-1] != s["mode"]:
+                out.append(s["mode"])
+        return out
+
+    def transitions(self) -> list[dict[str, Any]]:
+        seen, out = set(), []
+        for s in self.got["state"]:
+            t = s.get("last_transition")
+            if t and (t["from"], t["to"], t["at"]) not in seen:
+                seen.add((t["from"], t["to"], t["at"]))
+                out.append(t)
+        return out
+
+    def wait_mode(self, mode: str, timeout_s: float, tick: Any = None) -> float:
+        """Poll until /policy/state reports `mode`; returns the wall time it was seen."""
+        end = time.monotonic() + timeout_s
+        start = len(self.got["state"])
+        while time.monotonic() < end:
+            if tick is not None:
+                tick()
+            self.poll(0.02)
+            if any(s["mode"] == mode for s in self.got["state"][start:]):
+                return time.monotonic()
+        raise AssertionError(
+            f"no {mode} within {timeout_s} s; transitions {self.transitions()[-6:]}"
+        )
+
+    def by_stamp(self, key: str) -> dict[int, Any]:
+        ns = self.msgs.ns_from_time
+        return {ns(m.header.stamp): m for m in self.got[key]}
