@@ -237,6 +237,7 @@ def summarize(tr: Trace, dt: float) -> dict[str, Any]:
     if keep.sum() == 0:
         keep = np.ones_like(t, bool)
     err = np.abs(cmd[keep] - vel[keep]).mean(axis=0)
+    err_full = np.abs(cmd - vel).mean(axis=0)
     match = (contact[keep] == stance[keep]).mean(axis=0)
     slip = float((fs[keep] * contact[keep]).sum() / max(contact[keep].sum(), 1))
     return {
@@ -247,6 +248,9 @@ def summarize(tr: Trace, dt: float) -> dict[str, Any]:
         "err_vx": float(err[0]),
         "err_vy": float(err[1]),
         "err_yaw": float(err[2]),
+        "err_vx_full": float(err_full[0]),
+        "err_vy_full": float(err_full[1]),
+        "err_yaw_full": float(err_full[2]),
         "mean_vx": float(vel[keep, 0].mean()),
         "mean_vy": float(vel[keep, 1].mean()),
         "mean_yaw": float(vel[keep, 2].mean()),
@@ -386,14 +390,155 @@ def filmstrip(ev: Evaluator, path: Path, n: int = 6) -> None:
     Image.fromarray(strip).save(path)
 
 
+def verdicts(rep: dict[str, Any]) -> list[tuple[str, str, bool]]:
+    """The acceptance criteria of the first policy (issue 3), each (criterion, measured, met)."""
+    out: list[tuple[str, str, bool]] = []
+    for key, label in (("dr_off", "DR off"), ("dr_on", "DR on")):
+        r = rep[key]
+        f, st = r["forward_1ms"], r["standing"]
+        if f is not None:
+            out.append(
+                (
+                    f"{label}: 1.0 m/s forward, mean |vx err| <= 0.15 m/s over 20 s, no fall",
+                    f"{f['err_vx_full']:.3f} m/s, fell={f['fell']}",
+                    f["err_vx_full"] <= 0.15 and not f["fell"],
+                )
+            )
+        out.append(
+            (
+                f"{label}: grid, >= 95 % of commands without a fall",
+                f"{r['no_fall_share']:.0%}",
+                r["no_fall_share"] >= 0.95,
+            )
+        )
+        out.append(
+            (
+                f"{label}: grid, tracking error <= 0.1 (vx, vy m/s; yaw rad/s) on >= 90 %",
+                f"{r['tracking_pass_share']:.0%}",
+                r["tracking_pass_share"] >= 0.90,
+            )
+        )
+        if st is not None:
+            out.append(
+                (
+                    f"{label}: standing at zero command drifts < 0.2 m in 20 s, no fall",
+                    f"{st['drift_xy_m']:.3f} m, fell={st['fell']}",
+                    st["drift_xy_m"] < 0.2 and not st["fell"],
+                )
+            )
+    p = rep["push_50N_0.2s"]
+    out.append(
+        (
+            "lateral push 50 N for 0.2 s at 0.5 m/s survived in >= 80 % of trials",
+            f"{p['survival_share']:.0%}",
+            p["survival_share"] >= 0.8,
+        )
+    )
+    return out
+
+
+def write_readme(policy_dir: Path, rep: dict[str, Any], eval_dir: Path) -> None:
+    """The policy's README: how it was made and how well it walks, from provenance and report."""
+    prov = json.loads((policy_dir / "provenance.json").read_text())
+    meta = json.loads((policy_dir / "policy.json").read_text())
+    env = prov["env_config"]
+    rel = eval_dir.relative_to(policy_dir) if eval_dir.is_relative_to(policy_dir) else eval_dir
+    hours = prov.get("wall_time_s", 0) / 3600
+    lines = [
+        f"# {meta['name']}",
+        "",
+        "A REEM-C velocity-walking policy in the project's contract format (docs/CONTRACT.md).",
+        "",
+        "## How it was made",
+        "",
+        f"- Brax PPO ({prov.get('backend')} physics backend), {prov.get('env_steps', 0):,} env"
+        f" steps, {prov.get('num_envs')} parallel envs, {hours:.2f} h wall time on"
+        f" {prov.get('hardware')}.",
+        f"- Source run `{prov.get('source_run')}`, git commit `{prov.get('git_commit')}`.",
+        f"- Gait clock: double support {meta['gait_clock']['double_support_s']} s, single support"
+        f" {meta['gait_clock']['single_support_s']} s (cycle {meta['gait_clock']['cycle_s']} s).",
+        f"- Domain randomisation during training: {'on' if env['dr']['enabled'] else 'off'}"
+        f" (friction {env['dr']['friction']}, link masses x{env['dr']['mass_scale']}, payload"
+        f" {env['dr']['base_mass_add_kg']} kg, kp x{env['dr']['kp_scale']},"
+        f" kd x{env['dr']['kd_scale']},"
+        f" latency {env['dr']['latency_substeps']} x 5 ms, pushes {env['dr']['push_velocity']} m/s"
+        f" every {env['dr']['push_interval_s']} s, sensor noise).",
+        "- Reward weights at export: "
+        + ", ".join(f"{k} {v:g}" for k, v in prov["reward_weights"].items())
+        + ".",
+    ]
+    for c in prov.get("changes", []):
+        lines.append(
+            f"- Changed at {c['at_env_steps']:,} steps: {c['reward_weights']} — {c['note']}"
+        )
+    lines += [
+        "",
+        "## How well it walks",
+        "",
+        "Plain MuJoCo (not MJX), from the exported files only (`reemc-eval`); 20 s per command from"
+        f" standing; tracking errors averaged after the first {SETTLE_S:.0f} s unless marked 20 s.",
+        "",
+        "| criterion | measured | |",
+        "|---|---|---|",
+    ]
+    for crit, got, ok in verdicts(rep):
+        lines.append(f"| {crit} | {got} | {'met' if ok else '**missed**'} |")
+    for key in ("dr_off", "dr_on"):
+        rows = rep[key]["grid"]
+        ok = [r for r in rows if not r["fell"]]
+        if not ok:
+            continue
+        ml = np.mean([r["contact_match_left"] for r in ok])
+        mr = np.mean([r["contact_match_right"] for r in ok])
+        slip = np.mean([r["stance_slip_m_s"] for r in ok])
+        bh = np.mean([r["base_height_mean"] for r in ok])
+        lines.append(
+            f"| {key}: foot contact follows the clock (share of time, left / right) | "
+            f"{ml:.0%} / {mr:.0%} | |"
+        )
+        lines.append(
+            f"| {key}: stance-foot slip (mean horizontal speed in contact) | {slip:.3f} m/s | |"
+        )
+        lines.append(f"| {key}: base height (mean) | {bh:.3f} m | |")
+    lines += [
+        "",
+        "Per command (DR off): commanded → measured (mean after the settling time), fell.",
+        "",
+        "| vx, vy, yaw | measured vx, vy, yaw | err vx, vy, yaw | fell |",
+        "|---|---|---|---|",
+    ]
+    for r in rep["dr_off"]["grid"]:
+        c = ", ".join(f"{x:+.1f}" for x in r["command"])
+        m = f"{r['mean_vx']:+.2f}, {r['mean_vy']:+.2f}, {r['mean_yaw']:+.2f}"
+        e = f"{r['err_vx']:.2f}, {r['err_vy']:.2f}, {r['err_yaw']:.2f}"
+        fell = f"yes at {r['fall_time_s']:.1f} s" if r["fell"] else "no"
+        lines.append(f"| {c} | {m} | {e} | {fell} |")
+    lines += [
+        "",
+        f"![tracking]({rel}/tracking.png)",
+        "",
+        f"![contact schedule]({rel}/contact_schedule.png)",
+        "",
+        f"![filmstrip]({rel}/filmstrip.png)",
+        "",
+        "Full numbers: `" + str(rel / "report.json") + "`.",
+        "",
+    ]
+    (policy_dir / "README.md").write_text("\n".join(lines))
+
+
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("policy", type=Path)
     p.add_argument("--out", type=Path, help="default: <policy>/eval")
     p.add_argument("--quick", action="store_true")
     p.add_argument("--no-pictures", action="store_true")
+    p.add_argument("--readme", action="store_true", help="write <policy>/README.md from the report")
     a = p.parse_args(argv)
-    rep = evaluate(a.policy, a.out or a.policy / "eval", a.quick, not a.no_pictures)
+    out = a.out or a.policy / "eval"
+    rep = evaluate(a.policy, out, a.quick, not a.no_pictures)
+    if a.readme:
+        write_readme(a.policy, rep, out)
     for k in ("dr_off", "dr_on"):
         r = rep[k]
         f = r["forward_1ms"]
@@ -402,6 +547,8 @@ def main(argv: list[str] | None = None) -> None:
             + (f", 1.0 m/s: err_vx {f['err_vx']:.3f} fell {f['fell']}" if f else "")
         )
     print(f"push 50 N: survival {rep['push_50N_0.2s']['survival_share']:.0%}")
+    for crit, got, ok in verdicts(rep):
+        print(f"  [{'met' if ok else 'MISSED'}] {crit}: {got}")
 
 
 if __name__ == "__main__":

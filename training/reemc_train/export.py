@@ -226,6 +226,10 @@ def export_from_run(run: Path, out: Path, name: str | None = None) -> None:
         "wall_time_s": float(ts.wall_s),
         "hardware": meta.get("hardware"),
         "git_commit": git_commit(),
+        "changes": json.loads((run / "changes.json").read_text())
+        if (run / "changes.json").exists()
+        else [],
+        "trained_on_mjcf_sha256": meta.get("mjcf_sha256"),
     }
     write_policy(out, brax_params(ts), cfg, ppo, prov, name)
 
