@@ -198,12 +198,13 @@ def inner_observation_parity() -> None:
             state = np.zeros(lay.nstate)
             mujoco.mj_getState(sim.model, sim.data, state, STATE_SPEC)
             rs = robot_state_from_arrays(lay, state, np.asarray(sim.data.sensordata))
-            ms = mdp.MdpState(
-                command=np.asarray(command, np.float32), tick=np.int32(k_walk),
-                last_action=np.asarray(last_action, np.float32), last_qd=np.zeros(12),
-                last_last_qd=np.zeros(12), last_contact=np.zeros(2, bool),
-                next_push_tick=np.int32(0), rng=jax.random.PRNGKey(0),
-            )
+            # the observation reads command, tick and last_action; the other memory fields
+            # (whatever the training code holds) are placeholders
+            known = {
+                "command": np.asarray(command, np.float32), "tick": np.int32(k_walk),
+                "last_action": np.asarray(last_action, np.float32),
+            }
+            ms = mdp.MdpState(**{f: known.get(f, np.int32(0)) for f in mdp.MdpState._fields})
             expect = np.asarray(obs_fn(rs, ms), dtype=np.float64)
             err = np.abs(expect - observations[i])
             worst = max(worst, float(err.max()))
@@ -264,20 +265,24 @@ def inner_realtime_faults() -> None:
         assert tr["reason"]["kind"] in ("stale_joints", "stale_imu"), tr
         assert tr["reason"]["age_s"] <= SENSOR_TIMEOUT_S + 0.1, tr
         assert latency <= SENSOR_TIMEOUT_S + 0.4, f"DAMPING {latency:.3f} s after the kill"
-        # 2. sensors resume: a new bridge; DAMPING latches until the operator resets
-        bridges.append(_sil.Bridge("--seed", "2", "--policy", str(POLICY)))
-        end = time.monotonic() + 2.0
+        # 2. DAMPING latches; the operator resets (→ WAITING: no sensors), then sensors resume
+        #    from a restarted bridge → STANDING → WALKING. (Resuming sensors while DAMPING
+        #    softens lets the robot sag and fall — the lockstep NaN test covers the latch with
+        #    fresh sensors.)
+        end = time.monotonic() + 1.0
         while time.monotonic() < end:
             tw()
             o.poll(0.02)
-        assert o.got["state"][-1]["mode"] == "DAMPING", "DAMPING latches until reset"
+        assert o.got["state"][-1]["mode"] == "DAMPING", "DAMPING latches"
         n = len(o.got["state"])
         o.send_operator("reset")
-        o.wait_mode("WALKING", 15.0, tick=tw)
+        o.wait_mode("WAITING", 5.0, tick=tw)
+        bridges.append(_sil.Bridge("--seed", "2", "--policy", str(POLICY)))
+        o.wait_mode("WALKING", 30.0, tick=tw)
         after = [s["mode"] for s in o.got["state"][n:]]
         seq = [m for i, m in enumerate(after) if i == 0 or after[i - 1] != m]
-        assert seq[-3:] == ["WAITING", "STANDING", "WALKING"] or seq[-2:] == [
-            "STANDING", "WALKING"
+        assert seq == ["DAMPING", "WAITING", "STANDING", "WALKING"] or seq == [
+            "WAITING", "STANDING", "WALKING"
         ], seq
         rs = [t for t in o.transitions() if t["reason"]["kind"] == "operator_reset"]
         assert rs, o.transitions()
@@ -382,8 +387,10 @@ def inner_nan_and_reordered_names() -> None:
             assert tick(k), f"tick {k}"
             k += 1
             assert k < 400, o.transitions()
-        seq = [t["to"] for t in o.transitions()[n - 1 :]]
-        assert seq[-3:] == ["WAITING", "STANDING", "WALKING"], seq
+        trs = o.transitions()[n - 1 :]
+        seq = [(t["from"], t["to"]) for t in trs]
+        # reset → WAITING → STANDING happen in one tick (/policy/state shows the last one)
+        assert seq[-2:] == [("WAITING", "STANDING"), ("STANDING", "WALKING")], seq
         print(f"ok nan/reorder: {k} ticks, transitions {[t['to'] for t in o.transitions()]}")
     finally:
         node.stop()

@@ -170,6 +170,27 @@ def _participant() -> Any:
     return dds.make_participant(dds.domain_id_from_env())
 
 
+def recorder_cyclone_config(out_dir: Path, rcvbuf: str = "4MB") -> str | None:
+    """A CYCLONEDDS_URI for a recording process: the shipped loopback recipe plus a larger
+    socket receive buffer (a Python recorder must not lose best-effort samples while a lockstep
+    run streams at hundreds of ticks per second). None when the user chose their own config."""
+    import os
+
+    from sim_bridge import dds
+
+    if (
+        os.environ.get("CYCLONEDDS_URI")
+        or os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "").strip().upper() == "SUBNET"
+    ):
+        return None
+    xml = dds.LOOPBACK_XML.read_text()
+    extra = f'<Internal><SocketReceiveBufferSize min="{rcvbuf}"/></Internal>'
+    xml = xml.replace("</Domain>", f"  {extra}\n  </Domain>", 1)
+    path = Path(out_dir) / "cyclone-recorder.xml"
+    path.write_text(xml)
+    return path.as_uri()
+
+
 def resolve_specs(dp: Any, topics: Sequence[str], wait_s: float = 1.0) -> dict[str, TopicSpec]:
     """Topic names -> specs: the project's table, else the type a discovered writer offers."""
     from sim_bridge import dds

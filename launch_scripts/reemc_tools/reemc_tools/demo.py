@@ -282,7 +282,7 @@ def run(a: argparse.Namespace) -> int:
     from cyclonedds.topic import Topic
     from sim_bridge import dds
 
-    from reemc_tools.bag import BagWriter, Recorder
+    from reemc_tools.bag import BagWriter, Recorder, recorder_cyclone_config
 
     policy = Path(a.policy) if a.policy else default_policy()
     trained = is_trained(policy)
@@ -307,13 +307,17 @@ def run(a: argparse.Namespace) -> int:
         script = (Segment("teleop", total or 1e9, (0.0, 0.0, 0.0)),)
     elif a.duration:
         total = a.duration
+    child_env = dict(os.environ)  # the bridge and the node get the plain loopback config
+    rec_uri = recorder_cyclone_config(out)
+    if rec_uri is not None:
+        os.environ["CYCLONEDDS_URI"] = rec_uri
     dds_note = dds.configure_cyclone()
     where = "private namespace (lo only)" if netns.in_private_netns() else "HOST namespace"
     print(
         f"network: {where}, DDS {dds_note}, ROS_DOMAIN_ID={dds.domain_id_from_env()}",
         flush=True,
     )
-    env = dict(os.environ, ROS_DISTRO="jazzy")
+    env = dict(child_env, ROS_DISTRO="jazzy")
     env.setdefault("RUST_LOG", "info,rustdds=error,ros2_client=warn")
     mode = "realtime" if a.realtime else "lockstep"
     node_cmd = [
@@ -435,6 +439,9 @@ def run(a: argparse.Namespace) -> int:
         node_log.close()
         bridge_log.close()
     wall = time.monotonic() - t_wall
+    drops = netns.udp_receive_errors() if netns.in_private_netns() else 0
+    if drops:
+        print(f"warning: {drops} UDP datagrams dropped for full socket buffers in this run")
     with lock:
         if not track.t:
             print(f"no ground truth received; see {out}/*.log")

@@ -74,3 +74,15 @@ def reexec_in_netns(argv: Sequence[str] | None = None) -> None:
 def join_netns_argv(pid: int, argv: Sequence[str]) -> list[str]:
     """argv that runs `argv` inside the network namespace of process `pid` (nsenter)."""
     return ["nsenter", f"--net=/proc/{pid}/ns/net", "env", f"{ENV_FLAG}=1", *argv]
+
+
+def udp_receive_errors() -> int:
+    """UDP datagrams this namespace dropped for a full socket buffer (RcvbufErrors)."""
+    lines = [
+        ln.split()
+        for ln in Path("/proc/net/snmp").read_text().splitlines()
+        if ln.startswith("Udp:")
+    ]
+    if len(lines) < 2:
+        return 0
+    return int(dict(zip(lines[0][1:], lines[1][1:], strict=True)).get("RcvbufErrors", 0))
