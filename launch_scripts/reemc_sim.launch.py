@@ -27,7 +27,7 @@ def _default_policy() -> str:
     return os.path.join(REPO, "weights", "random_init")
 
 
-def _processes(context, *args, **kwargs):  # noqa: ANN001, ANN002, ANN003, ANN202
+def _processes(context, *args, **kwargs):
     policy = LaunchConfiguration("policy").perform(context)
     lockstep = LaunchConfiguration("lockstep").perform(context).lower() == "true"
     viewer = LaunchConfiguration("viewer").perform(context).lower() == "true"

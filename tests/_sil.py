@@ -74,6 +74,7 @@ class Observer:
     def __init__(self) -> None:
         from cyclonedds.pub import DataWriter
         from cyclonedds.topic import Topic
+
         from sim_bridge import dds, msgs
 
         dds.configure_cyclone()

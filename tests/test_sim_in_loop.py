@@ -143,7 +143,12 @@ def inner_observation_parity() -> None:
     import mujoco
     from reemc_train import mdp
     from reemc_train.robot import load_robot
-    from reemc_train.robot_state import STATE_SPEC, StateLayout, robot_consts, robot_state_from_arrays
+    from reemc_train.robot_state import (
+        STATE_SPEC,
+        StateLayout,
+        robot_consts,
+        robot_state_from_arrays,
+    )
     from sim_bridge.sim import Sim
 
     jax.config.update("jax_platforms", "cpu")
@@ -250,7 +255,7 @@ def inner_realtime_faults() -> None:
     bridges = []
     try:
         bridges.append(_sil.Bridge("--seed", "1", "--policy", str(POLICY)))
-        tw = lambda: o.twist(0.3, 0.0, 0.2)  # noqa: E731
+        tw = lambda: o.twist(0.3, 0.0, 0.2)
         o.wait_mode("WALKING", 30.0, tick=tw)
         end = time.monotonic() + 1.0
         while time.monotonic() < end:
@@ -323,6 +328,7 @@ def inner_nan_and_reordered_names() -> None:
     _sil.assert_netns()
     from cyclonedds.pub import DataWriter
     from cyclonedds.topic import Topic
+
     from sim_bridge import dds, msgs
 
     contract = _contract()
