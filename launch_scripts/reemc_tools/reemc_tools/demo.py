@@ -44,6 +44,7 @@ class Segment:
     name: str
     duration_s: float
     command: tuple[float, float, float]  # vx, vy, yaw_rate
+    publish: bool = True  # False: publish no /cmd_vel at all (the node's command goes stale)
 
 
 SCRIPT: tuple[Segment, ...] = (
@@ -56,12 +57,16 @@ SCRIPT: tuple[Segment, ...] = (
 
 
 def parse_script(text: str) -> tuple[Segment, ...]:
-    """'name:duration:vx,vy,wz;...' (e.g. 'stand:4:0,0,0;walk:10:1,0,0')."""
+    """'name:duration:vx,vy,wz;...' (e.g. 'stand:4:0,0,0;walk:10:1,0,0'); a command 'none'
+    publishes nothing on /cmd_vel for that segment (expected command: zero)."""
     out = []
     for part in text.split(";"):
         if not part.strip():
             continue
         name, dur, cmd = part.strip().split(":")
+        if cmd.strip() == "none":
+            out.append(Segment(name, float(dur), (0.0, 0.0, 0.0), publish=False))
+            continue
         c = [float(v) for v in cmd.split(",")]
         if len(c) != 3:
             raise ValueError(f"segment {part!r}: command needs vx,vy,wz")
@@ -165,6 +170,15 @@ def summarize(track: Track, script: Sequence[Segment], settle_s: float = 1.0) ->
         lo, hi = t0 + min(settle_s, s.duration_s / 2), t0 + s.duration_s
         ii = [i for i in range(n) if lo <= tr.t[i] < hi]
         row: dict[str, Any] = {"name": s.name, "command": list(s.command), "samples": len(ii)}
+        full = [i for i in range(n) if t0 <= tr.t[i] < hi]
+        if full:  # over the whole segment, transient included
+            a, b = full[0], full[-1]
+            row["distance_m"] = math.hypot(tr.x[b] - tr.x[a], tr.y[b] - tr.y[a])
+            row["forward_m"] = tr.x[b] - tr.x[a]
+            row["yaw_change_rad"] = sum(
+                math.remainder(tr.yaw[i + 1] - tr.yaw[i], math.tau) for i in range(a, b)
+            )
+            row["min_height_full_m"] = min(tr.z[i] for i in full)
         if ii:
             mean = [sum(v[i] for i in ii) / len(ii) for v in (tr.vx, tr.vy, tr.wz)]
             err = [
@@ -197,6 +211,7 @@ def summarize(track: Track, script: Sequence[Segment], settle_s: float = 1.0) ->
             t for t in trs if (t.get("reason") or {}).get("kind") in ("fall", "base_too_low")
         ],
         "final_mode": modes[-1] if modes else None,
+        "final_state": tr.states[-1] if tr.states else None,
     }
 
 
@@ -372,7 +387,7 @@ def run(a: argparse.Namespace) -> int:
     bag = None if a.no_bag else BagWriter(out / "bag")
     specs = [KNOWN_TOPICS[t] for t in DEFAULT_RECORD] + [KNOWN_TOPICS["/rosout"]]
     if bag is None:
-        specs = [KNOWN_TOPICS["/sim/ground_truth"], KNOWN_TOPICS["/policy/state"]]
+        specs = [KNOWN_TOPICS[t] for t in ("/sim/ground_truth", "/policy/state")]
         bag = _NullBag()
     rec = Recorder(dp, bag, specs, on_message=on_message)  # type: ignore[arg-type]
     cmd_w = DataWriter(
@@ -385,7 +400,7 @@ def run(a: argparse.Namespace) -> int:
     # The bridge waits (lockstep) for the node's command writer before tick 0; starting the node
     # only once the recorder has matched the bridge's writers keeps tick 0 in the bag.
     bridge = subprocess.Popen(bridge_cmd, stdout=bridge_log, stderr=subprocess.STDOUT, env=env)
-    if not rec.wait_matched(["/sim/ground_truth", "/joint_states", "/imu/data"], 30.0):
+    if not rec.wait_matched(["/sim/ground_truth"], 30.0):
         print("warning: the recorder saw no bridge writers within 30 s", flush=True)
     node = subprocess.Popen(node_cmd, stdout=node_log, stderr=subprocess.STDOUT, env=env)
     stop = threading.Event()
@@ -416,7 +431,8 @@ def run(a: argparse.Namespace) -> int:
             if i != last_seg:
                 print(f"t={t:6.2f} s  {seg.name:10s} cmd_vel {seg.command}", flush=True)
                 last_seg = i
-            cmd_w.write(_twist(seg.command))
+            if seg.publish:
+                cmd_w.write(_twist(seg.command))
             time.sleep(0.002 if not a.realtime else 0.02)
         if stop.is_set():
             bridge.send_signal(signal.SIGINT)
