@@ -361,7 +361,7 @@ def run(a: argparse.Namespace) -> int:
         "--wait-for-peer",
         "30",
     ]
-    if total:
+    if total and not a.realtime:  # real time: the demo stops the node first, then the bridge
         bridge_cmd += ["--duration", str(total)]
     if not a.realtime:
         bridge_cmd.append("--lockstep")
@@ -411,6 +411,10 @@ def run(a: argparse.Namespace) -> int:
     rc = 0
     try:
         while bridge.poll() is None and not stop.is_set():
+            if a.realtime and total:
+                with lock:
+                    if sim_t[0] >= total:
+                        break
             if node.poll() is not None:
                 print(f"policy_node exited ({node.returncode}); see {out}/policy_node.log")
                 rc = 1
@@ -434,7 +438,10 @@ def run(a: argparse.Namespace) -> int:
             if seg.publish:
                 cmd_w.write(_twist(seg.command))
             time.sleep(0.002 if not a.realtime else 0.02)
-        if stop.is_set():
+        if a.realtime:  # stop the node before its sensors stop (else it ends in DAMPING)
+            node.send_signal(signal.SIGINT)
+            node.wait(timeout=10)
+        if stop.is_set() or a.realtime:
             bridge.send_signal(signal.SIGINT)
         brc = bridge.wait(timeout=30)
         if brc != 0 and not stop.is_set():
@@ -478,6 +485,14 @@ def run(a: argparse.Namespace) -> int:
     (out / "summary.json").write_text(json.dumps(s, indent=1))
     (out / "summary.txt").write_text(text + "\n")
     print(text)
+    stale = [
+        t for t in s["transitions"] if (t.get("reason") or {}).get("kind", "").startswith("stale")
+    ]
+    if stale and a.realtime:
+        print(
+            "note: sensors went stale in real time — the bridge fell behind the wall clock (a "
+            "loaded machine?). Lockstep (the default) is immune; or pass -p sensor_timeout_s=0.3."
+        )
     print(f"wall time {wall:.1f} s (x{s['sim_time_s'] / max(wall, 1e-9):.1f} real time)")
     print(f"output: {out}/ (bag/, tracking.png, summary.json, summary.txt, *.log)")
     if not trained:

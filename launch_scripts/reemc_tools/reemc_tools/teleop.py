@@ -318,7 +318,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         rest = [x for x in (argv if argv is not None else sys.argv[1:])]
         i = rest.index("--join")
         rest = rest[:i] + rest[i + 2 :]
-        os.execvp("nsenter", netns.join_netns_argv(pid, [sys.executable, "-m", __name__, *rest]))
+        os.execvp(
+            "nsenter",
+            netns.join_netns_argv(pid, [sys.executable, "-m", "reemc_tools.teleop", *rest]),
+        )
     lower, upper = command_ranges(Path(a.policy) if a.policy else default_policy())
     dev = Path(a.device) if a.device else find_joystick()
     mode = a.mode if a.mode != "auto" else ("gamepad" if dev is not None else "keyboard")
