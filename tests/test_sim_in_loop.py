@@ -522,3 +522,43 @@ def test_demo_runs_and_writes_a_rosbags_readable_bag_and_plot(tmp_path):
             n += 1
         assert n == counts["/sim/ground_truth"]
     shutil.rmtree(out / "bag")
+
+
+# ---------------------------------------------------------------------------------------------
+# known bug: with use_sim_time the sensor-staleness check runs on the frozen /clock
+
+
+def inner_stale_with_sim_time() -> None:
+    _sil.assert_netns()
+    o = _sil.Observer()
+    node = _sil.NodeProc(
+        POLICY, "realtime", *FAST, f"sensor_timeout_s={SENSOR_TIMEOUT_S}", "use_sim_time=true",
+        "state_rate_hz=20",
+    )
+    b = _sil.Bridge("--seed", "1", "--policy", str(POLICY))
+    try:
+        o.wait_mode("WALKING", 30.0, tick=lambda: o.twist(0.2, 0.0, 0.0))
+        b.proc.kill()  # the /clock source dies with the sensors
+        try:
+            o.wait_mode("DAMPING", 3.0)
+        except AssertionError:
+            last = o.got["state"][-1]
+            raise AssertionError(
+                f"still {last['mode']} 3 s after the bridge died: controller time froze at "
+                f"{last['time_s']:.3f} s (use_sim_time), so sensors never look stale"
+            ) from None
+        print("ok stale with sim time")
+    finally:
+        node.stop()
+        if b.proc.poll() is None:
+            b.proc.kill()
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="policy_node: with use_sim_time the staleness check uses /clock, which stops with "
+    "the bridge, so a dead bridge leaves the node WALKING (reported; remove this mark when fixed)",
+)
+def test_sensors_stop_with_sim_time_goes_to_damping():
+    out = _sil.run_in_netns("inner_stale_with_sim_time", 70, 120, MODULE)
+    assert "ok stale with sim time" in out
