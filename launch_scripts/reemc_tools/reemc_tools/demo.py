@@ -301,11 +301,12 @@ def run(a: argparse.Namespace) -> int:
 
     policy = Path(a.policy) if a.policy else default_policy()
     trained = is_trained(policy)
+    why = "" if (TRAINED_POLICY / "policy.json").exists() else f"; {TRAINED_POLICY.name} missing"
     banner = (
         f"POLICY {policy}"
         if trained
-        else f"*** POLICY {policy}: NOT TRAINED (random weights; {TRAINED_POLICY.name} "
-        "missing) — the robot will not walk ***"
+        else f"*** POLICY {policy}: NOT TRAINED (no training steps in its provenance{why}) "
+        "— the robot will not walk ***"
     )
     print("#" * 78 + "\n" + banner + "\n" + "#" * 78, flush=True)
     if a.viewer and not os.environ.get("DISPLAY"):
