@@ -27,8 +27,13 @@ if [[ "${REEMC_SKIP_SETUP:-0}" != 1 ]]; then
   fi
   if ! "$PY" -c 'import sim_bridge, reemc_train, reemc_tools, rosbags, pytest' 2>/dev/null; then
     _reemc_log "installing sim_bridge, training, reemc_tools (editable, pinned deps) into $VENV"
-    "$PY" -m pip install -q -e "$REPO/sim_bridge[test,record]" -e "$REPO/training[dev]" \
-      -e "$REPO/launch_scripts/reemc_tools[test]"
+    PIPLOG="$VENV/pip-install.log"
+    if ! "$PY" -m pip install -e "$REPO/sim_bridge[test,record]" -e "$REPO/training[dev]" \
+        -e "$REPO/launch_scripts/reemc_tools[test]" >"$PIPLOG" 2>&1; then
+      tail -n 40 "$PIPLOG" >&2
+      echo "pip install failed (full log: $PIPLOG)" >&2
+      exit 1
+    fi
   fi
 fi
 if [[ "${REEMC_SKIP_BUILD:-0}" != 1 ]]; then

@@ -502,7 +502,8 @@ def test_demo_runs_and_writes_a_rosbags_readable_bag_and_plot(tmp_path):
     assert "private namespace (lo only)" in r.stdout
     s = json.loads((out / "summary.json").read_text())
     stats = json.loads((out / "bridge_stats.json").read_text())
-    assert stats["ticks"] == 300 and stats["lockstep_timeouts"] == 0, stats
+    assert stats["ticks"] >= 300, stats  # the demo stops the bridge after the last tick
+    assert stats["lockstep_timeouts"] == 0, stats
     counts = s["bag_message_counts"]
     for t in ("/joint_states", "/imu/data", "/sim/ground_truth", "/joint_commands", "/clock"):
         assert counts[t] >= 300, (t, counts)  # every tick (plus republished ones)

@@ -125,15 +125,21 @@ class Track:
         self.wz.append(m.twist.twist.angular.z)
 
 
-def _sorted_track(tr: Track) -> Track:
-    idx = sorted(range(len(tr.t)), key=lambda i: tr.t[i])
+def _sorted_track(tr: Track, t_end: float | None = None, states_in_sim_time: bool = False) -> Track:
+    idx = sorted(
+        (i for i in range(len(tr.t)) if t_end is None or tr.t[i] < t_end - 1e-9),
+        key=lambda i: tr.t[i],
+    )
     seen: set[float] = set()
     keep = []
     for i in idx:
         if tr.t[i] not in seen:  # lockstep republishes a tick's sample
             seen.add(tr.t[i])
             keep.append(i)
-    out = Track(states=tr.states)
+    states = tr.states
+    if t_end is not None and states_in_sim_time:
+        states = [s for s in states if s.get("time_s", 0.0) < t_end - 1e-9]
+    out = Track(states=states)
     for f in ("t", "x", "y", "z", "yaw", "vx", "vy", "wz"):
         setattr(out, f, [getattr(tr, f)[i] for i in keep])
     return out
@@ -154,10 +160,16 @@ def transitions(states: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     return sorted(out, key=lambda tr: tr.get("at", 0.0))
 
 
-def summarize(track: Track, script: Sequence[Segment], settle_s: float = 1.0) -> dict[str, Any]:
+def summarize(
+    track: Track,
+    script: Sequence[Segment],
+    settle_s: float = 1.0,
+    t_end: float | None = None,
+    states_in_sim_time: bool = False,
+) -> dict[str, Any]:
     """Distance, tracking error per segment (skipping the first `settle_s` of each), falls and
-    safety transitions."""
-    tr = _sorted_track(track)
+    safety transitions; samples at or after `t_end` (sim s) are left out."""
+    tr = _sorted_track(track, t_end, states_in_sim_time)
     n = len(tr.t)
     path = sum(math.hypot(tr.x[i + 1] - tr.x[i], tr.y[i + 1] - tr.y[i]) for i in range(n - 1))
     net = math.hypot(tr.x[-1] - tr.x[0], tr.y[-1] - tr.y[0]) if n else 0.0
@@ -243,13 +255,15 @@ def format_summary(s: dict[str, Any], policy: Path, trained: bool) -> str:
     return "\n".join(lines)
 
 
-def plot(track: Track, script: Sequence[Segment], path: Path, title: str) -> None:
+def plot(
+    track: Track, script: Sequence[Segment], path: Path, title: str, t_end: float | None = None
+) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    tr = _sorted_track(track)
+    tr = _sorted_track(track, t_end)
     starts = segment_starts(script)
 
     def cmd(i: int) -> list[float]:
@@ -362,8 +376,9 @@ def run(a: argparse.Namespace) -> int:
         "--wait-for-peer",
         "30",
     ]
-    if total and not a.realtime:  # real time: the demo stops the node first, then the bridge
-        bridge_cmd += ["--duration", str(total)]
+    # No --duration: the demo ends the run itself once its recorder has seen the last tick. (A
+    # bridge that exits on its own takes its writers with it, and Cyclone drops the best-effort
+    # samples a lagging recorder has not processed yet: the bag would lose its tail.)
     if not a.realtime:
         bridge_cmd.append("--lockstep")
     if a.viewer:
@@ -412,10 +427,14 @@ def run(a: argparse.Namespace) -> int:
     rc = 0
     try:
         while bridge.poll() is None and not stop.is_set():
-            if a.realtime and total:
-                with lock:
-                    if sim_t[0] >= total:
-                        break
+            with lock:
+                t_now, n_gt = sim_t[0], len(track.t)
+            if total and t_now >= total:
+                break
+            if n_gt == 0 and time.monotonic() - t_wall > 60.0:
+                print(f"no /sim/ground_truth within 60 s; see {out}/*.log", flush=True)
+                rc = 1
+                break
             if node.poll() is not None:
                 print(f"policy_node exited ({node.returncode}); see {out}/policy_node.log")
                 rc = 1
@@ -442,7 +461,7 @@ def run(a: argparse.Namespace) -> int:
         if a.realtime:  # stop the node before its sensors stop (else it ends in DAMPING)
             node.send_signal(signal.SIGINT)
             node.wait(timeout=10)
-        if stop.is_set() or a.realtime:
+        if bridge.poll() is None:
             bridge.send_signal(signal.SIGINT)
         brc = bridge.wait(timeout=30)
         if brc != 0 and not stop.is_set():
@@ -470,7 +489,7 @@ def run(a: argparse.Namespace) -> int:
         if not track.t:
             print(f"no ground truth received; see {out}/*.log")
             return 1
-        s = summarize(track, script)
+        s = summarize(track, script, t_end=total or None, states_in_sim_time=not a.realtime)
         s.update(
             policy=str(policy),
             trained_policy=trained,
@@ -482,7 +501,7 @@ def run(a: argparse.Namespace) -> int:
         if isinstance(bag, BagWriter):
             s["bag_message_counts"] = dict(bag.counts)
         text = format_summary(s, policy, trained)
-        plot(track, script, out / "tracking.png", f"{policy.name} ({mode})")
+        plot(track, script, out / "tracking.png", f"{policy.name} ({mode})", t_end=total or None)
     (out / "summary.json").write_text(json.dumps(s, indent=1))
     (out / "summary.txt").write_text(text + "\n")
     print(text)
