@@ -25,7 +25,7 @@ if [[ "${REEMC_SKIP_SETUP:-0}" != 1 ]]; then
     "$BASE_PY" -m venv "$VENV"
     "$PY" -m pip install -q --upgrade "pip>=24"
   fi
-  if ! "$PY" -c 'import sim_bridge, reemc_train, reemc_tools, rosbags, pytest' 2>/dev/null; then
+  if ! "$PY" -c 'import sim_bridge, reemc_train, reemc_tools, rosbags, pytest, mcap_ros2' 2>/dev/null; then
     _reemc_log "installing sim_bridge, training, reemc_tools (editable, pinned deps) into $VENV"
     PIPLOG="$VENV/pip-install.log"
     if ! "$PY" -m pip install -e "$REPO/sim_bridge[test,record]" -e "$REPO/training[dev]" \

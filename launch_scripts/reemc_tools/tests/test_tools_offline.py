@@ -69,6 +69,40 @@ def test_project_bag_is_a_rosbag2_mcap_that_rosbags_reads(tmp_path):
         assert bytes(TS.serialize_cdr(m, types[tp])) == x.cdr
 
 
+def test_project_bag_decodes_with_the_mcap_library(tmp_path):
+    """The mcap + mcap-ros2-support readers (what Foxglove builds on) decode every message from
+    the embedded ros2msg schemas."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    p = tmp_path / "b"
+    with bag.BagWriter(p) as w:
+        w.add_topic(KNOWN_TOPICS["/joint_states"])
+        w.add_topic(KNOWN_TOPICS["/imu/data"])
+        for k in range(4):
+            w.write_msg("/joint_states", 100 + 2 * k, _js(k))
+            imu = msgs.Imu(header=msgs.Header(stamp=msgs.time_from_ns(k), frame_id="base_link"))
+            imu.angular_velocity = msgs.Vector3(x=0.0, y=0.0, z=0.1 * k)
+            w.write_msg("/imu/data", 101 + 2 * k, imu)
+    with next(p.glob("*.mcap")).open("rb") as f:
+        r = make_reader(f, decoder_factories=[DecoderFactory()])
+        assert r.get_header().profile == "ros2"
+        got = [
+            (s.name, s.encoding, c.topic, c.message_encoding, m.log_time, d)
+            for s, c, m, d in r.iter_decoded_messages()
+        ]
+    assert [g[4] for g in got] == list(range(100, 108))
+    assert {g[:4] for g in got} == {
+        ("sensor_msgs/msg/JointState", "ros2msg", "/joint_states", "cdr"),
+        ("sensor_msgs/msg/Imu", "ros2msg", "/imu/data", "cdr"),
+    }
+    js = [g[5] for g in got if g[2] == "/joint_states"]
+    assert [m.position[0] for m in js] == pytest.approx([0.1 * k for k in range(4)])
+    imus = [g[5] for g in got if g[2] == "/imu/data"]
+    assert imus[3].angular_velocity.z == pytest.approx(0.3)
+    assert imus[0].header.frame_id == "base_link"
+
+
 def test_rosbags_written_bag_reads_back_into_twins(tmp_path):
     p = tmp_path / "rb"
     V3 = TS.types["geometry_msgs/msg/Vector3"]
