@@ -1,0 +1,105 @@
+"""Run policy_node's own latency example (reused, not duplicated) and its criterion bench, and
+store their figures as JSON.
+
+    python bench/node_examples.py --n 300000 --out bench/results/node_examples.json [--criterion]
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import REPO, write_json  # noqa: E402
+
+LINE = re.compile(
+    r"^(?:mlp\s+\((?P<arch>.+?)\s*\)|tick[^:]*):\s+"
+    r"p50 (?P<p50>[\d.]+) µs\s+p90 (?P<p90>[\d.]+)"
+    r"\s+p99 (?P<p99>[\d.]+)\s+min (?P<min>[\d.]+)"
+)
+CRIT = re.compile(
+    r"^(?P<name>\S+)\s+time:\s+\[(?P<lo>[\d.]+) (?P<u1>\S+) (?P<mid>[\d.]+) (?P<u2>\S+)"
+    r" (?P<hi>[\d.]+) (?P<u3>\S+)\]"
+)
+UNIT = {"ns": 1e-3, "µs": 1.0, "us": 1.0, "ms": 1e3}
+
+
+def latency_example(n: int, timeout: float) -> dict[str, Any]:
+    exe = REPO / "target" / "release" / "examples" / "latency"
+    if not exe.exists():
+        raise SystemExit(f"{exe} missing: cargo build --release -p policy_node --example latency")
+    r = subprocess.run(
+        [str(exe), str(n)], capture_output=True, text=True, timeout=timeout, check=True, cwd=REPO
+    )
+    out: dict[str, Any] = {"command": f"target/release/examples/latency {n}", "rows": {}}
+    for line in r.stdout.splitlines():
+        if line.startswith("cpu dispatch"):
+            out["dispatch"] = line.split(":", 1)[1].strip()
+        m = LINE.match(line.strip())
+        if m:
+            key = f"mlp {m['arch']}" if m["arch"] else "tick_walking"
+            out["rows"][key] = {k: float(m[k]) for k in ("p50", "p90", "p99", "min")}
+    if not out["rows"]:
+        raise SystemExit(f"unexpected output of the latency example:\n{r.stdout}")
+    return out
+
+
+def criterion(timeout: float) -> dict[str, Any]:
+    r = subprocess.run(
+        [
+            "cargo",
+            "bench",
+            "-p",
+            "policy_node",
+            "-p",
+            "reemc_bench",
+            "--bench",
+            "tick",
+            "--",
+            "--noplot",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        check=True,
+        cwd=REPO,
+    )
+    res: dict[str, Any] = {"command": "cargo bench -p policy_node --bench tick", "us": {}}
+    name = None
+    for line in r.stdout.splitlines():
+        s = line.strip()
+        m = CRIT.match(s)
+        if m is None and s and not s.startswith(("time:", "change:", "Found", "Benchmarking")):
+            name = s.split()[0]
+        if m is None and s.startswith("time:") and name:
+            m = CRIT.match(f"{name} {s}")
+        if m:
+            f = [
+                float(m[k]) * UNIT.get(m[u], float("nan"))
+                for k, u in (("lo", "u1"), ("mid", "u2"), ("hi", "u3"))
+            ]
+            res["us"][m["name"]] = f
+    return res
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__)
+    p.add_argument("--n", type=int, default=300000)
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--criterion", action="store_true")
+    p.add_argument("--timeout", type=float, default=300)
+    a = p.parse_args()
+    res: dict[str, Any] = {"latency_example": latency_example(a.n, a.timeout)}
+    if a.criterion:
+        res["criterion"] = criterion(a.timeout)
+    write_json(a.out, res)
+    for k, v in res["latency_example"]["rows"].items():
+        print(f"{k:24s} p50 {v['p50']:.2f} µs p99 {v['p99']:.2f}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,108 @@
+//! The operating system's own wake-up jitter at the node's control period: the floor for the
+//! node's real-time loop. Two absolute-deadline loops run side by side for the same duration:
+//!
+//! * `sleep`: `std::thread::sleep(deadline - now)` (clock_nanosleep, nanosecond timeout);
+//! * `mio_poll`: `mio::Poll::poll(timeout = deadline - now)` then re-poll until the deadline is
+//!   reached — the mechanism `policy_node`'s real-time loop uses (epoll, millisecond timeout).
+//!
+//! For each wake-up it records the lateness behind the deadline and the period error
+//! |Δt − period|; a wake-up more than one period late is an overrun.
+//! `rt_floor --period-s 0.02 --duration-s 300 --out x.json`
+
+use anyhow::Result;
+use clap::Parser;
+use reemc_bench::{write_samples, Stats};
+use ros2_client::dds::rustdds::mio1::{Events, Poll};
+use serde_json::json;
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+#[derive(Parser)]
+struct Args {
+    #[arg(long, default_value_t = 0.02)]
+    period_s: f64,
+    #[arg(long, default_value_t = 300.0)]
+    duration_s: f64,
+    #[arg(long)]
+    out: PathBuf,
+    #[arg(long)]
+    samples: Option<PathBuf>,
+}
+
+struct Run {
+    lateness_ns: Vec<u64>,
+    period_err_ns: Vec<u64>,
+    overruns: u64,
+}
+
+fn run(period: Duration, ticks: usize, use_poll: bool) -> Result<Run> {
+    let mut poll = Poll::new()?;
+    let mut events = Events::with_capacity(4);
+    let start = Instant::now();
+    let mut deadline = start + period;
+    let mut last: Option<Instant> = None;
+    let mut r = Run {
+        lateness_ns: Vec::with_capacity(ticks),
+        period_err_ns: Vec::with_capacity(ticks),
+        overruns: 0,
+    };
+    for _ in 0..ticks {
+        loop {
+            let now = Instant::now();
+            if now >= deadline {
+                break;
+            }
+            if use_poll {
+                poll.poll(&mut events, Some(deadline - now))?;
+            } else {
+                std::thread::sleep(deadline - now);
+            }
+        }
+        let now = Instant::now();
+        let late = now - deadline;
+        if late > period {
+            r.overruns += 1;
+            let skipped = (late.as_nanos() / period.as_nanos()) as u32;
+            deadline += period * skipped;
+        }
+        deadline += period;
+        r.lateness_ns.push(late.as_nanos() as u64);
+        if let Some(l) = last {
+            let dt = (now - l).as_nanos() as i128;
+            r.period_err_ns
+                .push((dt - period.as_nanos() as i128).unsigned_abs() as u64);
+        }
+        last = Some(now);
+    }
+    Ok(r)
+}
+
+fn main() -> Result<()> {
+    let a = Args::parse();
+    let period = Duration::from_secs_f64(a.period_s);
+    let ticks = (a.duration_s / a.period_s).round() as usize;
+    let h = std::thread::spawn(move || run(period, ticks, true));
+    let s = run(period, ticks, false)?;
+    let p = h.join().map_err(|_| anyhow::anyhow!("poll thread panicked"))??;
+    let mut res = serde_json::Map::new();
+    for (k, r) in [("sleep", &s), ("mio_poll", &p)] {
+        let late = Stats::from_ns(&r.lateness_ns);
+        let err = Stats::from_ns(&r.period_err_ns);
+        println!("{k:8}: period error {err}; lateness {late}; overruns {}", r.overruns);
+        res.insert(
+            k.into(),
+            json!({"period_error_us": err, "lateness_us": late, "overruns": r.overruns, "ticks": ticks}),
+        );
+    }
+    std::fs::write(&a.out, serde_json::to_string_pretty(&res)?)?;
+    if let Some(path) = &a.samples {
+        write_samples(
+            path,
+            &[
+                ("sleep_period_err", &s.period_err_ns),
+                ("mio_poll_period_err", &p.period_err_ns),
+            ],
+        )?;
+    }
+    Ok(())
+}
