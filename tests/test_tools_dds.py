@@ -27,6 +27,7 @@ def _cli(tool: str, *args: str, **kw) -> subprocess.Popen:
 
 def _reader(o: _sil.Observer, topic: str, typ: type):
     from cyclonedds.topic import Topic
+
     from sim_bridge import dds
 
     return dds.Reader(o.dp, Topic(o.dp, dds.dds_topic_name(topic), typ), dds.reliable_qos(10_000))
@@ -44,6 +45,7 @@ def inner_bag_cli() -> None:
     _sil.assert_netns()
     from reemc_tools.bag import BagWriter, read_bag
     from reemc_tools.topics import KNOWN_TOPICS
+
     from sim_bridge import msgs
 
     d = Path(tempfile.mkdtemp())
@@ -151,3 +153,59 @@ def inner_teleop_cli() -> None:
 def test_teleop_keyboard_and_gamepad_command_lines():
     out = _sil.run_in_netns("inner_teleop_cli", 80, 180, MODULE)
     assert "ok teleop cli" in out
+
+
+_LISTEN = """
+import sys, time
+sys.path.insert(0, {tests!r})
+import _sil
+from sim_bridge import msgs
+o = _sil.Observer()
+r = __import__("test_tools_dds")._reader(o, "/cmd_vel", msgs.Twist)
+got = __import__("test_tools_dds")._collect(r, 8.0)
+print("GOT", sorted({{round(m.linear.x, 3) for _, m in got}}), len(got))
+"""
+
+
+def inner_teleop_join() -> None:
+    """`teleop --join OUT` publishes inside the namespace whose pid OUT/netns.pid names (what
+    `demo --interactive` writes), and nowhere else."""
+    _sil.assert_netns()
+    from sim_bridge import msgs
+
+    here = Path(__file__).resolve().parent
+    inner = subprocess.Popen(["unshare", "-n", "bash", "-c", "ip link set lo up; exec sleep 60"])
+    try:
+        time.sleep(0.5)
+        out = Path(tempfile.mkdtemp())
+        (out / "netns.pid").write_text(str(inner.pid))
+        listener = subprocess.Popen(
+            ["nsenter", f"--net=/proc/{inner.pid}/ns/net", sys.executable, "-c",
+             _LISTEN.format(tests=str(here))],
+            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=here,
+            env=dict(os.environ, SIM_BRIDGE_TEST_NETNS="1"),
+        )
+        o = _sil.Observer()  # in the outer namespace: must see nothing
+        r = _reader(o, "/cmd_vel", msgs.Twist)
+        time.sleep(1.5)
+        p = _cli("teleop", "--join", str(out), "--mode", "keyboard", "--duration", "4",
+                 stdin=subprocess.PIPE)
+        time.sleep(2.0)
+        p.stdin.write("i")
+        p.stdin.flush()
+        outer = _collect(r, 3.0)
+        p.stdin.close()
+        p.wait(timeout=20)
+        text = listener.communicate(timeout=30)[0]
+    finally:
+        inner.kill()
+        inner.wait()
+    assert "GOT" in text, text[-2000:]
+    assert "0.5" in text.split("GOT", 1)[1], text[-500:]
+    assert not outer, f"{len(outer)} Twists reached the outer namespace"
+    print("ok teleop join")
+
+
+def test_teleop_joins_a_running_demo_namespace():
+    out = _sil.run_in_netns("inner_teleop_join", 60, 120, MODULE)
+    assert "ok teleop join" in out
