@@ -231,7 +231,8 @@ def inner_observation_parity() -> None:
 
 
 def test_node_observation_equals_training_observation_every_tick():
-    pytest.importorskip("reemc_train")
+    import reemc_train  # noqa: F401  (fails, never skips, without the training package)
+
     out = _sil.run_in_netns("inner_observation_parity", 72, 400, MODULE)
     assert "ok parity" in out
     print(out.strip().splitlines()[-1])
