@@ -556,11 +556,45 @@ def inner_stale_with_sim_time() -> None:
             b.proc.kill()
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="policy_node: with use_sim_time the staleness check uses /clock, which stops with "
-    "the bridge, so a dead bridge leaves the node WALKING (reported; remove this mark when fixed)",
-)
 def test_sensors_stop_with_sim_time_goes_to_damping():
     out = _sil.run_in_netns("inner_stale_with_sim_time", 70, 120, MODULE)
     assert "ok stale with sim time" in out
+
+
+def test_demo_lockstep_is_deterministic(tmp_path):
+    """Same seed, same script → the same /joint_commands stream, including the ticks where the
+    scripted /cmd_vel changes (the demo relays the node's answers after publishing the next
+    tick's command)."""
+    import os
+    import subprocess
+    import sys
+
+    from reemc_tools.bag import read_bag
+
+    from sim_bridge import msgs
+
+    if not _sil.h._netns_available():
+        pytest.skip("needs `unshare -n`")
+    runs = []
+    for i in range(2):
+        out = tmp_path / f"run{i}"
+        r = subprocess.run(
+            [sys.executable, "-m", "reemc_tools.demo", "--out", str(out), "--policy",
+             str(POLICY), "--seed", "9", "--script",
+             "stand:3:0,0,0;fwd:1.5:0.8,0,0.2;side:1:0,-0.3,0;quiet:1:none"],
+            capture_output=True, text=True, timeout=240, check=False,
+            env=dict(os.environ, ROS_DOMAIN_ID=str(86 + i)),
+        )
+        assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+        cmds = {
+            msgs.ns_from_time(m.header.stamp): list(m.position)
+            for m in (x.decode() for x in read_bag(out / "bag", ["/joint_commands"]))
+        }
+        states = [json.loads(x.decode().data) for x in read_bag(out / "bag", ["/policy/state"])]
+        runs.append((cmds, states))
+    (a, sa), (b, _) = runs
+    assert sorted(a) == [k * DT_NS for k in range(len(a))] and len(a) == 325, len(a)
+    assert a == b, f"{sum(a[t] != b.get(t) for t in a)} of {len(a)} ticks differ"
+    # the command changed where the script says: the node's filtered command at 3.0 s + 1 tick
+    walking = [s for s in sa if s["mode"] == "WALKING" and s["time_s"] > 3.0]
+    assert walking and walking[0]["command"][0] > 0, walking[:1]

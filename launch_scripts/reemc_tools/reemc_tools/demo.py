@@ -32,11 +32,13 @@ from reemc_tools.topics import (
     TRAINED_POLICY,
     default_policy,
     is_trained,
+    load_contract,
     node_binary,
 )
 
 MJCF = ROOT / "sim_bridge" / "sim_bridge" / "model" / "reemc.xml"
 FALL_HEIGHT_M = 0.7
+RELAY_TOPIC = "/demo/joint_commands"
 
 
 @dataclass(frozen=True)
@@ -361,6 +363,13 @@ def run(a: argparse.Namespace) -> int:
         "-p",
         f"mjcf_path={MJCF}",
     ]
+    # Lockstep: the node answers on RELAY_TOPIC and the demo forwards each answer to the bridge
+    # after publishing the /cmd_vel for the next tick, so every command change lands on the tick
+    # the script says (the node takes a Twist's time from its arrival) and two runs with one
+    # seed are identical; it also keeps the bridge from outrunning the recorder.
+    relay = not a.realtime
+    if relay:
+        node_cmd += ["-p", f"joint_commands_topic={RELAY_TOPIC}"]
     for p in a.param:
         node_cmd += ["-p", p]
     bridge_cmd = [
@@ -379,8 +388,11 @@ def run(a: argparse.Namespace) -> int:
     # No --duration: the demo ends the run itself once its recorder has seen the last tick. (A
     # bridge that exits on its own takes its writers with it, and Cyclone drops the best-effort
     # samples a lagging recorder has not processed yet: the bag would lose its tail.)
+    dt_ns = round(load_contract(policy)["control_period_s"] * 1e9)
     if not a.realtime:
         bridge_cmd.append("--lockstep")
+    if relay and total:  # the demo is the bridge's only peer: a long answer timeout is safe
+        bridge_cmd += ["--ticks", str(round(total * 1e9 / dt_ns)), "--lockstep-timeout", "5"]
     if a.viewer:
         bridge_cmd.append("--viewer")
     for b in a.bridge_arg:
@@ -418,7 +430,28 @@ def run(a: argparse.Namespace) -> int:
     bridge = subprocess.Popen(bridge_cmd, stdout=bridge_log, stderr=subprocess.STDOUT, env=env)
     if not rec.wait_matched(["/sim/ground_truth"], 30.0):
         print("warning: the recorder saw no bridge writers within 30 s", flush=True)
+    from sim_bridge import msgs
+
+    raw = (
+        dds.Reader(
+            dp, Topic(dp, dds.dds_topic_name(RELAY_TOPIC), msgs.JointState), dds.reliable_qos(1000)
+        )
+        if relay
+        else None
+    )
+    cmd_w.write(_twist(script[0].command))
     node = subprocess.Popen(node_cmd, stdout=node_log, stderr=subprocess.STDOUT, env=env)
+    relay_w = None
+    if raw is not None:
+        end = time.monotonic() + 30.0
+        while raw.matched_writers() == 0 and time.monotonic() < end and node.poll() is None:
+            time.sleep(0.02)
+        # only now a /joint_commands writer exists: the bridge starts tick 0
+        relay_w = DataWriter(
+            dp,
+            Topic(dp, dds.dds_topic_name("/joint_commands"), msgs.JointState),
+            qos=dds.reliable_qos(),
+        )
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
@@ -429,7 +462,7 @@ def run(a: argparse.Namespace) -> int:
         while bridge.poll() is None and not stop.is_set():
             with lock:
                 t_now, n_gt = sim_t[0], len(track.t)
-            if total and t_now >= total:
+            if total and not relay and t_now >= total:  # lockstep ends by the bridge's --ticks
                 break
             if n_gt == 0 and time.monotonic() - t_wall > 60.0:
                 print(f"no /sim/ground_truth within 60 s; see {out}/*.log", flush=True)
@@ -439,6 +472,25 @@ def run(a: argparse.Namespace) -> int:
                 print(f"policy_node exited ({node.returncode}); see {out}/policy_node.log")
                 rc = 1
                 break
+            if raw is not None and relay_w is not None:
+                for c in raw.take(0.005, 64):
+                    t_next = (msgs.ns_from_time(c.header.stamp) + dt_ns) / 1e9
+                    if total and t_next >= total - 1e-9:
+                        # the last tick: let the recorder catch up before the bridge (--ticks)
+                        # steps once more and exits, taking its writers with it
+                        rec.wait_idle(idle_s=0.05, max_s=3.0)
+                        relay_w.write(c)
+                        continue
+                    i, seg = segment_at(script, t_next)
+                    if i != last_seg:
+                        print(
+                            f"t={t_next:6.2f} s  {seg.name:10s} cmd_vel {seg.command}", flush=True
+                        )
+                        last_seg = i
+                    if seg.publish:
+                        cmd_w.write(_twist(seg.command))
+                    relay_w.write(c)
+                continue
             with lock:
                 t = sim_t[0]
             i, seg = segment_at(script, t)
