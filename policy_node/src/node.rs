@@ -407,11 +407,19 @@ pub fn run(
 
     // Latest /clock (use_sim_time); the real-time loop does not tick before the first one.
     let mut sim_time: Option<Time> = None;
+    let mut clock_seen_at = Instant::now();
     let mut warned_no_clock = false;
-    let clock_now = |sim_time: Option<Time>, lockstep_now: f64| -> f64 {
+    let clock_now = |sim_time: Option<Time>, lockstep_now: f64, clock_seen_at: Instant| -> f64 {
         match cfg.mode {
             LoopMode::Lockstep => lockstep_now,
-            LoopMode::Realtime if cfg.use_sim_time => sim_time.map_or(0.0, |t| t.as_secs_f64()),
+            LoopMode::Realtime if cfg.use_sim_time => {
+                // /clock comes from the simulator: when it stops, sim time stops and stale
+                // sensors would never be noticed. Once /clock has been silent for longer than
+                // the sensor timeout, controller time runs on with the wall clock.
+                let silent = clock_seen_at.elapsed().as_secs_f64();
+                let extra = if silent > cfg.sensor_timeout_s { silent } else { 0.0 };
+                sim_time.map_or(0.0, |t| t.as_secs_f64()) + extra
+            }
             LoopMode::Realtime => start.elapsed().as_secs_f64(),
         }
     };
@@ -430,7 +438,12 @@ pub fn run(
         if let Some(s) = &io.clock {
             for _ in 0..MAX_DRAIN {
                 match s.take() {
-                    Ok(Some((m, _))) => sim_time = Some(m.clock),
+                    Ok(Some((m, _))) => {
+                        if sim_time != Some(m.clock) {
+                            clock_seen_at = Instant::now();
+                        }
+                        sim_time = Some(m.clock);
+                    }
                     Ok(None) => break,
                     Err(err) => debug!("undecodable Clock: {err:?}"),
                 }
@@ -446,7 +459,7 @@ pub fn run(
                     let t = if cfg.mode == LoopMode::Lockstep {
                         m.header.stamp.as_secs_f64()
                     } else {
-                        clock_now(sim_time, lock_now)
+                        clock_now(sim_time, lock_now, clock_seen_at)
                     };
                     if cfg.mode == LoopMode::Lockstep {
                         lock_now = lock_now.max(t);
@@ -468,7 +481,7 @@ pub fn run(
                     let t = if cfg.mode == LoopMode::Lockstep {
                         m.header.stamp.as_secs_f64()
                     } else {
-                        clock_now(sim_time, lock_now)
+                        clock_now(sim_time, lock_now, clock_seen_at)
                     };
                     if cfg.mode == LoopMode::Lockstep {
                         lock_now = lock_now.max(t);
@@ -483,14 +496,14 @@ pub fn run(
             }
         }
         while let Ok(Some((m, _))) = io.cmd.take() {
-            if let Err(err) = ctl.on_command(from_twist(&m), clock_now(sim_time, lock_now)) {
+            if let Err(err) = ctl.on_command(from_twist(&m), clock_now(sim_time, lock_now, clock_seen_at)) {
                 warn!("{err}");
             }
         }
         if let Some(s) = &io.cmd_stamped {
             while let Ok(Some((m, _))) = s.take() {
                 if let Err(err) =
-                    ctl.on_command(from_twist(&m.twist), clock_now(sim_time, lock_now))
+                    ctl.on_command(from_twist(&m.twist), clock_now(sim_time, lock_now, clock_seen_at))
                 {
                     warn!("{err}");
                 }
@@ -507,7 +520,7 @@ pub fn run(
         }
         if let Some(s) = &io.height {
             while let Ok(Some((m, _))) = s.take() {
-                ctl.on_base_height(m.pose.pose.position.z, clock_now(sim_time, lock_now));
+                ctl.on_base_height(m.pose.pose.position.z, clock_now(sim_time, lock_now, clock_seen_at));
             }
         }
 
@@ -531,7 +544,7 @@ pub fn run(
                         }
                         None
                     } else {
-                        Some((clock_now(sim_time, lock_now), None))
+                        Some((clock_now(sim_time, lock_now, clock_seen_at), None))
                     }
                 } else {
                     None
@@ -586,7 +599,7 @@ pub fn run(
                 last_state = Instant::now();
             }
         } else if last_state.elapsed() >= state_every {
-            publish_state(&io, &ctl, clock_now(sim_time, lock_now), &stats);
+            publish_state(&io, &ctl, clock_now(sim_time, lock_now, clock_seen_at), &stats);
             last_state = Instant::now();
         }
     }
