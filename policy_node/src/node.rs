@@ -417,7 +417,11 @@ pub fn run(
                 // sensors would never be noticed. Once /clock has been silent for longer than
                 // the sensor timeout, controller time runs on with the wall clock.
                 let silent = clock_seen_at.elapsed().as_secs_f64();
-                let extra = if silent > cfg.sensor_timeout_s { silent } else { 0.0 };
+                let extra = if silent > cfg.sensor_timeout_s {
+                    silent
+                } else {
+                    0.0
+                };
                 sim_time.map_or(0.0, |t| t.as_secs_f64()) + extra
             }
             LoopMode::Realtime => start.elapsed().as_secs_f64(),
@@ -496,15 +500,18 @@ pub fn run(
             }
         }
         while let Ok(Some((m, _))) = io.cmd.take() {
-            if let Err(err) = ctl.on_command(from_twist(&m), clock_now(sim_time, lock_now, clock_seen_at)) {
+            if let Err(err) =
+                ctl.on_command(from_twist(&m), clock_now(sim_time, lock_now, clock_seen_at))
+            {
                 warn!("{err}");
             }
         }
         if let Some(s) = &io.cmd_stamped {
             while let Ok(Some((m, _))) = s.take() {
-                if let Err(err) =
-                    ctl.on_command(from_twist(&m.twist), clock_now(sim_time, lock_now, clock_seen_at))
-                {
+                if let Err(err) = ctl.on_command(
+                    from_twist(&m.twist),
+                    clock_now(sim_time, lock_now, clock_seen_at),
+                ) {
                     warn!("{err}");
                 }
             }
@@ -520,7 +527,10 @@ pub fn run(
         }
         if let Some(s) = &io.height {
             while let Ok(Some((m, _))) = s.take() {
-                ctl.on_base_height(m.pose.pose.position.z, clock_now(sim_time, lock_now, clock_seen_at));
+                ctl.on_base_height(
+                    m.pose.pose.position.z,
+                    clock_now(sim_time, lock_now, clock_seen_at),
+                );
             }
         }
 
@@ -599,7 +609,12 @@ pub fn run(
                 last_state = Instant::now();
             }
         } else if last_state.elapsed() >= state_every {
-            publish_state(&io, &ctl, clock_now(sim_time, lock_now, clock_seen_at), &stats);
+            publish_state(
+                &io,
+                &ctl,
+                clock_now(sim_time, lock_now, clock_seen_at),
+                &stats,
+            );
             last_state = Instant::now();
         }
     }
