@@ -54,9 +54,18 @@ fn main() -> Result<()> {
     let t_js = topic("joint_states", "sensor_msgs", "JointState", &SENSOR_QOS)?;
     let t_imu = Name::new("/imu", "data").map_err(|e| anyhow!("{e:?}"))?;
     let t_imu = node
-        .create_topic(&t_imu, MessageTypeName::new("sensor_msgs", "Imu"), &SENSOR_QOS)
+        .create_topic(
+            &t_imu,
+            MessageTypeName::new("sensor_msgs", "Imu"),
+            &SENSOR_QOS,
+        )
         .map_err(|e| anyhow!("topic imu: {e:?}"))?;
-    let t_jc = topic("joint_commands", "sensor_msgs", "JointState", &COMMAND_OUT_QOS)?;
+    let t_jc = topic(
+        "joint_commands",
+        "sensor_msgs",
+        "JointState",
+        &COMMAND_OUT_QOS,
+    )?;
     let mut js_sub = node
         .create_subscription::<JointState>(&t_js, Some(SENSOR_QOS))
         .map_err(|e| anyhow!("{e:?}"))?;
@@ -73,8 +82,11 @@ fn main() -> Result<()> {
         .register(&mut imu_sub, Token(1), Interest::READABLE)?;
     let mut events = Events::with_capacity(16);
     let end = Instant::now() + Duration::from_secs_f64(a.duration_s);
-    let (mut js_last, mut imu_stamp, mut answered): (Option<JointState>, Option<Time>, Option<Time>) =
-        (None, None, None);
+    let (mut js_last, mut imu_stamp, mut answered): (
+        Option<JointState>,
+        Option<Time>,
+        Option<Time>,
+    ) = (None, None, None);
     let mut n = 0u64;
     while Instant::now() < end {
         poll.poll(&mut events, Some(Duration::from_millis(50)))?;

@@ -38,7 +38,6 @@ struct Args {
     samples: Option<PathBuf>,
 }
 
-
 struct Tract {
     state: TypedSimpleState,
     n_in: usize,
@@ -161,16 +160,14 @@ fn main() -> Result<()> {
             black_box(&out);
         }
     }
-    let macs: usize = p
-        .weights
-        .layers
-        .iter()
-        .map(|l| l.inputs * l.outputs)
-        .sum();
+    let macs: usize = p.weights.layers.iter().map(|l| l.inputs * l.outputs).sum();
     let st_mlp = Stats::from_ns(&s_mlp);
     let st_tract = Stats::from_ns(&s_tract);
     let st_stream = Stats::from_ns(&s_stream);
-    println!("weight streaming floor ({} kB): {st_stream}", all_w.len() * 4 / 1000);
+    println!(
+        "weight streaming floor ({} kB): {st_stream}",
+        all_w.len() * 4 / 1000
+    );
     println!("rust mlp: {st_mlp}");
     println!("tract 0.23.10: {st_tract}");
     let res = json!({

@@ -83,12 +83,17 @@ fn main() -> Result<()> {
     let ticks = (a.duration_s / a.period_s).round() as usize;
     let h = std::thread::spawn(move || run(period, ticks, true));
     let s = run(period, ticks, false)?;
-    let p = h.join().map_err(|_| anyhow::anyhow!("poll thread panicked"))??;
+    let p = h
+        .join()
+        .map_err(|_| anyhow::anyhow!("poll thread panicked"))??;
     let mut res = serde_json::Map::new();
     for (k, r) in [("sleep", &s), ("mio_poll", &p)] {
         let late = Stats::from_ns(&r.lateness_ns);
         let err = Stats::from_ns(&r.period_err_ns);
-        println!("{k:8}: period error {err}; lateness {late}; overruns {}", r.overruns);
+        println!(
+            "{k:8}: period error {err}; lateness {late}; overruns {}",
+            r.overruns
+        );
         res.insert(
             k.into(),
             json!({"period_error_us": err, "lateness_us": late, "overruns": r.overruns, "ticks": ticks}),
