@@ -527,7 +527,8 @@ def test_demo_runs_and_writes_a_rosbags_readable_bag_and_plot(tmp_path):
 
 
 # ---------------------------------------------------------------------------------------------
-# known bug: with use_sim_time the sensor-staleness check runs on the frozen /clock
+# use_sim_time: a dead bridge stops /clock with the sensors; the node must still damp (this was
+# a bug: controller time froze with /clock; fixed in policy_node 3108e5c)
 
 
 def inner_stale_with_sim_time() -> None:

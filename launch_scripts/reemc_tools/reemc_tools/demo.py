@@ -442,6 +442,7 @@ def run(a: argparse.Namespace) -> int:
     cmd_w.write(_twist(script[0].command))
     node = subprocess.Popen(node_cmd, stdout=node_log, stderr=subprocess.STDOUT, env=env)
     relay_w = None
+    relay_matched = False
     if raw is not None:
         end = time.monotonic() + 30.0
         while raw.matched_writers() == 0 and time.monotonic() < end and node.poll() is None:
@@ -473,6 +474,10 @@ def run(a: argparse.Namespace) -> int:
                 rc = 1
                 break
             if raw is not None and relay_w is not None:
+                if not relay_matched:  # a sample written before the match would be lost
+                    relay_matched = relay_w.get_publication_matched_status().current_count > 0
+                    time.sleep(0.002)
+                    continue
                 for c in raw.take(0.005, 64):
                     t_next = (msgs.ns_from_time(c.header.stamp) + dt_ns) / 1e9
                     if total and t_next >= total - 1e-9:
