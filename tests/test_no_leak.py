@@ -105,12 +105,17 @@ def inner_no_packet_on_a_real_interface() -> None:
     lo0 = _tx("lo")
     r = subprocess.run(
         [sys.executable, "-m", "reemc_tools.demo", "--out", str(out), "--policy",
-         str(_sil.RANDOM_POLICY), "--script", "stand:3:0,0,0;walk:5:0.5,0,0"],
+         str(_sil.RANDOM_POLICY), "--script", "stand:3:0,0,0;walk:5:0.5,0,0", "--no-bag"],
         env=dict(os.environ, REEMC_NETNS="0"),  # stay in this namespace (with the veth)
         capture_output=True, text=True, timeout=300, check=False,
     )
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     assert "HOST namespace" in r.stdout  # it ran here, next to veth0
+    import json
+
+    stats = json.loads((out / "bridge_stats.json").read_text())
+    assert stats["ticks"] == 400, stats
+    assert stats["lockstep_timeouts"] == 0, stats
     leaked = _tx("veth0") - t0
     on_lo = _tx("lo") - lo0
     frames = cap.stop()
