@@ -477,9 +477,8 @@ def main() -> None:
             )
             if ne.get("env_steps_per_cpu_s"):
                 w(
-                    f"| same, per CPU-second it got ({ne['cpu_s']:.1f} CPU-s): × 2 cores = what an "
-                    f"idle 2-core machine would give | {2 * ne['env_steps_per_cpu_s']:.0f} | "
-                    f"{2 * ne['env_steps_per_cpu_s'] / paper:.2f}× |"
+                    f"| same, env steps per CPU-second it got ({ne['cpu_s']:.1f} CPU-s in "
+                    f"{ne['seconds']:.0f} s) | {ne['env_steps_per_cpu_s']:.0f} per CPU-s | |"
                 )
         w(f"| paper: 200M steps in 56 min, one RTX 4090 (MJX) | {paper:.0f} | 1× |")
         w(f"| one H100 | not measured: {tr['gpu']} | |")
