@@ -122,7 +122,7 @@ def main() -> None:
         )
         w("")
         w(
-            "| engine | p50 µs | p90 | p99 | max | min | vs Rust MLP (p50) | max abs err vs test vectors |"
+            "| engine | p50 µs | p90 | p99 | max | min | time ÷ Rust MLP (p50) | max abs err vs test vectors |"
         )
         w("|---|---|---|---|---|---|---|---|")
         r50 = rust["engines"]["rust_mlp"]["latency_us"]["p50"]
