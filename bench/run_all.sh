@@ -72,7 +72,7 @@ CRIT=--criterion; [ "${SKIP_CRITERION:-0}" = 1 ] && CRIT=
 step node_examples 600 "$PY" bench/node_examples.py --n 300000 --out "$R/node_examples.json" $CRIT
 step tick 300 target/release/tick_serialise --policy weights/random_init --n 200000 \
   --out "$R/tick.json" --samples "$R/tick.samples.json"
-step e2e 400 "$PY" bench/dds_bench.py e2e --ticks 2000 --blocks 2 --out "$R/e2e.json"
+step e2e 400 "$PY" bench/dds_bench.py e2e --ticks 2000 --blocks 3 --out "$R/e2e.json"
 step jitter $(( JITTER_S + 150 )) "$PY" bench/dds_bench.py jitter --duration "$JITTER_S" --out "$R/jitter.json"
 step lockstep 400 "$PY" bench/dds_bench.py lockstep --sim-seconds 120 --out "$R/lockstep.json"
 step training 300 "$PY" bench/training_throughput.py --run training/runs/reemc_walk_v1 \
