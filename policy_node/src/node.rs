@@ -155,6 +155,9 @@ struct Io {
 }
 
 /// Most samples taken from one subscription per loop iteration (bounds the work per wake-up).
+/// How long before a real-time deadline the poll returns, to finish the wait with a precise
+/// sleep (epoll rounds its timeout to whole milliseconds).
+const EARLY_WAKE: Duration = Duration::from_micros(1500);
 const MAX_DRAIN: usize = 1000;
 
 const T_JS: Token = Token(0);
@@ -430,12 +433,21 @@ pub fn run(
 
     while !stop.load(Ordering::Relaxed) {
         let timeout = match cfg.mode {
-            LoopMode::Realtime => next_deadline.saturating_duration_since(Instant::now()),
+            // epoll's timeout has millisecond granularity: wake early, sleep the rest precisely
+            LoopMode::Realtime => next_deadline
+                .saturating_duration_since(Instant::now())
+                .saturating_sub(EARLY_WAKE),
             LoopMode::Lockstep => Duration::from_millis(50),
         };
         if let Err(e) = poll.poll(&mut events, Some(timeout)) {
             if e.kind() != std::io::ErrorKind::Interrupted {
                 return Err(e.into());
+            }
+        }
+        if cfg.mode == LoopMode::Realtime {
+            let rem = next_deadline.saturating_duration_since(Instant::now());
+            if !rem.is_zero() && rem <= EARLY_WAKE {
+                std::thread::sleep(rem); // then drain: the tick uses the newest samples
             }
         }
 
