@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import random
 import shutil
 import tempfile
@@ -27,7 +28,8 @@ import _sil
 import numpy as np
 import pytest
 
-POLICY = _sil.RANDOM_POLICY
+# the random policy unless a test asks the inner process for another (REEMC_SIL_POLICY)
+POLICY = Path(os.environ.get("REEMC_SIL_POLICY", _sil.RANDOM_POLICY))
 DT_NS = 20_000_000
 MODULE = "test_sim_in_loop"
 FAST = ["stand_ramp_s=0.3", "stand_settle_s=0.1"]
@@ -226,7 +228,7 @@ def inner_observation_parity() -> None:
         sim.set_targets_by_name(list(c.name), list(c.position))
         sim.step_control_period()
     assert k_walk == len(observations) > 100, k_walk
-    print(f"ok parity: {k_walk} policy ticks, max abs error {worst:.2e}")
+    print(f"ok parity ({POLICY.name}): {k_walk} policy ticks, max abs error {worst:.2e}")
     del node_log
 
 
@@ -234,6 +236,17 @@ def test_node_observation_equals_training_observation_every_tick():
     import reemc_train  # noqa: F401  (fails, never skips, without the training package)
 
     out = _sil.run_in_netns("inner_observation_parity", 72, 400, MODULE)
+    assert "ok parity" in out
+    print(out.strip().splitlines()[-1])
+
+
+@pytest.mark.needs_trained_policy
+def test_observation_parity_with_the_trained_policy(monkeypatch):
+    """The same check while the trained policy walks (non-trivial gait clock, actions, states)."""
+    if not (_sil.TRAINED_POLICY / "policy.json").exists():
+        pytest.fail(f"NEEDS THE TRAINED POLICY: {_sil.TRAINED_POLICY} is missing", pytrace=False)
+    monkeypatch.setenv("REEMC_SIL_POLICY", str(_sil.TRAINED_POLICY))
+    out = _sil.run_in_netns("inner_observation_parity", 69, 400, MODULE)
     assert "ok parity" in out
     print(out.strip().splitlines()[-1])
 
