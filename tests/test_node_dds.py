@@ -50,7 +50,7 @@ def _run_inner(flag: str, domain: int) -> None:
     env.pop("ROS_AUTOMATIC_DISCOVERY_RANGE", None)
     r = subprocess.run(
         ["unshare", "-n", "bash", "-c", f"ip link set lo up && exec {sys.executable} {__file__} {flag}"],
-        cwd=ROOT, env=env, capture_output=True, text=True, timeout=180,
+        cwd=ROOT, env=env, capture_output=True, text=True, timeout=180, check=False,
     )
     sys.stdout.write(r.stdout[-6000:])
     sys.stderr.write(r.stderr[-6000:])
@@ -86,7 +86,7 @@ def inner() -> int:
     names = [j["name"] for j in contract["joints"]]
     domain = int(os.environ["ROS_DOMAIN_ID"])
 
-    node_log = open("/tmp/policy_node_dds_test.log", "w")
+    node_log = open("/tmp/policy_node_dds_test.log", "w")  # noqa: SIM115 (closed in finally)
     node = subprocess.Popen(
         [str(TARGET / "policy_node"), *NODE_ARGS],
         cwd=ROOT, stdout=node_log, stderr=subprocess.STDOUT,
@@ -94,7 +94,7 @@ def inner() -> int:
     )
     try:
         dp = dds.make_participant(domain)
-        T = lambda n, t: Topic(dp, dds.dds_topic_name(n), t)  # noqa: E731
+        T = lambda n, t: Topic(dp, dds.dds_topic_name(n), t)
         w_js = DataWriter(dp, T("/joint_states", msgs.JointState), qos=dds.sensor_qos(depth=10))
         w_imu = DataWriter(dp, T("/imu/data", msgs.Imu), qos=dds.sensor_qos(depth=10))
         w_cmd = DataWriter(dp, T("/cmd_vel", msgs.Twist), qos=dds.reliable_qos())
@@ -252,7 +252,7 @@ def inner_realtime() -> int:
     defaults = [j["default"] for j in contract["joints"]]
     domain = int(os.environ["ROS_DOMAIN_ID"])
     log_path = Path("/tmp/policy_node_dds_rt.log")
-    node_log = open(log_path, "w")
+    node_log = open(log_path, "w")  # noqa: SIM115 (closed in finally)
     node = subprocess.Popen(
         [str(TARGET / "policy_node"), "--policy-dir", str(POLICY), "--mode", "realtime", "--use-sim-time",
          "-p", "stand_ramp_s=0.2", "-p", "stand_settle_s=0.0", "-p", "auto_walk=false",
@@ -262,7 +262,7 @@ def inner_realtime() -> int:
     )
     try:
         dp = dds.make_participant(domain)
-        T = lambda n, t: Topic(dp, dds.dds_topic_name(n), t)  # noqa: E731
+        T = lambda n, t: Topic(dp, dds.dds_topic_name(n), t)
         w_clock = DataWriter(dp, Topic(dp, "rt/clock", msgs.Clock), qos=dds.sensor_qos())
         w_js = DataWriter(dp, T("/joint_states", msgs.JointState), qos=dds.sensor_qos())
         w_imu = DataWriter(dp, T("/imu/data", msgs.Imu), qos=dds.sensor_qos())
