@@ -367,7 +367,8 @@ def inner_nan_and_reordered_names() -> None:
         imu = msgs.Imu(header=msgs.Header(stamp=stamp, frame_id="base_link"))
         imu.orientation = msgs.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)
         key = msgs.ns_from_time(stamp)
-        deadline = time.monotonic() + (15.0 if k == 0 else 3.0)
+        # the first answer includes discovery, slow when the whole suite loads the machine
+        deadline = time.monotonic() + (30.0 if k == 0 else 3.0)
         while key not in answered and time.monotonic() < deadline:
             w_js.write(js)
             w_imu.write(imu)
@@ -380,7 +381,7 @@ def inner_nan_and_reordered_names() -> None:
         o.twist(0.2, 0.0, 0.0)
         k = 0
         while "WALKING" not in o.modes():
-            assert tick(k), f"tick {k} not answered"
+            assert tick(k), f"tick {k} not answered; node log:\n{node.log()[-3000:]}"
             k += 1
             assert k < 200, o.transitions()
         for _ in range(20):
