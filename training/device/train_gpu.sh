@@ -30,8 +30,9 @@ print("jax", jax.__version__, jax.devices(), "mujoco", mujoco.__version__, "brax
 PY
 command -v nvidia-smi >/dev/null && nvidia-smi --query-gpu=name,memory.total --format=csv
 run="$out/run"
-# continue a carried checkpoint if one is given (e.g. a CPU run): RESUME=training/runs/x
-if [ -n "${RESUME:-}" ]; then mkdir -p "$run"; cp "$RESUME"/config.json "$RESUME"/checkpoint.pkl "$run"/; fi
+# continue a carried checkpoint if one is given (e.g. a CPU run): RESUME=training/runs/x. Only
+# the parameters travel: a run folder's config.json would pin its own (CPU) profile.
+if [ -n "${RESUME:-}" ]; then mkdir -p "$run"; cp "$RESUME"/checkpoint.pkl "$run"/; fi
 start=$(date +%s)
 python3 -m reemc_train.train --profile "$profile" --run "$run" --minutes "$minutes" --quiet \
   --export "$run/policy"
