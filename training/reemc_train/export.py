@@ -211,11 +211,11 @@ def random_params(ppo: PPOConfig, seed: int) -> tuple[Any, Any, Any]:
 
 def export_from_run(run: Path, out: Path, name: str | None = None) -> None:
     from reemc_train.ppo_native import brax_params, load_checkpoint
-    from reemc_train.train import env_config_from_dict, git_commit
+    from reemc_train.train import env_config_from_dict, git_commit, ppo_config_from_dict
 
     cfgd = json.loads((run / "config.json").read_text())
     cfg = env_config_from_dict(cfgd["env"])
-    ppo = PPOConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in cfgd["ppo"].items()})
+    ppo = ppo_config_from_dict(cfgd["ppo"])
     ts, meta = load_checkpoint(run / "checkpoint.pkl")
     prov = {
         "source_run": str(run),

@@ -150,14 +150,21 @@ def config_dict(env_cfg: mdp.EnvConfig, ppo_cfg: PPOConfig, prof: dict[str, Any]
     return {"env": dataclasses.asdict(env_cfg), "ppo": dataclasses.asdict(ppo_cfg), "profile": prof}
 
 
+def _tuples(d: dict[str, Any]) -> dict[str, Any]:
+    """JSON gives lists where the frozen config dataclasses hold tuples."""
+    return {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
+
+
 def env_config_from_dict(d: dict[str, Any]) -> mdp.EnvConfig:
     d = dict(d)
     d["clock"] = mdp.GaitClock(**d["clock"])
     d["rewards"] = mdp.RewardWeights(**d["rewards"])
-    d["dr"] = mdp.DomainRandomization(
-        **{k: tuple(v) if isinstance(v, list) else v for k, v in d["dr"].items()}
-    )
-    return mdp.EnvConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
+    d["dr"] = mdp.DomainRandomization(**_tuples(d["dr"]))
+    return mdp.EnvConfig(**_tuples(d))
+
+
+def ppo_config_from_dict(d: dict[str, Any]) -> PPOConfig:
+    return PPOConfig(**_tuples(d))
 
 
 def set_rewards(
@@ -306,9 +313,7 @@ def main(argv: list[str] | None = None) -> None:
     if cfg_file.exists():  # a resumed run keeps its own configuration
         saved = json.loads(cfg_file.read_text())
         env_cfg = env_config_from_dict(saved["env"])
-        ppo_cfg = PPOConfig(
-            **{k: tuple(v) if isinstance(v, list) else v for k, v in saved["ppo"].items()}
-        )
+        ppo_cfg = ppo_config_from_dict(saved["ppo"])
         prof = saved["profile"]
         if a.set_reward:
             env_cfg = set_rewards(run, saved, env_cfg, a.set_reward)
