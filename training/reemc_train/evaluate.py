@@ -124,7 +124,7 @@ class Evaluator:
                 ]
             )
             extra = {
-                "stance": mdp.desired_stance(cfg.clock, phase),
+                "stance": mdp.target_stance(cfg, phase, ms.command),
                 "contact": mdp.contact(rs, rc),
                 "vel": vel,
                 "foot_speed": jnp.linalg.norm(rs.foot_linvel[:, :2], axis=-1),

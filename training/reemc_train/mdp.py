@@ -107,6 +107,12 @@ class EnvConfig:
     min_feet_distance: float = 0.08  # lateral, heading frame: below, the feet would collide
     max_contact_force: float = 1500.0
     stand_still_threshold: float = 0.1
+    # At a zero command (norm < stand_still_threshold) the clock's schedule asks for both feet in
+    # stance and pays no gait-phase reward: otherwise the clock rewards stepping in place, and a
+    # robot marching on the spot drifts (0.53 m in 20 s at 55M steps, reemc_walk_v1 changes.json;
+    # shared/reference/peer_systems.md §3.9). The observation's clock keeps running either way,
+    # so the node needs nothing new. The paper's configuration has no such gate.
+    stand_at_zero_command: bool = True
     init_joint_noise: float = 0.05
     # action = default + scale * tanh(loc); per joint (hip yaw, roll, pitch, knee, ankle p, r)
     action_scale: tuple[float, ...] = (0.25, 0.25, 0.5, 0.6, 0.4, 0.25) * 2
@@ -239,6 +245,18 @@ def desired_stance(clock: GaitClock, phase: jax.Array) -> jax.Array:
     return jnp.stack([~left_swing, ~right_swing])
 
 
+def standing_command(cfg: EnvConfig, command: jax.Array) -> jax.Array:
+    """The paper's "normalised velocity command below 0.1": the robot is asked to stand."""
+    return jnp.linalg.norm(command) < cfg.stand_still_threshold
+
+
+def target_stance(cfg: EnvConfig, phase: jax.Array, command: jax.Array) -> jax.Array:
+    """(left, right) the rewards ask to be on the ground: the clock's schedule, or both feet
+    while standing when `stand_at_zero_command` gates the clock."""
+    gate = cfg.stand_at_zero_command & standing_command(cfg, command)
+    return desired_stance(cfg.clock, phase) | gate
+
+
 # ----------------------------------------------------------------------------------------------
 # Commands
 
@@ -324,7 +342,8 @@ def reward_terms(
     roll, pitch = roll_pitch(rs.base_quat)
     # the clock phase this action was meant for: the tick after the observation
     phase = clock_phase(cfg.clock, ms.tick + 1, rc.dt)
-    stance = desired_stance(cfg.clock, phase)
+    standing_cmd = standing_command(cfg, cmd)
+    stance = target_stance(cfg, phase, cmd)
     sign = jnp.where(stance, 1.0, -1.0)
     force_n = jnp.clip(rs.foot_force / (rc.mass * 9.81), 0.0, 1.0)
     speed2 = jnp.minimum(jnp.sum(rs.foot_linvel**2, axis=-1), 1.0)
@@ -332,7 +351,7 @@ def reward_terms(
     changed = jnp.any(now_contact != ms.last_contact)
     matches = jnp.all(now_contact == stance)
     fresh = ~ms.segment_rewarded | (clock_segment(cfg.clock, phase) != ms.segment)
-    standing_cmd = jnp.linalg.norm(cmd) < cfg.stand_still_threshold
+    stepping = ~(cfg.stand_at_zero_command & standing_cmd)
     dq = rs.q - rc.default_q
     qd1, qd2 = ms.last_qd, ms.last_last_qd
     return {
@@ -353,7 +372,7 @@ def reward_terms(
         * jnp.sum(jnp.maximum(rs.foot_force - cfg.max_contact_force, 0.0)),
         # once per clock segment, when the feet change into the pattern it asks for: a step
         # taken on time. Paying every matching change would pay a chattering foot many times.
-        "gait_phase": w.gait_phase * (changed & matches & fresh),
+        "gait_phase": w.gait_phase * (changed & matches & fresh & stepping),
         "joint_vel_rate": w.joint_vel_rate
         * (jnp.sum((rs.qd - qd1) ** 2) + jnp.sum((rs.qd - 2 * qd1 + qd2) ** 2)),
         "pose": w.pose * jnp.sum(dq**2),

@@ -160,6 +160,8 @@ def env_config_from_dict(d: dict[str, Any]) -> mdp.EnvConfig:
     d["clock"] = mdp.GaitClock(**d["clock"])
     d["rewards"] = mdp.RewardWeights(**d["rewards"])
     d["dr"] = mdp.DomainRandomization(**_tuples(d["dr"]))
+    # configurations written before the standing gate existed trained without it
+    d.setdefault("stand_at_zero_command", False)
     return mdp.EnvConfig(**_tuples(d))
 
 
@@ -167,39 +169,76 @@ def ppo_config_from_dict(d: dict[str, Any]) -> PPOConfig:
     return PPOConfig(**_tuples(d))
 
 
-def set_rewards(
-    run: Path, saved: dict[str, Any], env_cfg: mdp.EnvConfig, changes: list[str]
+# EnvConfig fields `--set` may change in a run: scalars that shape rewards or commands. Changing
+# the observation, clock or action would break the policy being trained, so those are refused.
+SETTABLE_ENV = (
+    "tracking_sigma",
+    "stand_still_threshold",
+    "stand_at_zero_command",
+    "cmd_zero_prob",
+    "cmd_axis_zero_prob",
+    "base_height_target",
+)
+
+
+def _parse_value(key: str, text: str, current: Any) -> Any:
+    if isinstance(current, bool):
+        if text.lower() not in ("true", "false", "1", "0"):
+            raise SystemExit(f"--set {key}: expected true or false, got {text!r}")
+        return text.lower() in ("true", "1")
+    try:
+        return float(text)
+    except ValueError:
+        raise SystemExit(f"--set {key}: expected a number, got {text!r}") from None
+
+
+def change_run(
+    run: Path,
+    saved: dict[str, Any],
+    env_cfg: mdp.EnvConfig,
+    reward_changes: list[str],
+    env_changes: list[str],
 ) -> mdp.EnvConfig:
-    """Change reward weights of a run in progress, recording when and why in changes.json."""
+    """Change reward weights or reward-shaping settings of a run in progress, recording when and
+    why in changes.json (REEMC_CHANGE_NOTE gives the why)."""
     from reemc_train.ppo_native import load_checkpoint
 
     steps = 0
     if (run / "checkpoint.pkl").exists():
         steps = int(load_checkpoint(run / "checkpoint.pkl")[0].env_steps)
-    new = {}
-    for c in changes:
+    weights: dict[str, float] = {}
+    for c in reward_changes:
         k, v = c.split("=", 1)
         if k not in mdp.REWARD_NAMES:
             raise SystemExit(
                 f"--set-reward: unknown term {k!r}; terms: {', '.join(mdp.REWARD_NAMES)}"
             )
-        new[k] = float(v)
-    old = {k: getattr(env_cfg.rewards, k) for k in new}
-    env_cfg = dataclasses.replace(env_cfg, rewards=dataclasses.replace(env_cfg.rewards, **new))
+        weights[k] = _parse_value(k, v, 0.0)
+    settings: dict[str, Any] = {}
+    for c in env_changes:
+        k, v = c.split("=", 1)
+        if k not in SETTABLE_ENV:
+            raise SystemExit(f"--set: {k!r} cannot be changed in a run; these can: {SETTABLE_ENV}")
+        settings[k] = _parse_value(k, v, getattr(env_cfg, k))
+    entry: dict[str, Any] = {
+        "at_env_steps": steps,
+        "time": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    }
+    if weights:
+        entry["reward_weights"] = {k: [getattr(env_cfg.rewards, k), v] for k, v in weights.items()}
+    if settings:
+        entry["env"] = {k: [getattr(env_cfg, k), v] for k, v in settings.items()}
+    entry["note"] = os.environ.get("REEMC_CHANGE_NOTE", "")
+    env_cfg = dataclasses.replace(
+        env_cfg, rewards=dataclasses.replace(env_cfg.rewards, **weights), **settings
+    )
     saved["env"] = dataclasses.asdict(env_cfg)
     (run / "config.json").write_text(json.dumps(saved, indent=1))
     log_file = run / "changes.json"
     log = json.loads(log_file.read_text()) if log_file.exists() else []
-    log.append(
-        {
-            "at_env_steps": steps,
-            "time": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-            "reward_weights": {k: [old[k], new[k]] for k in new},
-            "note": os.environ.get("REEMC_CHANGE_NOTE", ""),
-        }
-    )
+    log.append(entry)
     log_file.write_text(json.dumps(log, indent=1) + "\n")
-    print(f"reward weights changed at {steps:,} steps: {new}")
+    print(f"run changed at {steps:,} steps: {weights} {settings}")
     return env_cfg
 
 
@@ -287,7 +326,8 @@ def main(argv: list[str] | None = None) -> None:
         "--rewards",
         choices=["walk", "paper"],
         default="walk",
-        help="reward weights: walk (stronger clock terms, default) or the paper's",
+        help="reward weights: walk (stronger clock terms, both feet down at a zero command; "
+        "default) or the paper's",
     )
     p.add_argument(
         "--set-reward",
@@ -295,6 +335,14 @@ def main(argv: list[str] | None = None) -> None:
         default=[],
         metavar="TERM=WEIGHT",
         help="change a reward weight of an existing run (recorded in changes.json)",
+    )
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help=f"change a reward-shaping setting of an existing run (recorded in changes.json): "
+        f"{', '.join(SETTABLE_ENV)}",
     )
     p.add_argument("--no-dr", action="store_true", help="train without domain randomisation")
     p.add_argument("--checkpoint-every", type=int, default=10, help="iterations")
@@ -315,13 +363,14 @@ def main(argv: list[str] | None = None) -> None:
         env_cfg = env_config_from_dict(saved["env"])
         ppo_cfg = ppo_config_from_dict(saved["ppo"])
         prof = saved["profile"]
-        if a.set_reward:
-            env_cfg = set_rewards(run, saved, env_cfg, a.set_reward)
+        if a.set_reward or a.set:
+            env_cfg = change_run(run, saved, env_cfg, a.set_reward, a.set)
     else:
         env_cfg = mdp.EnvConfig(
             clock=mdp.WALK_CLOCK if a.clock == "walk" else mdp.PAPER_CLOCK,
             rewards=mdp.WALK_REWARDS if a.rewards == "walk" else mdp.PAPER_REWARDS,
             dr=mdp.DomainRandomization(enabled=not a.no_dr),
+            stand_at_zero_command=a.rewards == "walk",
         )
         ppo_cfg = PPOConfig(
             num_envs=prof["num_envs"],

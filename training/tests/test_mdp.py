@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import jax
@@ -14,6 +15,7 @@ from reemc_train.robot import Robot
 from reemc_train.robot_state import robot_consts
 
 CFG = mdp.EnvConfig(dr=mdp.DomainRandomization(enabled=False))
+WALK = (0.5, 0.0, 0.0)
 W = CFG.rewards
 
 
@@ -182,7 +184,7 @@ def test_clock_terms_follow_the_schedule(rc) -> None:
     d = CFG.clock.double_support_s / CFG.clock.cycle_s
     k_left_swing = _tick_in(rc, d + 0.05, 0.45)
     w = rc.mass * 9.81
-    ms = mstate(rc, tick=k_left_swing)
+    ms = mstate(rc, cmd=WALK, tick=k_left_swing)
     # right foot carries the weight, left foot swings fast: both terms positive
     good = standing(
         rc, foot_force=jnp.array([0.0, w]), foot_linvel=jnp.array([[1.0, 0, 0], [0, 0, 0]])
@@ -203,12 +205,38 @@ def test_clock_terms_follow_the_schedule(rc) -> None:
     assert terms(rc, standing(rc), ms)["gait_phase"] == 0.0  # nothing changed
 
 
+def test_zero_command_asks_both_feet_down(rc) -> None:
+    """At a zero command the gated clock pays standing on both feet, not stepping in place."""
+    d = CFG.clock.double_support_s / CFG.clock.cycle_s
+    k = _tick_in(rc, d + 0.05, 0.45)  # the clock is in left swing
+    w = rc.mass * 9.81
+    stand, walk = mstate(rc, tick=k), mstate(rc, cmd=WALK, tick=k)
+    assert bool(mdp.standing_command(CFG, stand.command))
+    phase = mdp.clock_phase(CFG.clock, jnp.asarray(k + 1), rc.dt)
+    assert tuple(bool(x) for x in mdp.target_stance(CFG, phase, stand.command)) == (True, True)
+    assert tuple(bool(x) for x in mdp.target_stance(CFG, phase, walk.command)) == (False, True)
+    both = standing(rc, foot_force=jnp.array([w / 2, w / 2]))
+    lifted = standing(rc, foot_force=jnp.array([0.0, w]))
+    # both feet loaded: full stance reward when standing, nothing while the clock swings left
+    assert terms(rc, both, stand)["stance_contact"] == pytest.approx(W.stance_contact, rel=1e-4)
+    assert terms(rc, both, walk)["stance_contact"] == pytest.approx(0.0, abs=1e-6)
+    swinging = standing(rc, foot_linvel=jnp.array([[1.0, 0, 0], [0, 0, 0]]))
+    assert terms(rc, swinging, stand)["swing_velocity"] == pytest.approx(-W.swing_velocity)
+    assert terms(rc, lifted, stand)["gait_phase"] == 0.0  # lifting a foot to march earns nothing
+    assert terms(rc, lifted, walk)["gait_phase"] == 1.0
+    # the paper's configuration keeps the clock running at a zero command
+    paper = dataclasses.replace(CFG, stand_at_zero_command=False)
+    assert tuple(bool(x) for x in mdp.target_stance(paper, phase, stand.command)) == (False, True)
+    t = mdp.reward_terms(paper, rc, lifted, stand, jnp.zeros(12), jnp.asarray(False))
+    assert float(t["gait_phase"]) == 1.0
+
+
 def test_gait_phase_pays_once_per_segment(rc) -> None:
     """A foot chattering in and out of contact must not be paid again and again."""
     d = CFG.clock.double_support_s / CFG.clock.cycle_s
     k = _tick_in(rc, d + 0.05, 0.4)
     w = rc.mass * 9.81
-    ms = mstate(rc, tick=k)
+    ms = mstate(rc, cmd=WALK, tick=k)
     lifted = standing(rc, foot_force=jnp.array([0.0, w]))
     out = mdp.step_mdp(CFG, rc, lifted, ms, jnp.zeros(12))
     assert float(out.terms["gait_phase"]) == 1.0
