@@ -92,3 +92,40 @@ def test_native_and_mjx_backends_agree(robot: Robot) -> None:
     fc, fx = np.mean(fsum_c, axis=0), np.mean(fsum_x, axis=0)
     assert abs(fc.sum() - robot.mass * 9.81) < 0.1 * robot.mass * 9.81
     assert np.allclose(fc, fx, rtol=0.15), (fc, fx)
+
+
+def test_changing_a_run_is_recorded_and_bounded(tmp_path: Path, monkeypatch) -> None:
+    import dataclasses
+    import json
+
+    import pytest
+
+    from reemc_train.ppo_native import PPOConfig
+    from reemc_train.train import change_run, config_dict, env_config_from_dict
+
+    cfg = mdp.EnvConfig()
+    saved = config_dict(cfg, PPOConfig(num_envs=4), {"backend": "native"})
+    (tmp_path / "config.json").write_text(json.dumps(saved))
+    monkeypatch.setenv("REEMC_CHANGE_NOTE", "why")
+    new = change_run(
+        tmp_path, saved, cfg, ["pose=-0.2"], ["tracking_sigma=0.2", "stand_at_zero_command=false"]
+    )
+    assert new.rewards.pose == -0.2 and new.tracking_sigma == 0.2
+    assert new.stand_at_zero_command is False
+    # the run's configuration now says so, and the log says when, what and why
+    assert env_config_from_dict(json.loads((tmp_path / "config.json").read_text())["env"]) == new
+    (entry,) = json.loads((tmp_path / "changes.json").read_text())
+    assert entry["reward_weights"] == {"pose": [cfg.rewards.pose, -0.2]}
+    assert entry["env"]["tracking_sigma"] == [cfg.tracking_sigma, 0.2]
+    assert entry["note"] == "why" and entry["at_env_steps"] == 0
+    # what the policy sees cannot change under it; bad values are refused
+    with pytest.raises(SystemExit, match="cannot be changed"):
+        change_run(tmp_path, saved, cfg, [], ["episode_s=5"])
+    with pytest.raises(SystemExit, match="true or false"):
+        change_run(tmp_path, saved, cfg, [], ["stand_at_zero_command=maybe"])
+    with pytest.raises(SystemExit, match="unknown term"):
+        change_run(tmp_path, saved, cfg, ["speed=1"], [])
+    # a configuration written before the standing gate existed trained without it
+    legacy = dataclasses.asdict(cfg)
+    del legacy["stand_at_zero_command"]
+    assert env_config_from_dict(legacy).stand_at_zero_command is False
