@@ -468,9 +468,9 @@ def write_readme(policy_dir: Path, rep: dict[str, Any], eval_dir: Path) -> None:
         + ".",
     ]
     for c in prov.get("changes", []):
-        lines.append(
-            f"- Changed at {c['at_env_steps']:,} steps: {c['reward_weights']} — {c['note']}"
-        )
+        what = {**c.get("reward_weights", {}), **c.get("env", {})}
+        changed = ", ".join(f"{k} {old} → {new}" for k, (old, new) in what.items())
+        lines.append(f"- Changed at {c['at_env_steps']:,} steps: {changed}. {c['note']}")
     lines += [
         "",
         "## How well it walks",
@@ -527,6 +527,56 @@ def write_readme(policy_dir: Path, rep: dict[str, Any], eval_dir: Path) -> None:
     (policy_dir / "README.md").write_text("\n".join(lines))
 
 
+SUMMARY_START = "<!-- policy-summary:start (written by reemc-eval --summary-into) -->"
+SUMMARY_END = "<!-- policy-summary:end -->"
+
+
+def summary_markdown(policy_dir: Path, rep: dict[str, Any]) -> str:
+    """A short paragraph for the project README: what the policy is and which targets it meets,
+    written from the report so the README never restates numbers by hand."""
+    prov = json.loads((policy_dir / "provenance.json").read_text())
+    meta = json.loads((policy_dir / "policy.json").read_text())
+    v = verdicts(rep)
+    met = [f"{c} ({g})" for c, g, ok in v if ok]
+    missed = [f"{c} ({g})" for c, g, ok in v if not ok]
+    hours = prov.get("wall_time_s", 0) / 3600
+    out = [
+        f"The shipped policy, `{policy_dir.as_posix()}` ({meta['name']}: "
+        f"{prov.get('env_steps', 0) / 1e6:.1f}M steps, {prov.get('num_envs')} envs, {hours:.1f} h"
+        f" on {prov.get('hardware')}), evaluated in plain MuJoCo from its exported files, meets"
+        f" {len(met)} of {len(v)} targets" + (" — all of them." if not missed else "."),
+        "",
+    ]
+    if missed:
+        out += ["Missed:", ""] + [f"- {m}" for m in missed] + [""]
+    out += ["Met:", ""] + [f"- {m}" for m in met] + [""]
+    walked = [r for r in rep["dr_off"]["grid"] if not r["fell"]]
+    if walked:
+
+        def mean(k: str) -> float:
+            return float(np.mean([r[k] for r in walked]))
+
+        out += [
+            f"Gait over the grid (DR off): feet in contact as the clock asks"
+            f" {mean('contact_match_left'):.0%} / {mean('contact_match_right'):.0%} of the time"
+            f" (left / right), stance-foot slip {mean('stance_slip_m_s'):.2f} m/s, base height"
+            f" {mean('base_height_mean'):.2f} m.",
+            "",
+        ]
+    out.append(f"Its [README]({policy_dir.as_posix()}/README.md) has every figure.")
+    return "\n".join(out)
+
+
+def write_summary_into(readme: Path, policy_dir: Path, rep: dict[str, Any]) -> None:
+    text = readme.read_text()
+    if SUMMARY_START not in text or SUMMARY_END not in text:
+        raise SystemExit(f"{readme}: no {SUMMARY_START!r} ... {SUMMARY_END!r} block to replace")
+    head, rest = text.split(SUMMARY_START, 1)
+    _, tail = rest.split(SUMMARY_END, 1)
+    body = summary_markdown(policy_dir, rep)
+    readme.write_text(f"{head}{SUMMARY_START}\n{body}\n{SUMMARY_END}{tail}")
+
+
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("policy", type=Path)
@@ -534,11 +584,27 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--quick", action="store_true")
     p.add_argument("--no-pictures", action="store_true")
     p.add_argument("--readme", action="store_true", help="write <policy>/README.md from the report")
+    p.add_argument(
+        "--summary-into",
+        type=Path,
+        metavar="README",
+        help="replace the policy-summary block of this README (the project's) from the report",
+    )
+    p.add_argument(
+        "--from-report",
+        action="store_true",
+        help="reuse <out>/report.json instead of evaluating again (README and summary only)",
+    )
     a = p.parse_args(argv)
     out = a.out or a.policy / "eval"
-    rep = evaluate(a.policy, out, a.quick, not a.no_pictures)
+    if a.from_report:
+        rep = json.loads((out / "report.json").read_text())
+    else:
+        rep = evaluate(a.policy, out, a.quick, not a.no_pictures)
     if a.readme:
         write_readme(a.policy, rep, out)
+    if a.summary_into:
+        write_summary_into(a.summary_into, a.policy, rep)
     for k in ("dr_off", "dr_on"):
         r = rep[k]
         f = r["forward_1ms"]

@@ -1,0 +1,111 @@
+"""The evaluator's measurements, verdicts and README summary, on constructed traces and reports,
+and one quick evaluation of the untrained policy from its exported files."""
+
+from __future__ import annotations
+
+import copy
+import json
+from pathlib import Path
+
+import pytest
+
+from reemc_train import evaluate as ev
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def trace(n: int = 200, dt: float = 0.02, vx: float = 0.45, cmd_vx: float = 0.5) -> ev.Trace:
+    tr = ev.Trace()
+    for k in range(n):
+        t = k * dt
+        tr.t.append(t)
+        tr.cmd.append([cmd_vx, 0.0, 0.0])
+        # first second: standing still (the settling time is excluded from `err_*`)
+        v = vx if t >= ev.SETTLE_S else 0.0
+        tr.vel.append([v, 0.0, 0.0])
+        tr.base.append([vx * max(t - ev.SETTLE_S, 0.0), 0.0, 0.8])
+        left_down = (k // 25) % 2 == 0
+        tr.contact.append([left_down, True])
+        tr.stance.append([True, True])
+        tr.foot_speed.append([0.0, 0.1])
+    return tr
+
+
+def test_summary_measures_errors_contact_slip_and_drift() -> None:
+    s = ev.summarize(trace(), 0.02)
+    assert s["err_vx"] == pytest.approx(0.05) and s["err_vy"] == 0.0
+    # the full-run error includes the 2 s standing start
+    assert s["err_vx_full"] == pytest.approx((0.5 * 100 + 0.05 * 100) / 200)
+    assert s["mean_vx"] == pytest.approx(0.45)
+    assert s["contact_match_left"] == pytest.approx(0.5) and s["contact_match_right"] == 1.0
+    assert s["stance_slip_m_s"] == pytest.approx(0.1 * 100 / 150)  # only feet in contact
+    assert s["drift_xy_m"] == pytest.approx(0.45 * (199 * 0.02 - ev.SETTLE_S))
+    assert s["base_height_mean"] == pytest.approx(0.8)
+    assert ev.grid_pass(s)
+    assert not ev.grid_pass(ev.summarize(trace(vx=0.35), 0.02))  # 0.15 m/s off
+
+
+def report(drift: float = 0.1, falls: int = 0) -> dict:
+    row = ev.summarize(trace(), 0.02)
+    stand = dict(row, command=[0.0, 0.0, 0.0], drift_xy_m=drift)
+    fwd = dict(row, command=[1.0, 0.0, 0.0], err_vx_full=0.12)
+    rows = [fwd, stand] + [dict(row) for _ in range(18)]
+    for i in range(falls):
+        rows[2 + i] = dict(row, fell=True, fall_time_s=1.0)
+    part = {
+        "grid": rows,
+        "no_fall_share": sum(not r["fell"] for r in rows) / len(rows),
+        "tracking_pass_share": sum(ev.grid_pass(r) for r in rows) / len(rows),
+        "forward_1ms": fwd,
+        "standing": stand,
+    }
+    return {
+        "dr_off": part,
+        "dr_on": copy.deepcopy(part),
+        "push_50N_0.2s": {"trials": [], "survival_share": 0.8},
+    }
+
+
+def test_verdicts_apply_the_issue_thresholds() -> None:
+    v = {c: ok for c, _, ok in ev.verdicts(report())}
+    assert len(v) == 9 and all(v.values())
+    # one fall in 20 commands is 95 %: still met; tracking 19/20 passes too
+    v = {c: ok for c, _, ok in ev.verdicts(report(falls=1))}
+    assert all(v.values())
+    # two falls (90 %) and 0.2 m of standing drift miss, DR off and on; 18/20 still tracks
+    v = {c: ok for c, _, ok in ev.verdicts(report(drift=0.2, falls=2))}
+    missed = sorted(c for c, ok in v.items() if not ok)
+    assert len(missed) == 4
+    assert all("standing" in c or "without a fall" in c for c in missed)
+
+
+def test_summary_block_in_a_readme_is_replaced_from_the_report(tmp_path: Path) -> None:
+    policy = REPO / "weights" / "random_init"
+    readme = tmp_path / "README.md"
+    readme.write_text(f"# title\n\n{ev.SUMMARY_START}\nold numbers\n{ev.SUMMARY_END}\n\nrest\n")
+    ev.write_summary_into(readme, policy, report(drift=0.3))
+    text = readme.read_text()
+    assert text.startswith("# title\n") and text.endswith("\n\nrest\n")
+    assert "old numbers" not in text and "meets 7 of 9 targets" in text
+    assert "0.300 m" in text  # the missed standing figure is quoted from the report
+    ev.write_summary_into(readme, policy, report())  # idempotent: the block is found again
+    assert readme.read_text().count(ev.SUMMARY_START) == 1
+    assert "all of them" in readme.read_text()
+    (tmp_path / "bare.md").write_text("# no block\n")
+    with pytest.raises(SystemExit, match="policy-summary"):
+        ev.write_summary_into(tmp_path / "bare.md", policy, report())
+
+
+def test_quick_evaluation_of_the_untrained_policy_does_not_pass(tmp_path: Path) -> None:
+    """From the exported files only: an untrained policy (it stands on the servos' default pose)
+    must not pass as walking."""
+    rep = ev.evaluate(REPO / "weights" / "random_init", tmp_path, quick=True, pictures=False)
+    assert json.loads((tmp_path / "report.json").read_text()) == rep
+    for key in ("dr_off", "dr_on"):
+        assert len(rep[key]["grid"]) == 3
+        assert rep[key]["forward_1ms"]["command"] == [1.0, 0.0, 0.0]
+        fwd = rep[key]["forward_1ms"]
+        assert fwd["err_vx"] > 0.5 and fwd["mean_vx"] < 0.5  # it does not walk
+    verdict = {c: ok for c, _, ok in ev.verdicts(rep)}
+    assert not verdict["DR off: 1.0 m/s forward, mean |vx err| <= 0.15 m/s over 20 s, no fall"]
+    assert not verdict["DR on: 1.0 m/s forward, mean |vx err| <= 0.15 m/s over 20 s, no fall"]
