@@ -3,14 +3,11 @@
 //! (same shapes as any exported policy), else a synthetic policy of the contract's shapes.
 
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
-use msgs::geometry_msgs::Quaternion;
-use msgs::sensor_msgs::{Imu, JointState};
-use policy_node::command::CommandParams;
 use policy_node::contract::Policy;
 use policy_node::mlp::Mlp;
-use policy_node::safety::{Mode, SafetyParams};
-use policy_node::test_support::{synthetic_contract, synthetic_weights};
-use policy_node::tick::Controller;
+use policy_node::test_support::{
+    synthetic_contract, synthetic_weights, walking_fixture, WalkingFixture,
+};
 use std::path::Path;
 use std::time::Duration;
 
@@ -40,37 +37,12 @@ fn bench(c: &mut Criterion) {
         })
     });
 
-    let names: Vec<String> = p.contract.joint_names().rev().map(String::from).collect();
-    let n = names.len();
-    let mut js = JointState {
-        name: names,
-        position: (0..n).map(|i| 0.01 * i as f64).collect(),
-        velocity: vec![0.1; n],
-        ..Default::default()
-    };
-    let mut imu = Imu {
-        orientation: Quaternion {
-            x: 0.0,
-            y: 0.05,
-            z: 0.0,
-            w: 0.99875,
-        },
-        ..Default::default()
-    };
-    let params = SafetyParams {
-        stand_ramp_s: 0.0,
-        stand_settle_s: 0.0,
-        ..SafetyParams::from_contract(&p.contract)
-    };
-    let mut ctl = Controller::new(p, params, CommandParams::default());
-    let mut t = 0.0;
-    for _ in 0..3 {
-        ctl.on_joint_state(&js, t).unwrap();
-        ctl.on_imu(&imu, t).unwrap();
-        ctl.tick(t);
-        t += 0.02;
-    }
-    assert_eq!(ctl.mode(), Mode::Walking);
+    let WalkingFixture {
+        controller: mut ctl,
+        joint_state: mut js,
+        mut imu,
+        now: mut t,
+    } = walking_fixture(p);
     c.bench_function("tick_walking_full", |b| {
         b.iter(|| {
             t += 0.02;

@@ -3,12 +3,10 @@
 //!
 //! `cargo run --release -p policy_node --example latency [-- N]`
 
-use msgs::geometry_msgs::Quaternion;
-use msgs::sensor_msgs::{Imu, JointState};
-use policy_node::command::CommandParams;
 use policy_node::contract::Policy;
 use policy_node::mlp::Mlp;
-use policy_node::safety::{Mode, SafetyParams};
+use policy_node::safety::Mode;
+use policy_node::test_support::{walking_fixture, WalkingFixture};
 use std::hint::black_box;
 use std::path::Path;
 use std::time::Instant;
@@ -61,30 +59,12 @@ fn main() -> anyhow::Result<()> {
         println!("mlp  ({label:11}): {}", pct(t));
     }
 
-    let names: Vec<String> = p.contract.joint_names().rev().map(String::from).collect();
-    let k = names.len();
-    let mut js = JointState {
-        name: names,
-        position: (0..k).map(|i| 0.01 * i as f64).collect(),
-        velocity: vec![0.1; k],
-        ..Default::default()
-    };
-    let imu = Imu {
-        orientation: Quaternion {
-            x: 0.0,
-            y: 0.05,
-            z: 0.0,
-            w: 0.99875,
-        },
-        ..Default::default()
-    };
-    let params = SafetyParams {
-        stand_ramp_s: 0.0,
-        stand_settle_s: 0.0,
-        ..SafetyParams::from_contract(&p.contract)
-    };
-    let mut ctl = policy_node::tick::Controller::new(p, params, CommandParams::default());
-    let mut now = 0.0;
+    let WalkingFixture {
+        controller: mut ctl,
+        joint_state: mut js,
+        imu,
+        mut now,
+    } = walking_fixture(p);
     let mut t = Vec::with_capacity(n);
     for i in 0..n + 1000 {
         now += 0.02;

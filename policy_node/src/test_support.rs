@@ -199,3 +199,70 @@ pub fn write_synthetic_policy(dir: &Path, seed: u64) {
         &safetensors_bytes(&tensors_of(&synthetic_weights(&c, seed))),
     );
 }
+
+/// What every tick benchmark drives: a controller already in WALKING and the sensor messages it
+/// is fed. Joint names arrive reversed so the by-name reordering is part of the measured work;
+/// the base is pitched slightly so the observation is not trivial; safety ramps are off so the
+/// first ticks reach WALKING.
+pub struct WalkingFixture {
+    pub controller: crate::tick::Controller,
+    pub joint_state: msgs::sensor_msgs::JointState,
+    pub imu: msgs::sensor_msgs::Imu,
+    /// controller time (s) of the last tick taken; the next one is `now + 0.02`
+    pub now: f64,
+}
+
+pub fn walking_fixture(policy: crate::contract::Policy) -> WalkingFixture {
+    use crate::safety::{Mode, SafetyParams};
+    use msgs::geometry_msgs::Quaternion;
+    use msgs::sensor_msgs::{Imu, JointState};
+
+    let names: Vec<String> = policy
+        .contract
+        .joint_names()
+        .rev()
+        .map(String::from)
+        .collect();
+    let n = names.len();
+    let joint_state = JointState {
+        name: names,
+        position: (0..n).map(|i| 0.01 * i as f64).collect(),
+        velocity: vec![0.1; n],
+        effort: vec![1.0; n],
+        ..Default::default()
+    };
+    let imu = Imu {
+        orientation: Quaternion {
+            x: 0.0,
+            y: 0.05,
+            z: 0.0,
+            w: 0.99875,
+        },
+        ..Default::default()
+    };
+    let params = SafetyParams {
+        stand_ramp_s: 0.0,
+        stand_settle_s: 0.0,
+        ..SafetyParams::from_contract(&policy.contract)
+    };
+    let mut controller =
+        crate::tick::Controller::new(policy, params, crate::command::CommandParams::default());
+    let mut now = 0.0;
+    for _ in 0..3 {
+        controller.on_joint_state(&joint_state, now).unwrap();
+        controller.on_imu(&imu, now).unwrap();
+        controller.tick(now);
+        now += 0.02;
+    }
+    assert_eq!(
+        controller.mode(),
+        Mode::Walking,
+        "the fixture must reach WALKING"
+    );
+    WalkingFixture {
+        controller,
+        joint_state,
+        imu,
+        now,
+    }
+}

@@ -12,13 +12,11 @@
 use anyhow::{ensure, Result};
 use clap::Parser;
 use msgs::builtin_interfaces::Time;
-use msgs::geometry_msgs::Quaternion;
 use msgs::sensor_msgs::{Imu, JointState};
 use msgs::std_msgs::{Float32MultiArray, Header, MultiArrayLayout};
-use policy_node::command::CommandParams;
 use policy_node::contract::Policy;
-use policy_node::safety::{Mode, SafetyParams};
-use policy_node::tick::Controller;
+use policy_node::safety::Mode;
+use policy_node::test_support::{walking_fixture, WalkingFixture};
 use reemc_bench::{write_samples, Stats};
 use serde_json::json;
 use std::hint::black_box;
@@ -47,32 +45,13 @@ enum Variant {
 fn main() -> Result<()> {
     let a = Args::parse();
     let p = Policy::load(&a.policy)?;
-    let names: Vec<String> = p.contract.joint_names().rev().map(String::from).collect();
     let out_names: Vec<String> = p.contract.joint_names().map(String::from).collect();
-    let k = names.len();
-    let mut js = JointState {
-        name: names,
-        position: (0..k).map(|i| 0.01 * i as f64).collect(),
-        velocity: vec![0.1; k],
-        effort: vec![1.0; k],
-        ..Default::default()
-    };
-    let mut imu = Imu {
-        orientation: Quaternion {
-            x: 0.0,
-            y: 0.05,
-            z: 0.0,
-            w: 0.99875,
-        },
-        ..Default::default()
-    };
-    let params = SafetyParams {
-        stand_ramp_s: 0.0,
-        stand_settle_s: 0.0,
-        ..SafetyParams::from_contract(&p.contract)
-    };
-    let mut ctl = Controller::new(p, params, CommandParams::default());
-    let mut now = 0.0f64;
+    let WalkingFixture {
+        controller: mut ctl,
+        joint_state: mut js,
+        mut imu,
+        mut now,
+    } = walking_fixture(p);
     let mut bytes_out = 0usize;
     let mut results = serde_json::Map::new();
     let mut raw: Vec<(&str, Vec<u64>)> = Vec::new();
