@@ -5,9 +5,10 @@
 
 The policy runs through `contract.Policy` (numpy, from policy.safetensors) — not through Brax —
 and the observation through the MDP definition training used, built from the exported
-provenance. Reports per command the mean tracking errors, falls, the share of time each foot's
-contact follows the clock, stance-foot slip and base height; a standing-drift test; a lateral
-push test; and writes report.json, plots and a filmstrip.
+provenance. Reports per command the mean tracking errors, falls (and which termination fired),
+the share of time each foot's contact follows the clock, stance-foot slip and base height; a
+standing-drift test; a lateral push test; all with domain randomisation off and then on; and
+writes report.json, plots and a filmstrip.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
+from sim_bridge.model import STAND_KEY
 
 from reemc_train import mdp
 from reemc_train.contract import Policy, load_policy
@@ -36,11 +38,20 @@ GRID_VX = (-0.3, 0.0, 0.5, 1.0)
 GRID_VY = (-0.3, 0.0, 0.3)
 GRID_YAW = (-0.5, 0.0, 0.5)
 CMD = mdp.OBS_SLICES["command"]
-SETTLE_S = 2.0  # tracking errors are averaged after the first 2 s (start from standing)
+SETTLE_S = 2.0  # `err_*` leave out the first 2 s (start from standing); `err_*_full` do not
+PUSH_N, PUSH_S = 50.0, 0.2
+# gait thresholds (issue 3 names the criteria, not the numbers): contact must follow the clock well
+# above the 60 % a foot that never lifts scores against a 0.4 s swing in a 1.0 s cycle
+GAIT_MATCH_MIN = 0.75
+SLIP_MEAN_MAX, SLIP_WORST_MAX = 0.10, 0.20  # m/s, stance-foot horizontal speed
+BASE_HEIGHT_BAND = (0.75, 0.85)  # m, "near 0.8 m"
 
 
 @dataclass
 class Push:
+    """A force on the base's centre of mass, `force_xy` in the heading frame the base has when
+    the push begins (so "lateral" stays lateral whatever the heading drifted to)."""
+
     start_s: float
     duration_s: float
     force_xy: tuple[float, float]
@@ -57,6 +68,7 @@ class Trace:
     foot_speed: list[list[float]] = field(default_factory=list)
     fell: bool = False
     fall_time: float | None = None
+    fall_reasons: list[str] = field(default_factory=list)
 
 
 def env_config_of(policy_dir: Path) -> mdp.EnvConfig:
@@ -82,8 +94,16 @@ class Evaluator:
         c, cfg = self.policy.meta, self.cfg
         assert tuple(self.policy.joint_names) == self.robot.joint_names
         assert np.allclose(self.policy.action_scale, cfg.action_scale)
-        assert abs(c["gait_clock"]["cycle_s"] - cfg.clock.cycle_s) < 1e-9
-        assert [s["name"] for s in c["observation"]["segments"]] == [n for n, _ in mdp.OBS_SEGMENTS]
+        clock = c["gait_clock"]
+        assert abs(clock["cycle_s"] - cfg.clock.cycle_s) < 1e-9
+        assert abs(clock["double_support_s"] - cfg.clock.double_support_s) < 1e-9
+        assert abs(c["control_period_s"] - self.robot.control_period_s) < 1e-12
+        assert np.allclose(c["commands"]["scale"], cfg.cmd_obs_scale)
+        assert np.allclose(c["commands"]["lower"], cfg.cmd_lower)
+        assert np.allclose(c["commands"]["upper"], cfg.cmd_upper)
+        segs = {s["name"]: s for s in c["observation"]["segments"]}
+        assert list(segs) == [n for n, _ in mdp.OBS_SEGMENTS]
+        assert np.allclose(segs["yaw_rate"]["scale"], [cfg.yaw_rate_obs_scale])
 
     def _fns(self, cfg: mdp.EnvConfig) -> tuple[Any, Any]:
         if cfg not in self._compiled:
@@ -129,6 +149,7 @@ class Evaluator:
                 "vel": vel,
                 "foot_speed": jnp.linalg.norm(rs.foot_linvel[:, :2], axis=-1),
                 "fell": mdp.terminated(cfg, rc, rs),
+                "reasons": mdp.termination_reasons(cfg, rc, rs),
             }
             return out, extra
 
@@ -159,7 +180,7 @@ class Evaluator:
         else:
             m = r.model
         d = mujoco.MjData(m)
-        mujoco.mj_resetDataKeyframe(m, d, 0)
+        mujoco.mj_resetDataKeyframe(m, d, mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, STAND_KEY))
         mujoco.mj_forward(m, d)
         lat = (
             int(
@@ -187,6 +208,7 @@ class Evaluator:
         if frames is not None:
             renderer = mujoco.Renderer(m, 360, 480)
         tr = Trace()
+        push_world: dict[int, np.ndarray] = {}  # each push's force in the world, fixed at onset
         n = int(round(duration_s / r.control_period_s))
         for k in range(n):
             t = k * r.control_period_s
@@ -196,9 +218,16 @@ class Evaluator:
                 ts = t + j * m.opt.timestep
                 d.ctrl[:] = prev if j < lat else target
                 d.xfrc_applied[base_id, :] = 0.0
-                for p in pushes:
+                for i, p in enumerate(pushes):
                     if p.start_s <= ts < p.start_s + p.duration_s:
-                        d.xfrc_applied[base_id, 0:2] = p.force_xy
+                        if i not in push_world:
+                            w, x, y, z = d.qpos[3:7]
+                            psi = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+                            rot = np.array(
+                                [[np.cos(psi), -np.sin(psi)], [np.sin(psi), np.cos(psi)]]
+                            )
+                            push_world[i] = rot @ np.asarray(p.force_xy)
+                        d.xfrc_applied[base_id, 0:2] = push_world[i]
                 mujoco.mj_step(m, d)
             prev = target
             cmd_now = ms.command
@@ -223,11 +252,12 @@ class Evaluator:
                 frames.append(renderer.render().copy())
             if bool(ex["fell"]):
                 tr.fell, tr.fall_time = True, t + r.control_period_s
+                tr.fall_reasons = [k for k, v in ex["reasons"].items() if bool(v)]
                 break
         return tr
 
 
-def summarize(tr: Trace, dt: float) -> dict[str, Any]:
+def summarize(tr: Trace) -> dict[str, Any]:
     t = np.asarray(tr.t)
     keep = t >= SETTLE_S
     cmd, vel = np.asarray(tr.cmd), np.asarray(tr.vel)
@@ -244,6 +274,7 @@ def summarize(tr: Trace, dt: float) -> dict[str, Any]:
         "command": cmd[0].tolist(),
         "fell": tr.fell,
         "fall_time_s": tr.fall_time,
+        "fall_reasons": tr.fall_reasons,
         "duration_s": float(t[-1]) if len(t) else 0.0,
         "err_vx": float(err[0]),
         "err_vy": float(err[1]),
@@ -259,16 +290,48 @@ def summarize(tr: Trace, dt: float) -> dict[str, Any]:
         "stance_slip_m_s": slip,
         "base_height_mean": float(base[keep, 2].mean()),
         "drift_xy_m": float(np.linalg.norm(base[-1, :2] - base[0, :2])),
+        "max_excursion_xy_m": float(np.linalg.norm(base[:, :2] - base[0, :2], axis=1).max()),
     }
 
 
 def grid_pass(s: dict[str, Any]) -> bool:
-    return (not s["fell"]) and s["err_vx"] <= 0.1 and s["err_vy"] <= 0.1 and s["err_yaw"] <= 0.1
+    """The whole 20 s counts, the start from standing included ("walked for 20 s")."""
+    return (
+        (not s["fell"])
+        and s["err_vx_full"] <= 0.1
+        and s["err_vy_full"] <= 0.1
+        and s["err_yaw_full"] <= 0.1
+    )
+
+
+def push_trials(ev: Evaluator, dr: bool, quick: bool) -> dict[str, Any]:
+    """50 N for 0.2 s, lateral, while walking at 0.5 m/s: both sides at each of 10 points of
+    the 1 s gait cycle (onsets 5.0 ... 5.9 s), 4 s and more after the push to show a fall."""
+    trials = []
+    phases = (0, 3, 6) if quick else range(10)
+    for i in phases:
+        for side in (1.0, -1.0):
+            start = 5.0 + 0.1 * i
+            tr = ev.run(
+                (0.5, 0.0, 0.0),
+                10.0,
+                dr=dr,
+                seed=100 + 2 * i + (side < 0),
+                pushes=(Push(start, PUSH_S, (0.0, PUSH_N * side)),),
+            )
+            trials.append(
+                {
+                    "start_s": start,
+                    "force_y_heading_frame": PUSH_N * side,
+                    "fell": tr.fell,
+                    "fall_reasons": tr.fall_reasons,
+                }
+            )
+    return {"trials": trials, "survival_share": sum(not t["fell"] for t in trials) / len(trials)}
 
 
 def evaluate(policy_dir: Path, out: Path, quick: bool = False, pictures: bool = True) -> dict:
     ev = Evaluator(policy_dir)
-    dt = ev.robot.control_period_s
     out.mkdir(parents=True, exist_ok=True)
     grid = list(itertools.product(GRID_VX, GRID_VY, GRID_YAW))
     if quick:
@@ -280,7 +343,7 @@ def evaluate(policy_dir: Path, out: Path, quick: bool = False, pictures: bool = 
         rows = []
         for i, c in enumerate(grid):
             tr = ev.run(c, 20.0, dr=dr, seed=i)
-            s = summarize(tr, dt)
+            s = summarize(tr)
             rows.append(s)
             if not dr:
                 traces[str(c)] = tr
@@ -291,21 +354,8 @@ def evaluate(policy_dir: Path, out: Path, quick: bool = False, pictures: bool = 
             "tracking_pass_share": sum(grid_pass(r) for r in rows) / n,
             "forward_1ms": next((r for r in rows if r["command"] == [1.0, 0.0, 0.0]), None),
             "standing": next((r for r in rows if r["command"] == [0.0, 0.0, 0.0]), None),
+            "push_50N_0.2s": push_trials(ev, dr, quick),
         }
-    # push robustness: 50 N lateral for 0.2 s while walking at 0.5 m/s
-    trials = []
-    n_push = 4 if quick else 10
-    for i in range(n_push):
-        side = 1.0 if i % 2 == 0 else -1.0
-        start = 5.0 + 0.1 * i  # spread over the gait cycle
-        tr = ev.run(
-            (0.5, 0.0, 0.0), 10.0, seed=100 + i, pushes=(Push(start, 0.2, (0.0, 50.0 * side)),)
-        )
-        trials.append({"start_s": start, "force_y": 50.0 * side, "fell": tr.fell})
-    report["push_50N_0.2s"] = {
-        "trials": trials,
-        "survival_share": sum(not t["fell"] for t in trials) / len(trials),
-    }
     (out / "report.json").write_text(json.dumps(report, indent=1) + "\n")
     if pictures:
         plot_tracking(report, traces, out)
@@ -390,6 +440,27 @@ def filmstrip(ev: Evaluator, path: Path, n: int = 6) -> None:
     Image.fromarray(strip).save(path)
 
 
+def walking_rows(part: dict[str, Any]) -> list[dict[str, Any]]:
+    """Grid commands that ask for motion and did not fall: where the gait is judged."""
+    return [r for r in part["grid"] if not r["fell"] and any(c != 0.0 for c in r["command"])]
+
+
+def gait_figures(part: dict[str, Any]) -> dict[str, float] | None:
+    rows = walking_rows(part)
+    if not rows:
+        return None
+    slip = [r["stance_slip_m_s"] for r in rows]
+    worst = max(rows, key=lambda r: r["stance_slip_m_s"])
+    return {
+        "contact_match_left": float(np.mean([r["contact_match_left"] for r in rows])),
+        "contact_match_right": float(np.mean([r["contact_match_right"] for r in rows])),
+        "slip_mean": float(np.mean(slip)),
+        "slip_worst": float(max(slip)),
+        "slip_worst_command": worst["command"],
+        "base_height": float(np.mean([r["base_height_mean"] for r in rows])),
+    }
+
+
 def verdicts(rep: dict[str, Any]) -> list[tuple[str, str, bool]]:
     """The acceptance criteria of the first policy (issue 3), each (criterion, measured, met)."""
     out: list[tuple[str, str, bool]] = []
@@ -413,27 +484,55 @@ def verdicts(rep: dict[str, Any]) -> list[tuple[str, str, bool]]:
         )
         out.append(
             (
-                f"{label}: grid, tracking error <= 0.1 (vx, vy m/s; yaw rad/s) on >= 90 %",
+                f"{label}: grid, mean tracking error over 20 s <= 0.1 (vx, vy m/s; yaw rad/s)"
+                " on >= 90 %",
                 f"{r['tracking_pass_share']:.0%}",
                 r["tracking_pass_share"] >= 0.90,
             )
         )
         if st is not None:
+            ex = st.get("max_excursion_xy_m", st["drift_xy_m"])
             out.append(
                 (
-                    f"{label}: standing at zero command drifts < 0.2 m in 20 s, no fall",
-                    f"{st['drift_xy_m']:.3f} m, fell={st['fell']}",
-                    st["drift_xy_m"] < 0.2 and not st["fell"],
+                    f"{label}: standing at zero command stays within 0.2 m of its start for"
+                    " 20 s, no fall",
+                    f"{ex:.3f} m (end {st['drift_xy_m']:.3f} m), fell={st['fell']}",
+                    ex < 0.2 and not st["fell"],
                 )
             )
-    p = rep["push_50N_0.2s"]
-    out.append(
-        (
-            "lateral push 50 N for 0.2 s at 0.5 m/s survived in >= 80 % of trials",
-            f"{p['survival_share']:.0%}",
-            p["survival_share"] >= 0.8,
-        )
-    )
+        g = gait_figures(r)
+        if g is not None:
+            lo, hi = BASE_HEIGHT_BAND
+            out += [
+                (
+                    f"{label}: feet follow the clock >= {GAIT_MATCH_MIN:.0%} of the time"
+                    " (each foot, mean over walking commands)",
+                    f"{g['contact_match_left']:.0%} / {g['contact_match_right']:.0%}",
+                    min(g["contact_match_left"], g["contact_match_right"]) >= GAIT_MATCH_MIN,
+                ),
+                (
+                    f"{label}: stance-foot slip <= {SLIP_MEAN_MAX} m/s mean and"
+                    f" <= {SLIP_WORST_MAX} m/s on every walking command",
+                    f"{g['slip_mean']:.3f} mean, {g['slip_worst']:.3f} worst at"
+                    f" ({', '.join(f'{x:+.1f}' for x in g['slip_worst_command'])})",
+                    g["slip_mean"] <= SLIP_MEAN_MAX and g["slip_worst"] <= SLIP_WORST_MAX,
+                ),
+                (
+                    f"{label}: base height {lo}-{hi} m (mean over walking commands)",
+                    f"{g['base_height']:.3f} m",
+                    lo <= g["base_height"] <= hi,
+                ),
+            ]
+        p = r.get("push_50N_0.2s")
+        if p is not None:
+            out.append(
+                (
+                    f"{label}: lateral push {PUSH_N:.0f} N for {PUSH_S} s at 0.5 m/s survived"
+                    f" in >= 80 % of {len(p['trials'])} trials",
+                    f"{p['survival_share']:.0%}",
+                    p["survival_share"] >= 0.8,
+                )
+            )
     return out
 
 
@@ -475,44 +574,38 @@ def write_readme(policy_dir: Path, rep: dict[str, Any], eval_dir: Path) -> None:
         "",
         "## How well it walks",
         "",
-        "Plain MuJoCo (not MJX), from the exported files only (`reemc-eval`); 20 s per command from"
-        f" standing; tracking errors averaged after the first {SETTLE_S:.0f} s unless marked 20 s.",
+        "Plain MuJoCo (not MJX), from the exported files only (`reemc-eval`), domain"
+        " randomisation off and then on (one physics draw per command: friction, masses, payload,"
+        " gains, latency, sensor noise). Each command is held for 20 s from the standing keyframe."
+        " Tracking error is the mean over every 20 ms tick of |commanded - measured| (heading-"
+        "frame vx, vy; world yaw rate), so the sway within a step counts; the grid and forward"
+        " criteria use the whole 20 s. A fall is any training termination (base below"
+        " 0.7 m, tilt over 0.8 rad, a joint 0.05 rad past its limit, feet crossed). The gait is"
+        " judged over the grid's walking commands that did not fall; slip is the mean horizontal"
+        " speed of a foot carrying more than 5 % of body weight. Pushes: both sides at 10 points"
+        " of the gait cycle.",
         "",
         "| criterion | measured | |",
         "|---|---|---|",
     ]
     for crit, got, ok in verdicts(rep):
         lines.append(f"| {crit} | {got} | {'met' if ok else '**missed**'} |")
-    for key in ("dr_off", "dr_on"):
-        rows = rep[key]["grid"]
-        ok = [r for r in rows if not r["fell"]]
-        if not ok:
-            continue
-        ml = np.mean([r["contact_match_left"] for r in ok])
-        mr = np.mean([r["contact_match_right"] for r in ok])
-        slip = np.mean([r["stance_slip_m_s"] for r in ok])
-        bh = np.mean([r["base_height_mean"] for r in ok])
-        lines.append(
-            f"| {key}: foot contact follows the clock (share of time, left / right) | "
-            f"{ml:.0%} / {mr:.0%} | |"
-        )
-        lines.append(
-            f"| {key}: stance-foot slip (mean horizontal speed in contact) | {slip:.3f} m/s | |"
-        )
-        lines.append(f"| {key}: base height (mean) | {bh:.3f} m | |")
-    lines += [
-        "",
-        "Per command (DR off): commanded → measured (mean after the settling time), fell.",
-        "",
-        "| vx, vy, yaw | measured vx, vy, yaw | err vx, vy, yaw | fell |",
-        "|---|---|---|---|",
-    ]
-    for r in rep["dr_off"]["grid"]:
-        c = ", ".join(f"{x:+.1f}" for x in r["command"])
-        m = f"{r['mean_vx']:+.2f}, {r['mean_vy']:+.2f}, {r['mean_yaw']:+.2f}"
-        e = f"{r['err_vx']:.2f}, {r['err_vy']:.2f}, {r['err_yaw']:.2f}"
-        fell = f"yes at {r['fall_time_s']:.1f} s" if r["fell"] else "no"
-        lines.append(f"| {c} | {m} | {e} | {fell} |")
+    for key, label in (("dr_off", "DR off"), ("dr_on", "DR on")):
+        lines += [
+            "",
+            f"Per command ({label}): mean measured after the first {SETTLE_S:.0f} s, errors over"
+            " the whole 20 s.",
+            "",
+            "| vx, vy, yaw | measured vx, vy, yaw | err vx, vy, yaw | slip m/s | fell |",
+            "|---|---|---|---|---|",
+        ]
+        for r in rep[key]["grid"]:
+            c = ", ".join(f"{x:+.1f}" for x in r["command"])
+            m = f"{r['mean_vx']:+.2f}, {r['mean_vy']:+.2f}, {r['mean_yaw']:+.2f}"
+            e = f"{r['err_vx_full']:.2f}, {r['err_vy_full']:.2f}, {r['err_yaw_full']:.2f}"
+            why = ", ".join(r.get("fall_reasons", []))
+            fell = f"yes at {r['fall_time_s']:.1f} s ({why})" if r["fell"] else "no"
+            lines.append(f"| {c} | {m} | {e} | {r['stance_slip_m_s']:.2f} | {fell} |")
     lines += [
         "",
         f"![tracking]({rel}/tracking.png)",
@@ -550,19 +643,6 @@ def summary_markdown(policy_dir: Path, rep: dict[str, Any]) -> str:
     if missed:
         out += ["Missed:", ""] + [f"- {m}" for m in missed] + [""]
     out += ["Met:", ""] + [f"- {m}" for m in met] + [""]
-    walked = [r for r in rep["dr_off"]["grid"] if not r["fell"]]
-    if walked:
-
-        def mean(k: str) -> float:
-            return float(np.mean([r[k] for r in walked]))
-
-        out += [
-            f"Gait over the grid (DR off): feet in contact as the clock asks"
-            f" {mean('contact_match_left'):.0%} / {mean('contact_match_right'):.0%} of the time"
-            f" (left / right), stance-foot slip {mean('stance_slip_m_s'):.2f} m/s, base height"
-            f" {mean('base_height_mean'):.2f} m.",
-            "",
-        ]
     out.append(f"Its [README]({policy_dir.as_posix()}/README.md) has every figure.")
     return "\n".join(out)
 
@@ -599,6 +679,8 @@ def main(argv: list[str] | None = None) -> None:
     out = a.out or a.policy / "eval"
     if a.from_report:
         rep = json.loads((out / "report.json").read_text())
+        if "push_50N_0.2s" in rep:  # reports written before the push ran with DR on too
+            rep["dr_off"]["push_50N_0.2s"] = rep.pop("push_50N_0.2s")
     else:
         rep = evaluate(a.policy, out, a.quick, not a.no_pictures)
     if a.readme:
@@ -610,9 +692,13 @@ def main(argv: list[str] | None = None) -> None:
         f = r["forward_1ms"]
         print(
             f"{k}: no-fall {r['no_fall_share']:.0%}, tracking pass {r['tracking_pass_share']:.0%}"
-            + (f", 1.0 m/s: err_vx {f['err_vx']:.3f} fell {f['fell']}" if f else "")
+            + (f", 1.0 m/s: err_vx over 20 s {f['err_vx_full']:.3f} fell {f['fell']}" if f else "")
+            + (
+                f", push survival {r['push_50N_0.2s']['survival_share']:.0%}"
+                if "push_50N_0.2s" in r
+                else ""
+            )
         )
-    print(f"push 50 N: survival {rep['push_50N_0.2s']['survival_share']:.0%}")
     for crit, got, ok in verdicts(rep):
         print(f"  [{'met' if ok else 'MISSED'}] {crit}: {got}")
 

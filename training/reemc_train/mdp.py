@@ -307,17 +307,24 @@ def action_to_target(rc: RobotConsts, action: jax.Array) -> jax.Array:
 # Termination and rewards
 
 
-def terminated(cfg: EnvConfig, rc: RobotConsts, rs: RobotState) -> jax.Array:
+def termination_reasons(cfg: EnvConfig, rc: RobotConsts, rs: RobotState) -> dict[str, jax.Array]:
+    """Each condition that ends an episode, by name (the evaluator reports which one fired)."""
     grav = projected_gravity(rs.base_quat)
-    too_low = rs.base_pos[2] < cfg.min_base_height
-    tilted = grav[2] > -jnp.cos(cfg.max_tilt_rad)
-    limits = jnp.any(
-        (rs.q < rc.lower - cfg.joint_limit_margin) | (rs.q > rc.upper + cfg.joint_limit_margin)
-    )
     sep = heading_frame(rs.base_quat, rs.foot_pos[0] - rs.foot_pos[1])[1]
-    crossed = sep < cfg.min_feet_distance
-    bad = ~jnp.all(jnp.isfinite(rs.q)) | ~jnp.all(jnp.isfinite(rs.base_pos))
-    return too_low | tilted | limits | crossed | bad
+    return {
+        "base_too_low": rs.base_pos[2] < cfg.min_base_height,
+        "tilted": grav[2] > -jnp.cos(cfg.max_tilt_rad),
+        "joint_limits": jnp.any(
+            (rs.q < rc.lower - cfg.joint_limit_margin) | (rs.q > rc.upper + cfg.joint_limit_margin)
+        ),
+        "feet_crossed": sep < cfg.min_feet_distance,
+        "non_finite": ~jnp.all(jnp.isfinite(rs.q)) | ~jnp.all(jnp.isfinite(rs.base_pos)),
+    }
+
+
+def terminated(cfg: EnvConfig, rc: RobotConsts, rs: RobotState) -> jax.Array:
+    r = termination_reasons(cfg, rc, rs)
+    return r["base_too_low"] | r["tilted"] | r["joint_limits"] | r["feet_crossed"] | r["non_finite"]
 
 
 def contact(rs: RobotState, rc: RobotConsts) -> jax.Array:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import copy
 import json
+import math
 from pathlib import Path
 
 import pytest
@@ -32,7 +33,7 @@ def trace(n: int = 200, dt: float = 0.02, vx: float = 0.45, cmd_vx: float = 0.5)
 
 
 def test_summary_measures_errors_contact_slip_and_drift() -> None:
-    s = ev.summarize(trace(), 0.02)
+    s = ev.summarize(trace())
     assert s["err_vx"] == pytest.approx(0.05) and s["err_vy"] == 0.0
     # the full-run error includes the 2 s standing start
     assert s["err_vx_full"] == pytest.approx((0.5 * 100 + 0.05 * 100) / 200)
@@ -40,15 +41,38 @@ def test_summary_measures_errors_contact_slip_and_drift() -> None:
     assert s["contact_match_left"] == pytest.approx(0.5) and s["contact_match_right"] == 1.0
     assert s["stance_slip_m_s"] == pytest.approx(0.1 * 100 / 150)  # only feet in contact
     assert s["drift_xy_m"] == pytest.approx(0.45 * (199 * 0.02 - ev.SETTLE_S))
+    assert s["max_excursion_xy_m"] == pytest.approx(s["drift_xy_m"])
     assert s["base_height_mean"] == pytest.approx(0.8)
-    assert ev.grid_pass(s)
-    assert not ev.grid_pass(ev.summarize(trace(vx=0.35), 0.02))  # 0.15 m/s off
+    # the grid judges the whole run: 2 s of standing at a 0.5 m/s command cost 0.05 of the mean
+    assert not ev.grid_pass(s)
+    assert ev.grid_pass(ev.summarize(trace(cmd_vx=0.0, vx=0.0)))
+    assert not ev.grid_pass(ev.summarize(trace(cmd_vx=0.0, vx=0.3)))  # 0.15 m/s over 4 s
 
 
-def report(drift: float = 0.1, falls: int = 0) -> dict:
-    row = ev.summarize(trace(), 0.02)
-    stand = dict(row, command=[0.0, 0.0, 0.0], drift_xy_m=drift)
-    fwd = dict(row, command=[1.0, 0.0, 0.0], err_vx_full=0.12)
+def test_standing_excursion_counts_a_walk_away_and_back() -> None:
+    tr = trace(cmd_vx=0.0, vx=0.0)
+    for k, b in enumerate(tr.base):
+        b[0] = 0.3 * math.sin(math.pi * k / (len(tr.base) - 1))  # out 0.3 m and back
+    s = ev.summarize(tr)
+    assert s["drift_xy_m"] < 0.01 and s["max_excursion_xy_m"] == pytest.approx(0.3, abs=1e-3)
+    rep = report()
+    for part in ("dr_off", "dr_on"):
+        rep[part]["standing"] = dict(s, command=[0.0, 0.0, 0.0])
+    missed = [c for c, _, ok in ev.verdicts(rep) if not ok]
+    assert len(missed) == 2 and all("standing" in c for c in missed)
+
+
+def report(drift: float = 0.1, falls: int = 0, slip: float = 0.05) -> dict:
+    """A report of 20 grid commands that meets every target unless told otherwise."""
+    row = dict(
+        ev.summarize(trace()),
+        err_vx_full=0.05,
+        stance_slip_m_s=slip,
+        contact_match_left=0.9,
+        contact_match_right=0.9,
+    )
+    stand = dict(row, command=[0.0, 0.0, 0.0], drift_xy_m=drift, max_excursion_xy_m=drift)
+    fwd = dict(row, command=[1.0, 0.0, 0.0], err_vx_full=0.08)
     rows = [fwd, stand] + [dict(row) for _ in range(18)]
     for i in range(falls):
         rows[2 + i] = dict(row, fell=True, fall_time_s=1.0)
@@ -58,17 +82,17 @@ def report(drift: float = 0.1, falls: int = 0) -> dict:
         "tracking_pass_share": sum(ev.grid_pass(r) for r in rows) / len(rows),
         "forward_1ms": fwd,
         "standing": stand,
+        "push_50N_0.2s": {"trials": [{}] * 20, "survival_share": 0.8},
     }
-    return {
-        "dr_off": part,
-        "dr_on": copy.deepcopy(part),
-        "push_50N_0.2s": {"trials": [], "survival_share": 0.8},
-    }
+    return {"dr_off": part, "dr_on": copy.deepcopy(part)}
 
 
 def test_verdicts_apply_the_issue_thresholds() -> None:
     v = {c: ok for c, _, ok in ev.verdicts(report())}
-    assert len(v) == 9 and all(v.values())
+    assert len(v) == 16 and all(v.values())
+    # sliding feet miss the gait criterion
+    missed = [c for c, _, ok in ev.verdicts(report(slip=0.15)) if not ok]
+    assert len(missed) == 2 and all("slip" in c for c in missed)
     # one fall in 20 commands is 95 %: still met; tracking 19/20 passes too
     v = {c: ok for c, _, ok in ev.verdicts(report(falls=1))}
     assert all(v.values())
@@ -86,7 +110,7 @@ def test_summary_block_in_a_readme_is_replaced_from_the_report(tmp_path: Path) -
     ev.write_summary_into(readme, policy, report(drift=0.3))
     text = readme.read_text()
     assert text.startswith("# title\n") and text.endswith("\n\nrest\n")
-    assert "old numbers" not in text and "meets 7 of 9 targets" in text
+    assert "old numbers" not in text and "meets 14 of 16 targets" in text
     assert "0.300 m" in text  # the missed standing figure is quoted from the report
     ev.write_summary_into(readme, policy, report())  # idempotent: the block is found again
     assert readme.read_text().count(ev.SUMMARY_START) == 1
@@ -104,6 +128,7 @@ def test_quick_evaluation_of_the_untrained_policy_does_not_pass(tmp_path: Path) 
     for key in ("dr_off", "dr_on"):
         assert len(rep[key]["grid"]) == 3
         assert rep[key]["forward_1ms"]["command"] == [1.0, 0.0, 0.0]
+        assert len(rep[key]["push_50N_0.2s"]["trials"]) == 6
         fwd = rep[key]["forward_1ms"]
         assert fwd["err_vx"] > 0.5 and fwd["mean_vx"] < 0.5  # it does not walk
     verdict = {c: ok for c, _, ok in ev.verdicts(rep)}

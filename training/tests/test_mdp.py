@@ -291,13 +291,20 @@ def test_observation_layout_and_scaling(rc) -> None:
 
 def test_termination(rc) -> None:
     assert not bool(mdp.terminated(CFG, rc, standing(rc)))
-    assert bool(mdp.terminated(CFG, rc, standing(rc, base_pos=jnp.array([0, 0, 0.69]))))
-    assert bool(mdp.terminated(CFG, rc, standing(rc, base_quat=quat_axis_angle([1, 0, 0], 0.9))))
-    q = rc.default_q.at[3].set(rc.upper[3] + 0.1)
-    assert bool(mdp.terminated(CFG, rc, standing(rc, q=q)))
     crossed = jnp.array([[0.0, -0.02, 0.0], [0.0, 0.02, 0.0]])
-    assert bool(mdp.terminated(CFG, rc, standing(rc, foot_pos=crossed)))
-    assert bool(mdp.terminated(CFG, rc, standing(rc, q=rc.default_q.at[0].set(jnp.nan))))
+    cases = {
+        "base_too_low": {"base_pos": jnp.array([0, 0, 0.69])},
+        "tilted": {"base_quat": quat_axis_angle([1, 0, 0], 0.9)},
+        "joint_limits": {"q": rc.default_q.at[3].set(rc.upper[3] + 0.1)},
+        "feet_crossed": {"foot_pos": crossed},
+        "non_finite": {"q": rc.default_q.at[0].set(jnp.nan)},
+    }
+    for reason, kw in cases.items():
+        rs = standing(rc, **kw)
+        assert bool(mdp.terminated(CFG, rc, rs)), reason
+        fired = {k for k, v in mdp.termination_reasons(CFG, rc, rs).items() if bool(v)}
+        assert reason in fired, (reason, fired)
+    assert not any(bool(v) for v in mdp.termination_reasons(CFG, rc, standing(rc)).values())
 
 
 def test_action_to_target_clamps(rc) -> None:
