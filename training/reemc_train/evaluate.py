@@ -65,7 +65,8 @@ class Trace:
     base: list[list[float]] = field(default_factory=list)
     contact: list[list[bool]] = field(default_factory=list)
     stance: list[list[bool]] = field(default_factory=list)
-    foot_speed: list[list[float]] = field(default_factory=list)
+    foot_speed: list[list[float]] = field(default_factory=list)  # sole site, horizontal
+    contact_slip: list[list[float]] = field(default_factory=list)  # at the contact points
     fell: bool = False
     fall_time: float | None = None
     fall_reasons: list[str] = field(default_factory=list)
@@ -87,6 +88,11 @@ class Evaluator:
         self.cfg = env_config_of(policy_dir)
         self._check_contract()
         self.lay = StateLayout(self.robot)
+        m = self.robot.model
+        self.foot_geoms = [
+            mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{side}_foot")
+            for side in ("left", "right")
+        ]
         self._compiled: dict[mdp.EnvConfig, tuple[Any, Any]] = {}
 
     def _check_contract(self) -> None:
@@ -154,6 +160,22 @@ class Evaluator:
             return out, extra
 
         return reset, step
+
+    def contact_slip(self, m: mujoco.MjModel, d: mujoco.MjData) -> list[float]:
+        """Per foot, the mean horizontal speed of the sole at its floor contact points: what
+        slides. The sole site's own speed also counts the foot rolling over its toe or heel."""
+        vel = np.zeros(6)
+        out = []
+        for g in self.foot_geoms:
+            speeds = []
+            for c in d.contact[: d.ncon]:
+                if g not in (c.geom1, c.geom2):
+                    continue
+                mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_GEOM, g, vel, 0)
+                v = vel[3:] + np.cross(vel[:3], c.pos - d.geom_xpos[g])
+                speeds.append(float(np.hypot(v[0], v[1])))
+            out.append(float(np.mean(speeds)) if speeds else 0.0)
+        return out
 
     def run(
         self,
@@ -247,6 +269,7 @@ class Evaluator:
             tr.contact.append(np.asarray(ex["contact"]).tolist())
             tr.stance.append(np.asarray(ex["stance"]).tolist())
             tr.foot_speed.append(np.asarray(ex["foot_speed"]).tolist())
+            tr.contact_slip.append(self.contact_slip(m, d))
             if renderer is not None and frame_every and k % frame_every == 0:
                 renderer.update_scene(d, camera="track")
                 frames.append(renderer.render().copy())
@@ -263,13 +286,16 @@ def summarize(tr: Trace) -> dict[str, Any]:
     cmd, vel = np.asarray(tr.cmd), np.asarray(tr.vel)
     contact, stance = np.asarray(tr.contact, bool), np.asarray(tr.stance, bool)
     fs = np.asarray(tr.foot_speed)
+    cs = np.asarray(tr.contact_slip)
     base = np.asarray(tr.base)
     if keep.sum() == 0:
         keep = np.ones_like(t, bool)
     err = np.abs(cmd[keep] - vel[keep]).mean(axis=0)
     err_full = np.abs(cmd - vel).mean(axis=0)
     match = (contact[keep] == stance[keep]).mean(axis=0)
-    slip = float((fs[keep] * contact[keep]).sum() / max(contact[keep].sum(), 1))
+    loaded = max(contact[keep].sum(), 1)
+    slip = float((cs[keep] * contact[keep]).sum() / loaded)
+    site = float((fs[keep] * contact[keep]).sum() / loaded)
     return {
         "command": cmd[0].tolist(),
         "fell": tr.fell,
@@ -288,6 +314,7 @@ def summarize(tr: Trace) -> dict[str, Any]:
         "contact_match_left": float(match[0]),
         "contact_match_right": float(match[1]),
         "stance_slip_m_s": slip,
+        "stance_site_speed_m_s": site,
         "base_height_mean": float(base[keep, 2].mean()),
         "drift_xy_m": float(np.linalg.norm(base[-1, :2] - base[0, :2])),
         "max_excursion_xy_m": float(np.linalg.norm(base[:, :2] - base[0, :2], axis=1).max()),
@@ -582,8 +609,10 @@ def write_readme(policy_dir: Path, rep: dict[str, Any], eval_dir: Path) -> None:
         " criteria use the whole 20 s. A fall is any training termination (base below"
         " 0.7 m, tilt over 0.8 rad, a joint 0.05 rad past its limit, feet crossed). The gait is"
         " judged over the grid's walking commands that did not fall; slip is the mean horizontal"
-        " speed of a foot carrying more than 5 % of body weight. Pushes: both sides at 10 points"
-        " of the gait cycle.",
+        " speed of the sole at its floor contact points while the foot carries more than 5 % of"
+        " body weight (report.json also has `stance_site_speed_m_s`, the sole site's speed, which"
+        " also counts the foot rolling over toe or heel). Pushes: both sides at 10 points of the"
+        " gait cycle.",
         "",
         "| criterion | measured | |",
         "|---|---|---|",

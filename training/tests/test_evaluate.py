@@ -28,7 +28,8 @@ def trace(n: int = 200, dt: float = 0.02, vx: float = 0.45, cmd_vx: float = 0.5)
         left_down = (k // 25) % 2 == 0
         tr.contact.append([left_down, True])
         tr.stance.append([True, True])
-        tr.foot_speed.append([0.0, 0.1])
+        tr.foot_speed.append([0.0, 0.3])
+        tr.contact_slip.append([0.0, 0.1])
     return tr
 
 
@@ -39,7 +40,9 @@ def test_summary_measures_errors_contact_slip_and_drift() -> None:
     assert s["err_vx_full"] == pytest.approx((0.5 * 100 + 0.05 * 100) / 200)
     assert s["mean_vx"] == pytest.approx(0.45)
     assert s["contact_match_left"] == pytest.approx(0.5) and s["contact_match_right"] == 1.0
-    assert s["stance_slip_m_s"] == pytest.approx(0.1 * 100 / 150)  # only feet in contact
+    # slip is measured at the contact points, only for feet in contact
+    assert s["stance_slip_m_s"] == pytest.approx(0.1 * 100 / 150)
+    assert s["stance_site_speed_m_s"] == pytest.approx(0.3 * 100 / 150)
     assert s["drift_xy_m"] == pytest.approx(0.45 * (199 * 0.02 - ev.SETTLE_S))
     assert s["max_excursion_xy_m"] == pytest.approx(s["drift_xy_m"])
     assert s["base_height_mean"] == pytest.approx(0.8)
@@ -134,3 +137,24 @@ def test_quick_evaluation_of_the_untrained_policy_does_not_pass(tmp_path: Path) 
     verdict = {c: ok for c, _, ok in ev.verdicts(rep)}
     assert not verdict["DR off: 1.0 m/s forward, mean |vx err| <= 0.15 m/s over 20 s, no fall"]
     assert not verdict["DR on: 1.0 m/s forward, mean |vx err| <= 0.15 m/s over 20 s, no fall"]
+
+
+def test_contact_slip_is_the_sole_speed_at_the_contact_points() -> None:
+    import mujoco
+
+    e = ev.Evaluator(REPO / "weights" / "random_init")
+    m = e.robot.model
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, "stand"))
+    mujoco.mj_forward(m, d)
+    assert d.ncon > 0
+    assert e.contact_slip(m, d) == pytest.approx([0.0, 0.0], abs=1e-9)  # standing still
+    d.qvel[0:2] = (0.3, 0.4)  # the whole robot sliding at 0.5 m/s
+    mujoco.mj_forward(m, d)
+    assert e.contact_slip(m, d) == pytest.approx([0.5, 0.5], rel=1e-6)
+    # turning on the spot about the base: the soles slide, each at its distance from the axis
+    d.qvel[:] = 0.0
+    d.qvel[5] = 1.0
+    mujoco.mj_forward(m, d)
+    slip = e.contact_slip(m, d)
+    assert all(0.05 < v < 0.3 for v in slip)
