@@ -355,7 +355,7 @@ def inner_nan_and_reordered_names() -> None:
     rng = random.Random(5)
     answered: dict[int, list[str]] = {}
 
-    def tick(k: int, nan: bool = False) -> bool:
+    def tick(k: int, nan: bool = False, wait: float = 3.0) -> bool:
         stamp = msgs.time_from_ns(1_000_000_000 + k * DT_NS)
         order = names[:]
         rng.shuffle(order)
@@ -367,8 +367,7 @@ def inner_nan_and_reordered_names() -> None:
         imu = msgs.Imu(header=msgs.Header(stamp=stamp, frame_id="base_link"))
         imu.orientation = msgs.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)
         key = msgs.ns_from_time(stamp)
-        # the first answer includes discovery, slow when the whole suite loads the machine
-        deadline = time.monotonic() + (30.0 if k == 0 else 3.0)
+        deadline = time.monotonic() + wait
         while key not in answered and time.monotonic() < deadline:
             w_js.write(js)
             w_imu.write(imu)
@@ -380,6 +379,14 @@ def inner_nan_and_reordered_names() -> None:
     try:
         o.twist(0.2, 0.0, 0.0)
         k = 0
+        # Discovery: the node answers each stamp once, and its first answers can leave before
+        # its /joint_commands writer has matched our reader (CI saw tick 0 go unanswered). Offer
+        # new stamps, as the bridge does after its step timeout, until one is answered.
+        t0 = time.monotonic()
+        while not answered:
+            tick(k, wait=1.0)
+            k += 1
+            assert time.monotonic() - t0 < 60, f"no answer in 60 s; node log:\n{node.log()[-3000:]}"
         while "WALKING" not in o.modes():
             assert tick(k), f"tick {k} not answered; node log:\n{node.log()[-3000:]}"
             k += 1
