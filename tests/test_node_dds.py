@@ -122,6 +122,15 @@ def inner() -> int:
             obss.extend(list(s.data) for s in r_obs.take())
             states.extend(json.loads(s.data) for s in r_state.take())
 
+        # The node answers each stamp once: an answer that leaves before its /joint_commands
+        # writer has matched our reader is lost. Wait for the match (and a little for the node's
+        # side of discovery) before the first tick.
+        t0 = time.monotonic()
+        while r_cmd.matched_writers() == 0:
+            assert time.monotonic() - t0 < 30, "the node's /joint_commands writer never matched"
+            assert node.poll() is None, "node exited"
+            time.sleep(0.05)
+        time.sleep(0.5)
         t_start = time.monotonic()
         for k in range(N_TICKS):
             ns = 1_000_000_000 + k * 20_000_000
