@@ -497,7 +497,7 @@ def verdicts(rep: dict[str, Any]) -> list[tuple[str, str, bool]]:
         if f is not None:
             out.append(
                 (
-                    f"{label}: 1.0 m/s forward, mean |vx err| <= 0.15 m/s over 20 s, no fall",
+                    f"{label}: 1.0 m/s forward, mean vx error <= 0.15 m/s over 20 s, no fall",
                     f"{f['err_vx_full']:.3f} m/s, fell={f['fell']}",
                     f["err_vx_full"] <= 0.15 and not f["fell"],
                 )

@@ -135,8 +135,8 @@ def test_quick_evaluation_of_the_untrained_policy_does_not_pass(tmp_path: Path) 
         fwd = rep[key]["forward_1ms"]
         assert fwd["err_vx"] > 0.5 and fwd["mean_vx"] < 0.5  # it does not walk
     verdict = {c: ok for c, _, ok in ev.verdicts(rep)}
-    assert not verdict["DR off: 1.0 m/s forward, mean |vx err| <= 0.15 m/s over 20 s, no fall"]
-    assert not verdict["DR on: 1.0 m/s forward, mean |vx err| <= 0.15 m/s over 20 s, no fall"]
+    assert not verdict["DR off: 1.0 m/s forward, mean vx error <= 0.15 m/s over 20 s, no fall"]
+    assert not verdict["DR on: 1.0 m/s forward, mean vx error <= 0.15 m/s over 20 s, no fall"]
 
 
 def test_contact_slip_is_the_sole_speed_at_the_contact_points() -> None:
