@@ -167,11 +167,11 @@ class Evaluator:
         vel = np.zeros(6)
         out = []
         for g in self.foot_geoms:
+            mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_GEOM, g, vel, 0)
             speeds = []
             for c in d.contact[: d.ncon]:
                 if g not in (c.geom1, c.geom2):
                     continue
-                mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_GEOM, g, vel, 0)
                 v = vel[3:] + np.cross(vel[:3], c.pos - d.geom_xpos[g])
                 speeds.append(float(np.hypot(v[0], v[1])))
             out.append(float(np.mean(speeds)) if speeds else 0.0)
@@ -243,8 +243,7 @@ class Evaluator:
                 for i, p in enumerate(pushes):
                     if p.start_s <= ts < p.start_s + p.duration_s:
                         if i not in push_world:
-                            w, x, y, z = d.qpos[3:7]
-                            psi = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+                            psi = float(mdp.yaw(d.qpos[3:7]))
                             rot = np.array(
                                 [[np.cos(psi), -np.sin(psi)], [np.sin(psi), np.cos(psi)]]
                             )
@@ -518,7 +517,7 @@ def verdicts(rep: dict[str, Any]) -> list[tuple[str, str, bool]]:
             )
         )
         if st is not None:
-            ex = st.get("max_excursion_xy_m", st["drift_xy_m"])
+            ex = st["max_excursion_xy_m"]
             out.append(
                 (
                     f"{label}: standing at zero command stays within 0.2 m of its start for"
@@ -708,8 +707,6 @@ def main(argv: list[str] | None = None) -> None:
     out = a.out or a.policy / "eval"
     if a.from_report:
         rep = json.loads((out / "report.json").read_text())
-        if "push_50N_0.2s" in rep:  # reports written before the push ran with DR on too
-            rep["dr_off"]["push_50N_0.2s"] = rep.pop("push_50N_0.2s")
     else:
         rep = evaluate(a.policy, out, a.quick, not a.no_pictures)
     if a.readme:

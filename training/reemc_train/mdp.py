@@ -250,11 +250,15 @@ def standing_command(cfg: EnvConfig, command: jax.Array) -> jax.Array:
     return jnp.linalg.norm(command) < cfg.stand_still_threshold
 
 
+def clock_gated(cfg: EnvConfig, command: jax.Array) -> jax.Array:
+    """The rewards stop asking for steps: a standing command with `stand_at_zero_command`."""
+    return cfg.stand_at_zero_command & standing_command(cfg, command)
+
+
 def target_stance(cfg: EnvConfig, phase: jax.Array, command: jax.Array) -> jax.Array:
     """(left, right) the rewards ask to be on the ground: the clock's schedule, or both feet
-    while standing when `stand_at_zero_command` gates the clock."""
-    gate = cfg.stand_at_zero_command & standing_command(cfg, command)
-    return desired_stance(cfg.clock, phase) | gate
+    while the clock is gated."""
+    return desired_stance(cfg.clock, phase) | clock_gated(cfg, command)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -323,8 +327,7 @@ def termination_reasons(cfg: EnvConfig, rc: RobotConsts, rs: RobotState) -> dict
 
 
 def terminated(cfg: EnvConfig, rc: RobotConsts, rs: RobotState) -> jax.Array:
-    r = termination_reasons(cfg, rc, rs)
-    return r["base_too_low"] | r["tilted"] | r["joint_limits"] | r["feet_crossed"] | r["non_finite"]
+    return jnp.any(jnp.stack(list(termination_reasons(cfg, rc, rs).values())))
 
 
 def contact(rs: RobotState, rc: RobotConsts) -> jax.Array:
@@ -358,7 +361,7 @@ def reward_terms(
     changed = jnp.any(now_contact != ms.last_contact)
     matches = jnp.all(now_contact == stance)
     fresh = ~ms.segment_rewarded | (clock_segment(cfg.clock, phase) != ms.segment)
-    stepping = ~(cfg.stand_at_zero_command & standing_cmd)
+    stepping = ~clock_gated(cfg, cmd)
     dq = rs.q - rc.default_q
     qd1, qd2 = ms.last_qd, ms.last_last_qd
     return {

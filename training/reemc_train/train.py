@@ -181,15 +181,16 @@ SETTABLE_ENV = (
 )
 
 
-def _parse_value(key: str, text: str, current: Any) -> Any:
+def _parse_value(what: str, text: str, current: Any) -> Any:
+    """`text` as the type of `current`; `what` names the option and key in errors."""
     if isinstance(current, bool):
         if text.lower() not in ("true", "false", "1", "0"):
-            raise SystemExit(f"--set {key}: expected true or false, got {text!r}")
+            raise SystemExit(f"{what}: expected true or false, got {text!r}")
         return text.lower() in ("true", "1")
     try:
         return float(text)
     except ValueError:
-        raise SystemExit(f"--set {key}: expected a number, got {text!r}") from None
+        raise SystemExit(f"{what}: expected a number, got {text!r}") from None
 
 
 def change_run(
@@ -213,13 +214,13 @@ def change_run(
             raise SystemExit(
                 f"--set-reward: unknown term {k!r}; terms: {', '.join(mdp.REWARD_NAMES)}"
             )
-        weights[k] = _parse_value(k, v, 0.0)
+        weights[k] = _parse_value(f"--set-reward {k}", v, getattr(env_cfg.rewards, k))
     settings: dict[str, Any] = {}
     for c in env_changes:
         k, v = c.split("=", 1)
         if k not in SETTABLE_ENV:
             raise SystemExit(f"--set: {k!r} cannot be changed in a run; these can: {SETTABLE_ENV}")
-        settings[k] = _parse_value(k, v, getattr(env_cfg, k))
+        settings[k] = _parse_value(f"--set {k}", v, getattr(env_cfg, k))
     entry: dict[str, Any] = {
         "at_env_steps": steps,
         "time": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
