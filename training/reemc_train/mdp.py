@@ -39,7 +39,8 @@ WALK_CLOCK = GaitClock(0.10, 0.40)
 
 @dataclasses.dataclass(frozen=True)
 class RewardWeights:
-    """The paper's 17 terms (shared/reference/paper_*.tex §2.2), weights as published."""
+    """The paper's 17 terms (shared/reference/paper_*.tex §2.2), weights as published, and one
+    of ours (`feet_separation`, 0 in the paper's configuration)."""
 
     lin_vel_tracking: float = 3.0
     yaw_rate_tracking: float = 3.0
@@ -58,6 +59,8 @@ class RewardWeights:
     pose: float = -0.4
     head_over_base: float = -2.0
     base_height: float = -100.0
+    # not in the paper: a hinge on the soles' lateral overlap (see `EnvConfig.feet_separation_min`)
+    feet_separation: float = 0.0
 
 
 # The paper's weights on the two clock-indicator terms (0.02, 0.2) are too small to shape a gait
@@ -65,7 +68,13 @@ class RewardWeights:
 # contact ~15 times a second and skated 0.3-0.4 m/s in stance (training/runs/reemc_walk_v1/
 # changes.json). The shipped configuration raises them; `PAPER_REWARDS` stays selectable.
 PAPER_REWARDS = RewardWeights()
-WALK_REWARDS = dataclasses.replace(PAPER_REWARDS, stance_contact=0.5, swing_velocity=0.5)
+# It also charges the soles' overlap: at 140M steps every fall of reemc_walk_v1's grid was the
+# feet-crossed termination, sidestepping while turning (changes.json).
+WALK_REWARDS = dataclasses.replace(
+    PAPER_REWARDS, stance_contact=0.5, swing_velocity=0.5, feet_separation=-10.0
+)
+# share of each command axis drawn at an end of its range in the shipped configuration
+WALK_CMD_EXTREME_PROB = 0.5
 
 
 @dataclasses.dataclass(frozen=True)
@@ -97,6 +106,11 @@ class EnvConfig:
     yaw_rate_obs_scale: float = 0.25
     cmd_zero_prob: float = 0.1  # share of episodes/segments with a zero command
     cmd_axis_zero_prob: float = 0.25  # each axis zeroed independently
+    # Each axis is set to one end of its range with this probability, before the zeroing above.
+    # Uniform draws rarely land near a corner of the range (sidestep + turn + full speed), where
+    # reemc_walk_v1 at 140M steps fell and tracked worst (changes.json). The paper samples
+    # uniformly: 0.
+    cmd_extreme_prob: float = 0.0
     cmd_resample_s: float = 10.0
     episode_s: float = 20.0
     tracking_sigma: float = 0.1  # docs/ARCHITECTURE.md 3b; legged_gym-style code uses 0.25
@@ -105,6 +119,9 @@ class EnvConfig:
     max_tilt_rad: float = 0.8
     joint_limit_margin: float = 0.05
     min_feet_distance: float = 0.08  # lateral, heading frame: below, the feet would collide
+    # lateral sole distance below which the `feet_separation` reward charges: the soles are
+    # 0.14 m wide (reemc.xml, checked by a test), so below 0.14 m they overlap
+    feet_separation_min: float = 0.14
     max_contact_force: float = 1500.0
     stand_still_threshold: float = 0.1
     # At a zero command (norm < stand_still_threshold) the clock's schedule asks for both feet in
@@ -266,9 +283,11 @@ def target_stance(cfg: EnvConfig, phase: jax.Array, command: jax.Array) -> jax.A
 
 
 def sample_command(cfg: EnvConfig, rng: jax.Array) -> jax.Array:
-    k1, k2, k3 = jax.random.split(rng, 3)
+    k1, k2, k3, k4, k5 = jax.random.split(rng, 5)
     lo, hi = jnp.array(cfg.cmd_lower), jnp.array(cfg.cmd_upper)
     cmd = jax.random.uniform(k1, (3,), minval=lo, maxval=hi)
+    end = jnp.where(jax.random.uniform(k4, (3,)) < 0.5, lo, hi)
+    cmd = jnp.where(jax.random.uniform(k5, (3,)) < cfg.cmd_extreme_prob, end, cmd)
     cmd = jnp.where(jax.random.uniform(k2, (3,)) < cfg.cmd_axis_zero_prob, 0.0, cmd)
     return jnp.where(jax.random.uniform(k3) < cfg.cmd_zero_prob, jnp.zeros(3), cmd)
 
@@ -311,10 +330,15 @@ def action_to_target(rc: RobotConsts, action: jax.Array) -> jax.Array:
 # Termination and rewards
 
 
+def feet_lateral_distance(rs: RobotState) -> jax.Array:
+    """Left foot minus right foot, sideways in the heading frame (positive: not crossed)."""
+    return heading_frame(rs.base_quat, rs.foot_pos[0] - rs.foot_pos[1])[1]
+
+
 def termination_reasons(cfg: EnvConfig, rc: RobotConsts, rs: RobotState) -> dict[str, jax.Array]:
     """Each condition that ends an episode, by name (the evaluator reports which one fired)."""
     grav = projected_gravity(rs.base_quat)
-    sep = heading_frame(rs.base_quat, rs.foot_pos[0] - rs.foot_pos[1])[1]
+    sep = feet_lateral_distance(rs)
     return {
         "base_too_low": rs.base_pos[2] < cfg.min_base_height,
         "tilted": grav[2] > -jnp.cos(cfg.max_tilt_rad),
@@ -343,7 +367,7 @@ def reward_terms(
     action: jax.Array,
     done: jax.Array,
 ) -> dict[str, jax.Array]:
-    """Each of the paper's 17 terms, already multiplied by its weight. `ms` is the state the
+    """Each reward term (`RewardWeights`), already multiplied by its weight. `ms` is the state the
     action was chosen in (its command, clock tick and previous action)."""
     w = cfg.rewards
     cmd = ms.command
@@ -388,6 +412,9 @@ def reward_terms(
         "pose": w.pose * jnp.sum(dq**2),
         "head_over_base": w.head_over_base * jnp.sum((rs.base_pos[:2] - rs.head_pos[:2]) ** 2),
         "base_height": w.base_height * (rs.base_pos[2] - cfg.base_height_target) ** 2,
+        # metres of overlap: graded where the feet-crossed termination is all or nothing
+        "feet_separation": w.feet_separation
+        * jnp.maximum(cfg.feet_separation_min - feet_lateral_distance(rs), 0.0),
     }
 
 

@@ -101,10 +101,32 @@ class MetricsLog:
             with open(path) as f:
                 self.fields = next(csv.reader(f), None)
 
+    def drop_after(self, env_steps: int) -> None:
+        """Forget the rows of iterations past `env_steps` (a run killed between checkpoints)."""
+        if self.fields is None:
+            return
+        with open(self.path, newline="") as f:
+            rows = list(csv.DictReader(f))
+        keep = [r for r in rows if float(r["env_steps"]) <= env_steps]
+        if len(keep) < len(rows):
+            with open(self.path, "w", newline="") as f:
+                w = csv.DictWriter(f, fieldnames=self.fields)
+                w.writeheader()
+                w.writerows(keep)
+
     def write(self, row: dict[str, float]) -> None:
         new = self.fields is None
         if new:
             self.fields = list(row)
+        elif added := [k for k in row if k not in self.fields]:
+            # a term added to a resumed run: widen the header, earlier rows leave it blank
+            with open(self.path, newline="") as f:
+                rows = list(csv.DictReader(f))
+            self.fields = [*self.fields, *added]
+            with open(self.path, "w", newline="") as f:
+                w = csv.DictWriter(f, fieldnames=self.fields)
+                w.writeheader()
+                w.writerows(rows)
         with open(self.path, "a", newline="") as f:
             w = csv.DictWriter(f, fieldnames=self.fields, extrasaction="ignore")
             if new:
@@ -177,6 +199,7 @@ SETTABLE_ENV = (
     "stand_at_zero_command",
     "cmd_zero_prob",
     "cmd_axis_zero_prob",
+    "cmd_extreme_prob",
     "base_height_target",
 )
 
@@ -273,6 +296,8 @@ def run_native(
         nthread=ppo_cfg.nthread,
     )
     log = MetricsLog(run / "metrics.csv")
+    # rows logged after the checkpoint we resume from belong to iterations that will be redone
+    log.drop_after(resume.env_steps if resume else 0)
     meta = {
         "config": config_dict(env_cfg, ppo_cfg, {"backend": "native"}),
         "hardware": hardware(),
@@ -327,8 +352,9 @@ def main(argv: list[str] | None = None) -> None:
         "--rewards",
         choices=["walk", "paper"],
         default="walk",
-        help="reward weights: walk (stronger clock terms, both feet down at a zero command; "
-        "default) or the paper's",
+        help="reward weights: walk (stronger clock terms, both feet down at a zero command, a "
+        "charge on the soles' overlap, commands at the range's ends more often; default) or "
+        "the paper's",
     )
     p.add_argument(
         "--set-reward",
@@ -372,6 +398,7 @@ def main(argv: list[str] | None = None) -> None:
             rewards=mdp.WALK_REWARDS if a.rewards == "walk" else mdp.PAPER_REWARDS,
             dr=mdp.DomainRandomization(enabled=not a.no_dr),
             stand_at_zero_command=a.rewards == "walk",
+            cmd_extreme_prob=mdp.WALK_CMD_EXTREME_PROB if a.rewards == "walk" else 0.0,
         )
         ppo_cfg = PPOConfig(
             num_envs=prof["num_envs"],

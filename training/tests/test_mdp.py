@@ -31,9 +31,10 @@ def test_paper_weights_are_the_published_ones() -> None:
     )
     assert (p.gait_phase, p.joint_vel_rate, p.pose, p.head_over_base) == (1, -0.001, -0.4, -2)
     assert p.base_height == -100
-    # the shipped configuration differs only in the two clock-indicator weights
+    assert p.feet_separation == 0  # ours, off in the paper's configuration
+    # the shipped configuration differs in the two clock-indicator weights and the soles' overlap
     diff = {n for n in mdp.REWARD_NAMES if getattr(p, n) != getattr(mdp.WALK_REWARDS, n)}
-    assert diff == {"stance_contact", "swing_velocity"}
+    assert diff == {"stance_contact", "swing_velocity", "feet_separation"}
 
 
 @pytest.fixture(scope="module")
@@ -86,8 +87,32 @@ def quat_axis_angle(axis, angle) -> jnp.ndarray:
     return jnp.asarray(np.r_[math.cos(angle / 2), math.sin(angle / 2) * axis])
 
 
-def test_there_are_seventeen_terms(rc) -> None:
-    assert len(terms(rc, standing(rc), mstate(rc))) == 17 == len(mdp.REWARD_NAMES)
+def test_every_weight_has_a_term(rc) -> None:
+    # the paper's 17 and our feet_separation
+    assert set(terms(rc, standing(rc), mstate(rc))) == set(mdp.REWARD_NAMES)
+    assert len(mdp.REWARD_NAMES) == 18
+
+
+def test_feet_separation_charges_the_soles_overlap(rc, robot: Robot) -> None:
+    # the threshold is where the soles touch: their width in the MJCF
+    import mujoco
+
+    g = mujoco.mj_name2id(robot.model, mujoco.mjtObj.mjOBJ_GEOM, "left_foot")
+    assert CFG.feet_separation_min == pytest.approx(2 * robot.model.geom_size[g][1])
+    assert terms(rc, standing(rc), mstate(rc))["feet_separation"] == 0.0  # 0.15 m apart
+    close = jnp.array([[0.0, 0.05, 0.0], [0.0, -0.05, 0.0]])  # 0.10 m: 4 cm overlap
+    t = terms(rc, standing(rc, foot_pos=close), mstate(rc))["feet_separation"]
+    assert t == pytest.approx(W.feet_separation * 0.04, rel=1e-4) and t < 0
+    # measured sideways in the heading frame: turned 90 deg, the world's x is sideways
+    turned = standing(
+        rc,
+        base_quat=quat_axis_angle([0, 0, 1], math.pi / 2),
+        foot_pos=jnp.array([[-0.05, 0.0, 0.0], [0.05, 0.0, 0.0]]),
+    )
+    assert terms(rc, turned, mstate(rc))["feet_separation"] == pytest.approx(t, rel=1e-4)
+    # crossed feet are charged more than touching ones
+    crossed = jnp.array([[0.0, -0.02, 0.0], [0.0, 0.02, 0.0]])
+    assert terms(rc, standing(rc, foot_pos=crossed), mstate(rc))["feet_separation"] < t
 
 
 def test_perfect_standing_scores_tracking_only(rc) -> None:
@@ -321,3 +346,20 @@ def test_commands_within_ranges_with_zero_share() -> None:
     )
     zero = np.all(c == 0, axis=1).mean()
     assert 0.08 < zero < 0.16  # 10 % forced plus the chance all three axes were zeroed
+
+
+def test_commands_at_the_ends_of_the_range() -> None:
+    keys = jax.random.split(jax.random.PRNGKey(1), 8000)
+    # the sampler works in float32
+    lo, hi = np.float32(CFG.cmd_lower), np.float32(CFG.cmd_upper)
+
+    def at_end(cfg: mdp.EnvConfig) -> np.ndarray:
+        c = np.asarray(jax.vmap(lambda k: mdp.sample_command(cfg, k))(keys))
+        assert np.all(c >= lo - 1e-6) and np.all(c <= hi + 1e-6)
+        return ((c == lo) | (c == hi)).mean(axis=0)
+
+    assert np.all(at_end(dataclasses.replace(CFG, cmd_extreme_prob=0.0)) == 0.0)
+    # drawn at an end, then not zeroed by its axis or the whole-command zero
+    share = at_end(dataclasses.replace(CFG, cmd_extreme_prob=0.5))
+    expect = 0.5 * (1 - CFG.cmd_axis_zero_prob) * (1 - CFG.cmd_zero_prob)
+    assert np.all(np.abs(share - expect) < 0.03), (share, expect)

@@ -126,6 +126,32 @@ def test_changing_a_run_is_recorded_and_bounded(tmp_path: Path, monkeypatch) -> 
     with pytest.raises(SystemExit, match="unknown term"):
         change_run(tmp_path, saved, cfg, ["speed=1"], [])
     # a configuration written before the standing gate existed trained without it
-    legacy = dataclasses.asdict(cfg)
+    legacy = dataclasses.asdict(dataclasses.replace(cfg, cmd_extreme_prob=0.5))
     del legacy["stand_at_zero_command"]
     assert env_config_from_dict(legacy).stand_at_zero_command is False
+    # ... and one written before our later additions drew commands uniformly, with no
+    # charge on the soles' overlap
+    del legacy["cmd_extreme_prob"], legacy["rewards"]["feet_separation"]
+    old = env_config_from_dict(legacy)
+    assert old.cmd_extreme_prob == 0.0 and old.rewards.feet_separation == 0.0
+
+
+def test_metrics_log_widens_for_a_new_term(tmp_path: Path) -> None:
+    import csv
+
+    from reemc_train.train import MetricsLog
+
+    path = tmp_path / "metrics.csv"
+    MetricsLog(path).write({"env_steps": 1.0, "pose": -0.1})
+    log = MetricsLog(path)  # a resumed run
+    log.write({"env_steps": 2.0, "pose": -0.2, "feet_separation": -0.3})
+    log.write({"env_steps": 3.0, "pose": -0.3, "feet_separation": -0.4})
+    with open(path) as f:
+        rows = list(csv.DictReader(f))
+    assert [r["env_steps"] for r in rows] == ["1.0", "2.0", "3.0"]
+    assert [r["feet_separation"] for r in rows] == ["", "-0.3", "-0.4"]
+    assert [r["pose"] for r in rows] == ["-0.1", "-0.2", "-0.3"]
+    # resumed from a checkpoint at 2 steps: the row past it is redone, not duplicated
+    MetricsLog(path).drop_after(2)
+    with open(path) as f:
+        assert [r["env_steps"] for r in csv.DictReader(f)] == ["1.0", "2.0"]
