@@ -42,8 +42,15 @@ def _processes(context, *args, **kwargs):
     if viewer:
         bridge_cmd.append("--viewer")
     node_cmd = [
-        node_bin, "--policy-dir", policy, "--mode", "lockstep" if lockstep else "realtime",
-        "-p", "base_height_topic=/sim/ground_truth", "-p", f"mjcf_path={mjcf}",
+        node_bin,
+        "--policy-dir",
+        policy,
+        "--mode",
+        "lockstep" if lockstep else "realtime",
+        "-p",
+        "base_height_topic=/sim/ground_truth",
+        "-p",
+        f"mjcf_path={mjcf}",
     ]
     env = {"ROS_DISTRO": os.environ.get("ROS_DISTRO", "jazzy")}
     return [
@@ -55,12 +62,17 @@ def _processes(context, *args, **kwargs):
 def generate_launch_description() -> LaunchDescription:
     return LaunchDescription(
         [
-            DeclareLaunchArgument("policy", default_value=_default_policy(),
-                                  description="weights/<policy> folder"),
-            DeclareLaunchArgument("lockstep", default_value="false",
-                                  description="deterministic lockstep instead of real time"),
-            DeclareLaunchArgument("viewer", default_value="false",
-                                  description="MuJoCo viewer (needs a display)"),
+            DeclareLaunchArgument(
+                "policy", default_value=_default_policy(), description="weights/<policy> folder"
+            ),
+            DeclareLaunchArgument(
+                "lockstep",
+                default_value="false",
+                description="deterministic lockstep instead of real time",
+            ),
+            DeclareLaunchArgument(
+                "viewer", default_value="false", description="MuJoCo viewer (needs a display)"
+            ),
             DeclareLaunchArgument("seed", default_value="0"),
             OpaqueFunction(function=_processes),
         ]

@@ -28,7 +28,10 @@ Bridge = h.Bridge
 
 
 def node_binary() -> Path:
-    for p in (ROOT / "target" / "release" / "policy_node", ROOT / "target" / "debug" / "policy_node"):
+    for p in (
+        ROOT / "target" / "release" / "policy_node",
+        ROOT / "target" / "debug" / "policy_node",
+    ):
         if p.exists():
             return p
     subprocess.run(["cargo", "build", "-p", "policy_node", "--bins"], cwd=ROOT, check=True)
@@ -49,7 +52,9 @@ class NodeProc:
             cmd,
             stdout=self._log,
             stderr=subprocess.STDOUT,
-            env=dict(os.environ, ROS_DISTRO="jazzy", RUST_LOG="info,rustdds=error,ros2_client=warn"),
+            env=dict(
+                os.environ, ROS_DISTRO="jazzy", RUST_LOG="info,rustdds=error,ros2_client=warn"
+            ),
         )
 
     def stop(self) -> str:
@@ -74,7 +79,6 @@ class Observer:
     def __init__(self) -> None:
         from cyclonedds.pub import DataWriter
         from cyclonedds.topic import Topic
-
         from sim_bridge import dds, msgs
 
         dds.configure_cyclone()
@@ -96,7 +100,8 @@ class Observer:
             dp, Topic(dp, dds.dds_topic_name("/cmd_vel"), msgs.Twist), qos=dds.reliable_qos()
         )
         self.operator = DataWriter(
-            dp, Topic(dp, dds.dds_topic_name("/policy/operator"), msgs.String),
+            dp,
+            Topic(dp, dds.dds_topic_name("/policy/operator"), msgs.String),
             qos=dds.reliable_qos(10),
         )
         self.got: dict[str, list[Any]] = {

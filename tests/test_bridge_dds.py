@@ -47,13 +47,8 @@ def run_in_netns(
     inner: str, domain: int, timeout: float = 240.0, module: str = "test_bridge_dds"
 ) -> str:
     if not _netns_available():
-        pytest.skip(
-            "needs `unshare -n` (root or user namespaces) to keep DDS off the network"
-        )
-    code = (
-        f"import sys; sys.path.insert(0, {str(HERE)!r}); "
-        f"import {module} as t; t.{inner}()"
-    )
+        pytest.skip("needs `unshare -n` (root or user namespaces) to keep DDS off the network")
+    code = f"import sys; sys.path.insert(0, {str(HERE)!r}); import {module} as t; t.{inner}()"
     script = (
         "set -e; ip link set lo up; "
         f"export ROS_DOMAIN_ID={domain} SIM_BRIDGE_TEST_NETNS=1; unset CYCLONEDDS_URI; "
@@ -78,9 +73,7 @@ def run_in_netns(
 
 def _assert_netns() -> None:
     assert IN_NETNS, "inner_* functions must run inside `unshare -n`"
-    links = subprocess.run(
-        ["ip", "-o", "link"], capture_output=True, text=True, check=True
-    ).stdout
+    links = subprocess.run(["ip", "-o", "link"], capture_output=True, text=True, check=True).stdout
     assert [ln.split(":")[1].strip() for ln in links.splitlines()] == ["lo"], links
 
 
@@ -120,7 +113,6 @@ class Node:
     def __init__(self, name: str = "test_node") -> None:
         from cyclonedds.pub import DataWriter
         from cyclonedds.topic import Topic
-
         from sim_bridge import dds, msgs
 
         dds.configure_cyclone()
@@ -157,19 +149,13 @@ class Node:
                 self.nodes.add(n.node_namespace.rstrip("/") + "/" + n.node_name)
         return self.nodes
 
-    def send(
-        self, stamp: Any, names: list[str], positions: list[float], **kw: Any
-    ) -> None:
+    def send(self, stamp: Any, names: list[str], positions: list[float], **kw: Any) -> None:
         m = self.msgs
         self.cmd.write(
-            m.JointState(
-                header=m.Header(stamp=stamp), name=names, position=positions, **kw
-            )
+            m.JointState(header=m.Header(stamp=stamp), name=names, position=positions, **kw)
         )
 
-    def serve(
-        self, policy: Any, bridge: Bridge, max_wall: float = 60.0
-    ) -> dict[int, Any]:
+    def serve(self, policy: Any, bridge: Bridge, max_wall: float = 60.0) -> dict[int, Any]:
         """Answer each new /joint_states stamp with policy(t_ns, msg) until exit."""
         seen: dict[int, Any] = {}
         end = time.monotonic() + max_wall
@@ -181,9 +167,7 @@ class Node:
                 seen[t] = js
                 cmd = policy(t, js)
                 if cmd is not None:
-                    self.send(
-                        js.header.stamp, *cmd[:2], **(cmd[2] if len(cmd) > 2 else {})
-                    )
+                    self.send(js.header.stamp, *cmd[:2], **(cmd[2] if len(cmd) > 2 else {}))
         return seen
 
 
@@ -208,12 +192,8 @@ def _agree_command(t_ns: int, default: dict[str, float]) -> tuple | None:
     if k % 29 == 13:
         return (["leg_left_1_joint"], [0.0], {"velocity": [0.0, 1.0]})  # wrong length
     chosen = rng.sample(names, rng.randint(1, 6))
-    targets = {
-        n: default[n] + 0.05 * math.sin(0.3 * k + i) for i, n in enumerate(chosen)
-    }
-    if (
-        k >= 40
-    ):  # a flat-footed squat by name from tick 40 on: knees +0.15, hip/ankle -0.075
+    targets = {n: default[n] + 0.05 * math.sin(0.3 * k + i) for i, n in enumerate(chosen)}
+    if k >= 40:  # a flat-footed squat by name from tick 40 on: knees +0.15, hip/ankle -0.075
         for side in ("left", "right"):
             for j, dq in ((3, -0.075), (4, 0.15), (5, -0.075)):
                 targets[f"leg_{side}_{j}_joint"] = default[f"leg_{side}_{j}_joint"] + dq
@@ -231,15 +211,11 @@ def inner_lockstep_agrees_with_local_sim() -> None:
     default = _default_pose()
     node = Node()
     ticks = 100
-    bridge = Bridge(
-        "--lockstep", "--ticks", str(ticks), "--seed", "3", "--wait-for-peer", "30"
-    )
+    bridge = Bridge("--lockstep", "--ticks", str(ticks), "--seed", "3", "--wait-for-peer", "30")
     got = node.serve(lambda t, js: _agree_command(t, default), bridge)
     nodes_seen = node.poll_graph()
     stats, log = bridge.wait()
-    assert sorted(got) == [k * 20_000_000 for k in range(ticks)], (
-        "one sample per tick, in order"
-    )
+    assert sorted(got) == [k * 20_000_000 for k in range(ticks)], "one sample per tick, in order"
 
     sent_bad = {"unknown_joint": 0, "non_finite": 0, "length_mismatch": 0}
     sim = Sim()
@@ -331,10 +307,7 @@ def _reactive(default: dict[str, float]) -> Any:
         pos = dict(zip(js.name, js.position, strict=True))
         names = ["leg_right_4_joint", "leg_left_4_joint", "leg_left_3_joint"]
         k = t_ns / 20_000_000
-        tg = [
-            default[n] + 0.1 * math.sin(0.2 * k) - 0.5 * (pos[n] - default[n])
-            for n in names
-        ]
+        tg = [default[n] + 0.1 * math.sin(0.2 * k) - 0.5 * (pos[n] - default[n]) for n in names]
         return (names, tg)
 
     return policy
@@ -419,9 +392,7 @@ def inner_lockstep_timeout_without_node() -> None:
     from cyclonedds.topic import Topic
 
     dp = dds.make_participant(dds.domain_id_from_env())
-    r = dds.Reader(
-        dp, Topic(dp, "rt/joint_states", msgs.JointState), dds.sensor_qos(depth=100)
-    )
+    r = dds.Reader(dp, Topic(dp, "rt/joint_states", msgs.JointState), dds.sensor_qos(depth=100))
     video = Path(tempfile.mkdtemp()) / "run.mp4"
     # a writer on the command topic with the wrong type: must be named in the diagnosis
     from cyclonedds.pub import DataWriter
@@ -551,15 +522,11 @@ def test_realtime_factor_over_dds():
 
 
 def test_lockstep_timeout_and_diagnosis_without_node():
-    assert "ok timeout" in run_in_netns(
-        "inner_lockstep_timeout_without_node", DOMAINS["timeout"]
-    )
+    assert "ok timeout" in run_in_netns("inner_lockstep_timeout_without_node", DOMAINS["timeout"])
 
 
 def test_bridge_refuses_non_loopback_dds_config():
-    assert "ok refused" in run_in_netns(
-        "inner_refuses_non_loopback_config", DOMAINS["refuse"]
-    )
+    assert "ok refused" in run_in_netns("inner_refuses_non_loopback_config", DOMAINS["refuse"])
 
 
 def test_viewer_runs_on_a_virtual_display():

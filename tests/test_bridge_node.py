@@ -21,6 +21,7 @@ import time
 from pathlib import Path
 
 import pytest
+
 import test_bridge_dds as h
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -42,9 +43,8 @@ def inner_bridge_with_rust_node() -> None:
     h._assert_netns()
     import numpy as np
     from cyclonedds.topic import Topic
-    from sim_bridge.sim import Sim
-
     from sim_bridge import dds, msgs
+    from sim_bridge.sim import Sim
 
     sim = Sim()
     node = h.Node("test_observer")
@@ -119,10 +119,7 @@ def inner_bridge_with_rust_node() -> None:
     ticks = sorted(t for t in states if t in imus)
     table = np.array(
         [
-            [
-                dict(zip(states[t].name, states[t].position, strict=True))[n]
-                for n in sim.joint_names
-            ]
+            [dict(zip(states[t].name, states[t].position, strict=True))[n] for n in sim.joint_names]
             for t in ticks
         ]
     )
@@ -131,18 +128,14 @@ def inner_bridge_with_rust_node() -> None:
         o = np.asarray(raw)
         q = o[seg["joint_pos"]] + default
         k = int(np.argmin(np.abs(table - q).max(axis=1)))
-        assert np.abs(table[k] - q).max() < 1e-5, (
-            "observation matches no published tick"
-        )
+        assert np.abs(table[k] - q).max() < 1e-5, "observation matches no published tick"
         t = ticks[k]
         js, imu = states[t], imus[t]
         vel = dict(zip(js.name, js.velocity, strict=True))
         np.testing.assert_allclose(
             o[seg["joint_vel"]], [vel[n] for n in sim.joint_names], atol=1e-4, rtol=1e-5
         )
-        np.testing.assert_allclose(
-            o[seg["yaw_rate"]], [0.25 * imu.angular_velocity.z], atol=1e-6
-        )
+        np.testing.assert_allclose(o[seg["yaw_rate"]], [0.25 * imu.angular_velocity.z], atol=1e-6)
         x, y, z, w = (
             imu.orientation.x,
             imu.orientation.y,
@@ -156,9 +149,7 @@ def inner_bridge_with_rust_node() -> None:
                 [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
             ]
         )
-        np.testing.assert_allclose(
-            o[seg["projected_gravity"]], R.T @ [0.0, 0.0, -1.0], atol=1e-6
-        )
+        np.testing.assert_allclose(o[seg["projected_gravity"]], R.T @ [0.0, 0.0, -1.0], atol=1e-6)
         matched += 1
     assert matched >= 50, matched
     print(f"ok rust node: {matched} observations matched, {len(cmds)} commands")
@@ -170,8 +161,6 @@ def test_bridge_with_rust_policy_node():
     if not NODE_BIN.exists():
         if shutil.which("cargo") is None:
             pytest.skip("policy_node not built and no cargo")
-        subprocess.run(
-            ["cargo", "build", "-p", "policy_node", "--bins"], cwd=ROOT, check=True
-        )
+        subprocess.run(["cargo", "build", "-p", "policy_node", "--bins"], cwd=ROOT, check=True)
     out = h.run_in_netns("inner_bridge_with_rust_node", 68, module="test_bridge_node")
     assert "ok rust node" in out

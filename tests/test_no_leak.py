@@ -7,9 +7,9 @@ default DDS settings multicast discovery and even user data — and counts the p
 (/proc/net/dev TX counters; IPv6 is disabled on it so the kernel's own ND/MLD chatter does not
 count) while the demo runs the bridge, the Rust node and the bag recorder over DDS.
 
-After it, two positive controls show the counter would have seen a leak: a plain UDP multicast datagram, and a
-Cyclone participant started with the library's defaults (no loopback config) — both must show up
-on the veth. Then the project's run must send 0 packets there.
+After it, two positive controls show the counter would have seen a leak: a plain UDP multicast
+datagram, and a Cyclone participant started with the library's defaults (no loopback config) —
+both must show up on the veth. Then the project's run must send 0 packets there.
 """
 
 from __future__ import annotations
@@ -104,10 +104,23 @@ def inner_no_packet_on_a_real_interface() -> None:
     t0 = _tx("veth0")
     lo0 = _tx("lo")
     r = subprocess.run(
-        [sys.executable, "-m", "reemc_tools.demo", "--out", str(out), "--policy",
-         str(_sil.RANDOM_POLICY), "--script", "stand:3:0,0,0;walk:5:0.5,0,0", "--no-bag"],
+        [
+            sys.executable,
+            "-m",
+            "reemc_tools.demo",
+            "--out",
+            str(out),
+            "--policy",
+            str(_sil.RANDOM_POLICY),
+            "--script",
+            "stand:3:0,0,0;walk:5:0.5,0,0",
+            "--no-bag",
+        ],
         env=dict(os.environ, REEMC_NETNS="0"),  # stay in this namespace (with the veth)
-        capture_output=True, text=True, timeout=300, check=False,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
     )
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     assert "HOST namespace" in r.stdout  # it ran here, next to veth0

@@ -26,13 +26,28 @@ ROOT = Path(__file__).resolve().parent.parent
 POLICY = ROOT / "weights" / "random_init"
 TARGET = ROOT / "target" / "debug"
 NODE_ARGS = [
-    "--policy-dir", str(POLICY), "--mode", "lockstep",
-    "-p", "stand_ramp_s=0.1", "-p", "stand_settle_s=0.04",
-    "-p", "cmd_timeout_s=1000", "-p", "sensor_timeout_s=0.5",
-    "-p", "publish_forward_commands=true",
+    "--policy-dir",
+    str(POLICY),
+    "--mode",
+    "lockstep",
+    "-p",
+    "stand_ramp_s=0.1",
+    "-p",
+    "stand_settle_s=0.04",
+    "-p",
+    "cmd_timeout_s=1000",
+    "-p",
+    "sensor_timeout_s=0.5",
+    "-p",
+    "publish_forward_commands=true",
 ]
 # the same overrides for the offline replay (the policy_dir is passed separately)
-REPLAY_PARAMS = ["stand_ramp_s=0.1", "stand_settle_s=0.04", "cmd_timeout_s=1000", "sensor_timeout_s=0.5"]
+REPLAY_PARAMS = [
+    "stand_ramp_s=0.1",
+    "stand_settle_s=0.04",
+    "cmd_timeout_s=1000",
+    "sensor_timeout_s=0.5",
+]
 N_TICKS = 40
 
 
@@ -49,8 +64,19 @@ def _run_inner(flag: str, domain: int) -> None:
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_DISTRO="jazzy")
     env.pop("ROS_AUTOMATIC_DISCOVERY_RANGE", None)
     r = subprocess.run(
-        ["unshare", "-n", "bash", "-c", f"ip link set lo up && exec {sys.executable} {__file__} {flag}"],
-        cwd=ROOT, env=env, capture_output=True, text=True, timeout=180, check=False,
+        [
+            "unshare",
+            "-n",
+            "bash",
+            "-c",
+            f"ip link set lo up && exec {sys.executable} {__file__} {flag}",
+        ],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=180,
+        check=False,
     )
     sys.stdout.write(r.stdout[-6000:])
     sys.stderr.write(r.stderr[-6000:])
@@ -79,7 +105,6 @@ def inner() -> int:
     )
     from cyclonedds.pub import DataWriter
     from cyclonedds.topic import Topic
-
     from sim_bridge import dds, msgs
 
     contract = json.loads((POLICY / "policy.json").read_text())
@@ -89,21 +114,32 @@ def inner() -> int:
     node_log = open("/tmp/policy_node_dds_test.log", "w")  # noqa: SIM115 (closed in finally)
     node = subprocess.Popen(
         [str(TARGET / "policy_node"), *NODE_ARGS],
-        cwd=ROOT, stdout=node_log, stderr=subprocess.STDOUT,
+        cwd=ROOT,
+        stdout=node_log,
+        stderr=subprocess.STDOUT,
         env=dict(os.environ, RUST_LOG="info,rustdds=error,ros2_client=warn"),
     )
     try:
         dp = dds.make_participant(domain)
-        T = lambda n, t: Topic(dp, dds.dds_topic_name(n), t)
+
+        def T(n: str, t: type) -> Topic:
+            return Topic(dp, dds.dds_topic_name(n), t)
+
         w_js = DataWriter(dp, T("/joint_states", msgs.JointState), qos=dds.sensor_qos(depth=10))
         w_imu = DataWriter(dp, T("/imu/data", msgs.Imu), qos=dds.sensor_qos(depth=10))
         w_cmd = DataWriter(dp, T("/cmd_vel", msgs.Twist), qos=dds.reliable_qos())
         r_cmd = dds.Reader(dp, T("/joint_commands", msgs.JointState), dds.reliable_qos(depth=100))
         r_fwd = dds.Reader(
-            dp, T("/leg_position_controller/commands", msgs.Float64MultiArray), dds.reliable_qos(depth=100)
+            dp,
+            T("/leg_position_controller/commands", msgs.Float64MultiArray),
+            dds.reliable_qos(depth=100),
         )
-        r_act = dds.Reader(dp, T("/policy/action", msgs.Float32MultiArray), dds.reliable_qos(depth=100))
-        r_obs = dds.Reader(dp, T("/policy/observation", msgs.Float32MultiArray), dds.reliable_qos(depth=100))
+        r_act = dds.Reader(
+            dp, T("/policy/action", msgs.Float32MultiArray), dds.reliable_qos(depth=100)
+        )
+        r_obs = dds.Reader(
+            dp, T("/policy/observation", msgs.Float32MultiArray), dds.reliable_qos(depth=100)
+        )
         r_state = dds.Reader(dp, T("/policy/state", msgs.String), dds.reliable_qos(depth=100))
 
         # Robot-side message: leg joints in reverse order, plus an extra joint first.
@@ -142,23 +178,37 @@ def inner() -> int:
             q = [0.0, math.sin(pitch / 2), 0.0, math.cos(pitch / 2)]
             gyro = [0.01, -0.02, 0.03 * math.cos(0.1 * k)]
             js = msgs.JointState(
-                header=msgs.Header(stamp=stamp, frame_id=""), name=msg_names, position=pos, velocity=vel,
+                header=msgs.Header(stamp=stamp, frame_id=""),
+                name=msg_names,
+                position=pos,
+                velocity=vel,
                 effort=[],
             )
             imu = msgs.Imu(header=msgs.Header(stamp=stamp, frame_id="base_link"))
             imu.orientation = msgs.Quaternion(x=q[0], y=q[1], z=q[2], w=q[3])
             imu.angular_velocity = msgs.Vector3(x=gyro[0], y=gyro[1], z=gyro[2])
-            steps.append({
-                "stamp": list(key), "cmd": cmd if k == 0 else None, "names": msg_names,
-                "position": pos, "velocity": vel, "orientation": q, "gyro": gyro,
-            })
+            steps.append(
+                {
+                    "stamp": list(key),
+                    "cmd": cmd if k == 0 else None,
+                    "names": msg_names,
+                    "position": pos,
+                    "velocity": vel,
+                    "orientation": q,
+                    "gyro": gyro,
+                }
+            )
             # Discovery may take a while for the first tick: resend the same stamp until answered
             # (the node answers each stamp once).
             deadline = time.monotonic() + (15.0 if k == 0 else 3.0)
             while key not in got:
                 assert time.monotonic() < deadline, f"no /joint_commands for tick {k} stamp {key}"
                 assert node.poll() is None, "node exited"
-                w_cmd.write(msgs.Twist(linear=msgs.Vector3(x=cmd[0], y=cmd[1]), angular=msgs.Vector3(z=cmd[2])))
+                w_cmd.write(
+                    msgs.Twist(
+                        linear=msgs.Vector3(x=cmd[0], y=cmd[1]), angular=msgs.Vector3(z=cmd[2])
+                    )
+                )
                 if k == 0:
                     time.sleep(0.05)  # let the command arrive before the first sensors
                 w_js.write(js)
@@ -176,7 +226,9 @@ def inner() -> int:
         rep = subprocess.run(
             [str(TARGET / "examples" / "replay")],
             input=json.dumps({"policy_dir": str(POLICY), "params": REPLAY_PARAMS, "steps": steps}),
-            capture_output=True, text=True, check=True,
+            capture_output=True,
+            text=True,
+            check=True,
         )
         lib = [json.loads(line) for line in rep.stdout.splitlines()]
         assert len(lib) == N_TICKS
@@ -193,8 +245,12 @@ def inner() -> int:
                 worst = max(worst, abs(a - b))
         assert worst == 0.0, f"published targets differ from the library's by {worst}"
         # action/observation topics: one per policy tick, equal to the library's (f32 exact)
-        assert len(acts) == len(walking) and len(obss) == len(walking), (len(acts), len(obss), len(walking))
-        for a, o, x in zip(acts, obss, walking):
+        assert len(acts) == len(walking) and len(obss) == len(walking), (
+            len(acts),
+            len(obss),
+            len(walking),
+        )
+        for a, o, x in zip(acts, obss, walking, strict=True):
             assert max(abs(p - q) for p, q in zip(a, x["action"], strict=True)) == 0.0
             assert max(abs(p - q) for p, q in zip(o, x["observation"], strict=True)) == 0.0
         # the k = 0 observation: last action 0, clock (0, 1), command scaled by [2, 2, 0.25]
@@ -204,20 +260,37 @@ def inner() -> int:
         assert abs(o0[4] - 2.0 * 0.02) < 1e-6, o0[4:7]
         assert len(fwd) == len(got), (len(fwd), len(got))
         assert any(s["mode"] == "WALKING" for s in states), states[-1:]
-        print(f"targets match the library for {len(lib)} ticks (max |diff| {worst}), "
-              f"{len(walking)} policy ticks, states seen {len(states)}")
+        print(
+            f"targets match the library for {len(lib)} ticks (max |diff| {worst}), "
+            f"{len(walking)} policy ticks, states seen {len(states)}"
+        )
 
         # Flood with bad input: NaN, missing joints, wrong lengths, zero quaternion.
         base = 2_000_000_000
         for i in range(600):
             st = msgs.time_from_ns(base + i * 1_000_000)
             bad = [
-                msgs.JointState(header=msgs.Header(stamp=st), name=msg_names, position=[math.nan] * 13,
-                                velocity=[0.0] * 13, effort=[]),
-                msgs.JointState(header=msgs.Header(stamp=st), name=msg_names[:5], position=[0.0] * 5,
-                                velocity=[0.0] * 5, effort=[]),
-                msgs.JointState(header=msgs.Header(stamp=st), name=msg_names, position=[0.0] * 3,
-                                velocity=[], effort=[]),
+                msgs.JointState(
+                    header=msgs.Header(stamp=st),
+                    name=msg_names,
+                    position=[math.nan] * 13,
+                    velocity=[0.0] * 13,
+                    effort=[],
+                ),
+                msgs.JointState(
+                    header=msgs.Header(stamp=st),
+                    name=msg_names[:5],
+                    position=[0.0] * 5,
+                    velocity=[0.0] * 5,
+                    effort=[],
+                ),
+                msgs.JointState(
+                    header=msgs.Header(stamp=st),
+                    name=msg_names,
+                    position=[0.0] * 3,
+                    velocity=[],
+                    effort=[],
+                ),
             ][i % 3]
             w_js.write(bad)
             imu = msgs.Imu(header=msgs.Header(stamp=st))
@@ -232,7 +305,10 @@ def inner() -> int:
         assert last["counters"]["rejected_joint_msgs"] > 0, last
         assert last["mode"] == "DAMPING", last
         assert last["last_transition"]["reason"]["kind"] == "invalid_input", last["last_transition"]
-        print(f"after flood: node alive, mode {last['mode']}, rejected js {last['counters']['rejected_joint_msgs']}")
+        print(
+            f"after flood: node alive, mode {last['mode']}, "
+            f"rejected js {last['counters']['rejected_joint_msgs']}"
+        )
         print("INNER OK")
         return 0
     finally:
@@ -253,7 +329,6 @@ def inner_realtime() -> int:
     )
     from cyclonedds.pub import DataWriter
     from cyclonedds.topic import Topic
-
     from sim_bridge import dds, msgs
 
     contract = json.loads((POLICY / "policy.json").read_text())
@@ -263,23 +338,46 @@ def inner_realtime() -> int:
     log_path = Path("/tmp/policy_node_dds_rt.log")
     node_log = open(log_path, "w")  # noqa: SIM115 (closed in finally)
     node = subprocess.Popen(
-        [str(TARGET / "policy_node"), "--policy-dir", str(POLICY), "--mode", "realtime", "--use-sim-time",
-         "-p", "stand_ramp_s=0.2", "-p", "stand_settle_s=0.0", "-p", "auto_walk=false",
-         "-p", "sensor_timeout_s=0.2", "-p", "state_rate_hz=20"],
-        cwd=ROOT, stdout=node_log, stderr=subprocess.STDOUT,
+        [
+            str(TARGET / "policy_node"),
+            "--policy-dir",
+            str(POLICY),
+            "--mode",
+            "realtime",
+            "--use-sim-time",
+            "-p",
+            "stand_ramp_s=0.2",
+            "-p",
+            "stand_settle_s=0.0",
+            "-p",
+            "auto_walk=false",
+            "-p",
+            "sensor_timeout_s=0.2",
+            "-p",
+            "state_rate_hz=20",
+        ],
+        cwd=ROOT,
+        stdout=node_log,
+        stderr=subprocess.STDOUT,
         env=dict(os.environ, RUST_LOG="info,rustdds=error,ros2_client=warn"),
     )
     try:
         dp = dds.make_participant(domain)
-        T = lambda n, t: Topic(dp, dds.dds_topic_name(n), t)
+
+        def T(n: str, t: type) -> Topic:
+            return Topic(dp, dds.dds_topic_name(n), t)
+
         w_clock = DataWriter(dp, Topic(dp, "rt/clock", msgs.Clock), qos=dds.sensor_qos())
         w_js = DataWriter(dp, T("/joint_states", msgs.JointState), qos=dds.sensor_qos())
         w_imu = DataWriter(dp, T("/imu/data", msgs.Imu), qos=dds.sensor_qos())
         w_op = DataWriter(dp, T("/policy/operator", msgs.String), qos=dds.reliable_qos(depth=10))
         r_cmd = dds.Reader(dp, T("/joint_commands", msgs.JointState), dds.sensor_qos(depth=200))
         r_state = dds.Reader(dp, T("/policy/state", msgs.String), dds.reliable_qos(depth=200))
-        r_graph = dds.Reader(dp, Topic(dp, "ros_discovery_info", msgs.ParticipantEntitiesInfo),
-                             dds.discovery_qos(depth=50))
+        r_graph = dds.Reader(
+            dp,
+            Topic(dp, "ros_discovery_info", msgs.ParticipantEntitiesInfo),
+            dds.discovery_qos(depth=50),
+        )
         r_log = dds.Reader(dp, Topic(dp, "rt/rosout", msgs.Log), dds.rosout_qos())
         cmds, states, graph, logs = [], [], [], []
 
@@ -300,8 +398,15 @@ def inner_realtime() -> int:
                 sim_ns += 20_000_000
                 st = msgs.time_from_ns(sim_ns)
                 w_clock.write(msgs.Clock(clock=st))
-                w_js.write(msgs.JointState(header=msgs.Header(stamp=st), name=list(names),
-                                           position=list(defaults), velocity=[0.0] * 12, effort=[]))
+                w_js.write(
+                    msgs.JointState(
+                        header=msgs.Header(stamp=st),
+                        name=list(names),
+                        position=list(defaults),
+                        velocity=[0.0] * 12,
+                        effort=[],
+                    )
+                )
                 imu = msgs.Imu(header=msgs.Header(stamp=st, frame_id="base_link"))
                 w_imu.write(imu)
                 drain()
@@ -328,10 +433,16 @@ def inner_realtime() -> int:
         w_op.write(msgs.String(data="stop"))
         run_for(0.5)
         last = states[-1]
-        assert last["mode"] == "DAMPING" and last["last_transition"]["reason"]["kind"] == "operator_stop", last
+        assert (
+            last["mode"] == "DAMPING"
+            and last["last_transition"]["reason"]["kind"] == "operator_stop"
+        ), last
         overruns = last["loop"]["overruns"]
-        print(f"realtime: {rate:.1f} Hz commands, overruns {overruns}, skipped {last['loop']['skipped_ticks']}, "
-              f"max tick {last['loop']['max_tick_us']} us")
+        print(
+            f"realtime: {rate:.1f} Hz commands, overruns {overruns}, "
+            f"skipped {last['loop']['skipped_ticks']}, "
+            f"max tick {last['loop']['max_tick_us']} us"
+        )
 
         # the node is in the ROS graph and logs to /rosout
         time.sleep(0.3)
@@ -340,7 +451,9 @@ def inner_realtime() -> int:
         assert ("/", "policy_node") in nodes, nodes
         texts = [m.msg for m in logs if m.name.endswith("policy_node")]
         assert any("STANDING → WALKING" in t for t in texts), texts[-5:]
-        assert any(m.level == msgs.LOG_WARN and "DAMPING" in m.msg for m in logs), "DAMPING logged at WARN"
+        assert any(m.level == msgs.LOG_WARN and "DAMPING" in m.msg for m in logs), (
+            "DAMPING logged at WARN"
+        )
         print(f"graph nodes {sorted(nodes)}; {len(texts)} /rosout lines from the node")
         print("INNER OK")
         return 0

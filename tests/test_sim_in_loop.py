@@ -24,9 +24,10 @@ import tempfile
 import time
 from pathlib import Path
 
-import _sil
 import numpy as np
 import pytest
+
+import _sil
 
 # the random policy unless a test asks the inner process for another (REEMC_SIL_POLICY)
 POLICY = Path(os.environ.get("REEMC_SIL_POLICY", _sil.RANDOM_POLICY))
@@ -51,8 +52,15 @@ def _lockstep_run(seed: int, ticks: int, cmd: tuple[float, float, float], bag: P
         rec = Recorder(obs.dp, BagWriter(bag), [KNOWN_TOPICS[n] for n in names])
     obs.twist(*cmd)
     bridge = _sil.Bridge(
-        "--lockstep", "--ticks", str(ticks), "--seed", str(seed), "--wait-for-peer", "30",
-        "--policy", str(POLICY),
+        "--lockstep",
+        "--ticks",
+        str(ticks),
+        "--seed",
+        str(seed),
+        "--wait-for-peer",
+        "30",
+        "--policy",
+        str(POLICY),
     )
     node = _sil.NodeProc(
         POLICY, "lockstep", *FAST, "cmd_timeout_s=1000", "base_height_topic=/sim/ground_truth"
@@ -166,7 +174,9 @@ def inner_observation_parity() -> None:
     observations = [np.asarray(x.data, dtype=np.float64) for x in o.got["obs"]]
     actions = [np.asarray(x.data, dtype=np.float64) for x in o.got["act"]]
     assert len(observations) == len(policy_stamps) == len(actions), (
-        len(observations), len(policy_stamps), len(actions)
+        len(observations),
+        len(policy_stamps),
+        len(actions),
     )
 
     gc = contract["gait_clock"]
@@ -200,15 +210,17 @@ def inner_observation_parity() -> None:
         if t >= t_walk_ns:
             i = k_walk
             target = np.clip(np.array(cmd), lower, upper)
-            command = np.clip(command + np.clip(target - command, -max_rate * dt, max_rate * dt),
-                              lower, upper)
+            command = np.clip(
+                command + np.clip(target - command, -max_rate * dt, max_rate * dt), lower, upper
+            )
             state = np.zeros(lay.nstate)
             mujoco.mj_getState(sim.model, sim.data, state, STATE_SPEC)
             rs = robot_state_from_arrays(lay, state, np.asarray(sim.data.sensordata))
             # the observation reads command, tick and last_action; the other memory fields
             # (whatever the training code holds) are placeholders
             known = {
-                "command": np.asarray(command, np.float32), "tick": np.int32(k_walk),
+                "command": np.asarray(command, np.float32),
+                "tick": np.int32(k_walk),
                 "last_action": np.asarray(last_action, np.float32),
             }
             ms = mdp.MdpState(**{f: known.get(f, np.int32(0)) for f in mdp.MdpState._fields})
@@ -263,13 +275,20 @@ def inner_realtime_faults() -> None:
     _sil.assert_netns()
     o = _sil.Observer()
     node = _sil.NodeProc(
-        POLICY, "realtime", *FAST, f"sensor_timeout_s={SENSOR_TIMEOUT_S}",
-        f"cmd_timeout_s={CMD_TIMEOUT_S}", "state_rate_hz=50",
+        POLICY,
+        "realtime",
+        *FAST,
+        f"sensor_timeout_s={SENSOR_TIMEOUT_S}",
+        f"cmd_timeout_s={CMD_TIMEOUT_S}",
+        "state_rate_hz=50",
     )
     bridges = []
     try:
         bridges.append(_sil.Bridge("--seed", "1", "--policy", str(POLICY)))
-        tw = lambda: o.twist(0.3, 0.0, 0.2)
+
+        def tw() -> None:
+            o.twist(0.3, 0.0, 0.2)
+
         o.wait_mode("WALKING", 30.0, tick=tw)
         end = time.monotonic() + 1.0
         while time.monotonic() < end:
@@ -301,7 +320,9 @@ def inner_realtime_faults() -> None:
         after = [s["mode"] for s in o.got["state"][n:]]
         seq = [m for i, m in enumerate(after) if i == 0 or after[i - 1] != m]
         assert seq == ["DAMPING", "WAITING", "STANDING", "WALKING"] or seq == [
-            "WAITING", "STANDING", "WALKING"
+            "WAITING",
+            "STANDING",
+            "WALKING",
         ], seq
         rs = [t for t in o.transitions() if t["reason"]["kind"] == "operator_reset"]
         assert rs, o.transitions()
@@ -342,14 +363,15 @@ def inner_nan_and_reordered_names() -> None:
     _sil.assert_netns()
     from cyclonedds.pub import DataWriter
     from cyclonedds.topic import Topic
-
     from sim_bridge import dds, msgs
 
     contract = _contract()
     names = [j["name"] for j in contract["joints"]]
     default = {j["name"]: j["default"] for j in contract["joints"]}
     o = _sil.Observer()
-    w_js = DataWriter(o.dp, Topic(o.dp, "rt/joint_states", msgs.JointState), qos=dds.sensor_qos(depth=10))
+    w_js = DataWriter(
+        o.dp, Topic(o.dp, "rt/joint_states", msgs.JointState), qos=dds.sensor_qos(depth=10)
+    )
     w_imu = DataWriter(o.dp, Topic(o.dp, "rt/imu/data", msgs.Imu), qos=dds.sensor_qos(depth=10))
     node = _sil.NodeProc(POLICY, "lockstep", *FAST, "cmd_timeout_s=1000", "sensor_timeout_s=0.5")
     rng = random.Random(5)
@@ -362,8 +384,13 @@ def inner_nan_and_reordered_names() -> None:
         pos = [default[n] + 0.01 * math.sin(k + i) for i, n in enumerate(order)]
         if nan:
             pos[3] = math.nan
-        js = msgs.JointState(header=msgs.Header(stamp=stamp), name=order, position=pos,
-                             velocity=[0.0] * 12, effort=[])
+        js = msgs.JointState(
+            header=msgs.Header(stamp=stamp),
+            name=order,
+            position=pos,
+            velocity=[0.0] * 12,
+            effort=[],
+        )
         imu = msgs.Imu(header=msgs.Header(stamp=stamp, frame_id="base_link"))
         imu.orientation = msgs.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)
         key = msgs.ns_from_time(stamp)
@@ -453,7 +480,9 @@ def inner_rosbags_bag_plays_into_node() -> None:
         V3, Q = T["geometry_msgs/msg/Vector3"], T["geometry_msgs/msg/Quaternion"]
         Hd, Tm = T["std_msgs/msg/Header"], T["builtin_interfaces/msg/Time"]
         t0 = 10**18
-        tw = T["geometry_msgs/msg/Twist"](linear=V3(x=0.2, y=0.0, z=0.0), angular=V3(x=0.0, y=0.0, z=0.0))
+        tw = T["geometry_msgs/msg/Twist"](
+            linear=V3(x=0.2, y=0.0, z=0.0), angular=V3(x=0.0, y=0.0, z=0.0)
+        )
         w.write(cv, t0, ts.serialize_cdr(tw, "geometry_msgs/msg/Twist"))
         for k in range(n_ticks):
             st_ns = 2_000_000_000 + k * DT_NS
@@ -464,8 +493,10 @@ def inner_rosbags_bag_plays_into_node() -> None:
                 header=hdr, name=order, position=pos, velocity=np.zeros(12), effort=np.zeros(0)
             )
             imu = T["sensor_msgs/msg/Imu"](
-                header=hdr, orientation=Q(x=0.0, y=0.0, z=0.0, w=1.0),
-                orientation_covariance=np.zeros(9), angular_velocity=V3(x=0.0, y=0.0, z=0.01),
+                header=hdr,
+                orientation=Q(x=0.0, y=0.0, z=0.0, w=1.0),
+                orientation_covariance=np.zeros(9),
+                angular_velocity=V3(x=0.0, y=0.0, z=0.01),
                 angular_velocity_covariance=np.zeros(9),
                 linear_acceleration=V3(x=0.0, y=0.0, z=9.81),
                 linear_acceleration_covariance=np.zeros(9),
@@ -515,9 +546,25 @@ def test_demo_runs_and_writes_a_rosbags_readable_bag_and_plot(tmp_path):
     out = tmp_path / "demo"
     env = dict(os.environ, ROS_DOMAIN_ID="76")
     r = subprocess.run(
-        ["nice", "-n", "10", sys.executable, "-m", "reemc_tools.demo", "--out", str(out),
-         "--policy", str(POLICY), "--script", "stand:3:0,0,0;forward:2:1,0,0;turn:1:0,0,0.5"],
-        capture_output=True, text=True, timeout=240, env=env, check=False,
+        [
+            "nice",
+            "-n",
+            "10",
+            sys.executable,
+            "-m",
+            "reemc_tools.demo",
+            "--out",
+            str(out),
+            "--policy",
+            str(POLICY),
+            "--script",
+            "stand:3:0,0,0;forward:2:1,0,0;turn:1:0,0,0.5",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=240,
+        env=env,
+        check=False,
     )
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     assert "NOT TRAINED" in r.stdout  # loud about the random policy
@@ -556,7 +603,11 @@ def inner_stale_with_sim_time() -> None:
     _sil.assert_netns()
     o = _sil.Observer()
     node = _sil.NodeProc(
-        POLICY, "realtime", *FAST, f"sensor_timeout_s={SENSOR_TIMEOUT_S}", "use_sim_time=true",
+        POLICY,
+        "realtime",
+        *FAST,
+        f"sensor_timeout_s={SENSOR_TIMEOUT_S}",
+        "use_sim_time=true",
         "state_rate_hz=20",
     )
     b = _sil.Bridge("--seed", "1", "--policy", str(POLICY))
@@ -592,7 +643,6 @@ def test_demo_lockstep_is_deterministic(tmp_path):
     import sys
 
     from reemc_tools.bag import read_bag
-
     from sim_bridge import msgs
 
     if not _sil.h._netns_available():
@@ -601,10 +651,23 @@ def test_demo_lockstep_is_deterministic(tmp_path):
     for i in range(2):
         out = tmp_path / f"run{i}"
         r = subprocess.run(
-            [sys.executable, "-m", "reemc_tools.demo", "--out", str(out), "--policy",
-             str(POLICY), "--seed", "9", "--script",
-             "stand:3:0,0,0;fwd:1.5:0.8,0,0.2;side:1:0,-0.3,0;quiet:1:none"],
-            capture_output=True, text=True, timeout=240, check=False,
+            [
+                sys.executable,
+                "-m",
+                "reemc_tools.demo",
+                "--out",
+                str(out),
+                "--policy",
+                str(POLICY),
+                "--seed",
+                "9",
+                "--script",
+                "stand:3:0,0,0;fwd:1.5:0.8,0,0.2;side:1:0,-0.3,0;quiet:1:none",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=240,
+            check=False,
             env=dict(os.environ, ROS_DOMAIN_ID=str(86 + i)),
         )
         assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]

@@ -21,13 +21,15 @@ MODULE = "test_tools_dds"
 def _cli(tool: str, *args: str, **kw) -> subprocess.Popen:
     return subprocess.Popen(
         [sys.executable, "-m", f"reemc_tools.{tool}", *args],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, **kw,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        **kw,
     )
 
 
 def _reader(o: _sil.Observer, topic: str, typ: type):
     from cyclonedds.topic import Topic
-
     from sim_bridge import dds
 
     return dds.Reader(o.dp, Topic(o.dp, dds.dds_topic_name(topic), typ), dds.reliable_qos(10_000))
@@ -45,7 +47,6 @@ def inner_bag_cli() -> None:
     _sil.assert_netns()
     from reemc_tools.bag import BagWriter, read_bag
     from reemc_tools.topics import KNOWN_TOPICS
-
     from sim_bridge import msgs
 
     d = Path(tempfile.mkdtemp())
@@ -54,7 +55,9 @@ def inner_bag_cli() -> None:
         w.add_topic(KNOWN_TOPICS["/cmd_vel"])
         w.add_topic(KNOWN_TOPICS["/policy/operator"])
         for k in range(20):  # 10 Hz for 2 s, distinct values
-            w.write_msg("/cmd_vel", 10**18 + k * 100_000_000, msgs.Twist(linear=msgs.Vector3(x=k / 100)))
+            w.write_msg(
+                "/cmd_vel", 10**18 + k * 100_000_000, msgs.Twist(linear=msgs.Vector3(x=k / 100))
+            )
             w.write_msg("/policy/operator", 10**18 + k * 100_000_000 + 1, msgs.String(data=f"n{k}"))
     o = _sil.Observer()
     r_b = _reader(o, "/cmd_vel_b", msgs.Twist)
@@ -62,8 +65,19 @@ def inner_bag_cli() -> None:
     r_op = _reader(o, "/policy/operator", msgs.String)
 
     # rate 2, only /cmd_vel, remapped to /cmd_vel_b
-    p = _cli("bag", "play", str(src), "--rate", "2", "--topics", "/cmd_vel",
-             "--remap", "/cmd_vel:=/cmd_vel_b", "--wait-for-readers", "10")
+    p = _cli(
+        "bag",
+        "play",
+        str(src),
+        "--rate",
+        "2",
+        "--topics",
+        "/cmd_vel",
+        "--remap",
+        "/cmd_vel:=/cmd_vel_b",
+        "--wait-for-readers",
+        "10",
+    )
     got = _collect(r_b, 4.0)
     out = p.communicate(timeout=20)[0]
     assert p.returncode == 0, out
@@ -74,8 +88,18 @@ def inner_bag_cli() -> None:
     assert not r_a.take(0.0) and not r_op.take(0.0), "selection/remap leaked other topics"
 
     # --loop repeats until interrupted
-    p = _cli("bag", "play", str(src), "--rate", "10", "--loop", "--topics", "/policy/operator",
-             "--wait-for-readers", "10")
+    p = _cli(
+        "bag",
+        "play",
+        str(src),
+        "--rate",
+        "10",
+        "--loop",
+        "--topics",
+        "/policy/operator",
+        "--wait-for-readers",
+        "10",
+    )
     got = _collect(r_op, 2.5)
     p.send_signal(signal.SIGINT)
     p.communicate(timeout=20)
@@ -99,8 +123,12 @@ def inner_bag_cli() -> None:
     from reemc_tools.bag import bag_topics
 
     assert set(bag_topics(rec_dir)) == {"/cmd_vel", "/joint_states"}
-    info = subprocess.run([sys.executable, "-m", "reemc_tools.bag", "info", str(rec_dir)],
-                          capture_output=True, text=True, check=True).stdout
+    info = subprocess.run(
+        [sys.executable, "-m", "reemc_tools.bag", "info", str(rec_dir)],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
     assert "/cmd_vel" in info and "geometry_msgs/msg/Twist" in info, info
     print("ok bag cli")
 
@@ -117,8 +145,9 @@ def inner_teleop_cli() -> None:
     o = _sil.Observer()
     r = _reader(o, "/cmd_vel", msgs.Twist)
     # keyboard, keys from a pipe: i (0.5 forward), q (x1.1), J (strafe left, clamped 0.3), k
-    p = _cli("teleop", "--mode", "keyboard", "--rate", "20", "--duration", "6",
-             stdin=subprocess.PIPE)
+    p = _cli(
+        "teleop", "--mode", "keyboard", "--rate", "20", "--duration", "6", stdin=subprocess.PIPE
+    )
     time.sleep(2.0)
     got = []
     for key in ("i", "q", "J", "k"):
@@ -136,8 +165,9 @@ def inner_teleop_cli() -> None:
     # gamepad: js events on a FIFO (what /dev/input/js0 delivers)
     fifo = Path(tempfile.mkdtemp()) / "js0"
     os.mkfifo(fifo)
-    p = _cli("teleop", "--mode", "gamepad", "--device", str(fifo), "--rate", "20",
-             "--duration", "5")
+    p = _cli(
+        "teleop", "--mode", "gamepad", "--device", str(fifo), "--rate", "20", "--duration", "5"
+    )
     with fifo.open("wb", buffering=0) as f:
         time.sleep(1.5)
         f.write(struct.pack("<IhBB", 0, 1, 0x01, 4))  # hold LB (enable)
@@ -180,16 +210,32 @@ def inner_teleop_join() -> None:
         out = Path(tempfile.mkdtemp())
         (out / "netns.pid").write_text(str(inner.pid))
         listener = subprocess.Popen(
-            ["nsenter", f"--net=/proc/{inner.pid}/ns/net", sys.executable, "-c",
-             _LISTEN.format(tests=str(here))],
-            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=here,
+            [
+                "nsenter",
+                f"--net=/proc/{inner.pid}/ns/net",
+                sys.executable,
+                "-c",
+                _LISTEN.format(tests=str(here)),
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            cwd=here,
             env=dict(os.environ, SIM_BRIDGE_TEST_NETNS="1"),
         )
         o = _sil.Observer()  # in the outer namespace: must see nothing
         r = _reader(o, "/cmd_vel", msgs.Twist)
         time.sleep(1.5)
-        p = _cli("teleop", "--join", str(out), "--mode", "keyboard", "--duration", "4",
-                 stdin=subprocess.PIPE)
+        p = _cli(
+            "teleop",
+            "--join",
+            str(out),
+            "--mode",
+            "keyboard",
+            "--duration",
+            "4",
+            stdin=subprocess.PIPE,
+        )
         time.sleep(2.0)
         p.stdin.write("i")
         p.stdin.flush()

@@ -19,6 +19,7 @@ import sys
 from pathlib import Path
 
 import pytest
+
 import test_bridge_dds as h
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -53,9 +54,22 @@ def _demo(tmp_path: Path, script: str, domain: int) -> dict:
         pytest.fail("needs `unshare -n` to keep DDS on this host", pytrace=False)
     out = tmp_path / "demo"
     r = subprocess.run(
-        [sys.executable, "-m", "reemc_tools.demo", "--out", str(out), "--policy", str(POLICY),
-         "--script", script, "--no-bag"],
-        capture_output=True, text=True, timeout=600, check=False,
+        [
+            sys.executable,
+            "-m",
+            "reemc_tools.demo",
+            "--out",
+            str(out),
+            "--policy",
+            str(POLICY),
+            "--script",
+            script,
+            "--no-bag",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=False,
         env=dict(os.environ, ROS_DOMAIN_ID=str(domain)),
     )
     print(r.stdout[-4000:])
