@@ -27,11 +27,33 @@ impl Default for CommandParams {
 pub enum CommandError {
     #[error("command {0:?} is not finite; ignored")]
     NonFinite([f64; 3]),
+    #[error(
+        "TwistStamped is stamped {ahead:.3} s ahead of the node's clock; ignored \
+         (is its publisher on the same clock? use_sim_time)"
+    )]
+    FromTheFuture { stamp: f64, ahead: f64 },
+    #[error(
+        "TwistStamped is stamped {:.3} s before the command in use; ignored (reordered)",
+        latest - stamp
+    )]
+    OutOfOrder { stamp: f64, latest: f64 },
+    #[error("TwistStamped is stamped {age:.3} s ago, past the command timeout; ignored")]
+    TooOld { stamp: f64, age: f64 },
 }
 
 /// `(vx, vy, yaw_rate)` from a Twist: `linear.x`, `linear.y`, `angular.z`. Other fields unused.
 pub fn from_twist(t: &Twist) -> [f64; 3] {
     [t.linear.x, t.linear.y, t.angular.z]
+}
+
+/// A header stamp (ROS time) on the controller's clock `now`. `ros_now` is ROS time now where
+/// the controller's clock is not ROS time (the wall-clock loop counts from its start): the
+/// stamp's age carries over. A zero stamp means unset and stays zero.
+pub fn stamp_on_controller_clock(stamp: f64, now: f64, ros_now: Option<f64>) -> f64 {
+    match ros_now {
+        Some(ros) if stamp != 0.0 => now - (ros - stamp),
+        _ => stamp,
+    }
 }
 
 #[derive(Debug, Clone)]
@@ -61,6 +83,41 @@ impl CommandFilter {
         }
         self.latest = Some((raw, now));
         Ok(())
+    }
+
+    /// Accept a TwistStamped: it is timed by its header stamp, so a command that waited in a
+    /// queue ages from when it was sent, and replays time commands as they were recorded. A zero
+    /// stamp (publishers that leave it unset) is timed by arrival, like a Twist. Stamps ahead of
+    /// the node's clock by more than one control period, older than the command in use, or
+    /// already past the timeout are refused: the command in use stays and ages out as usual.
+    pub fn set_stamped(
+        &mut self,
+        raw: [f64; 3],
+        stamp: f64,
+        now: f64,
+        period_s: f64,
+    ) -> Result<(), CommandError> {
+        if stamp == 0.0 {
+            return self.set(raw, now);
+        }
+        if stamp > now + period_s {
+            return Err(CommandError::FromTheFuture {
+                stamp,
+                ahead: stamp - now,
+            });
+        }
+        if let Some((_, latest)) = self.latest {
+            if stamp < latest {
+                return Err(CommandError::OutOfOrder { stamp, latest });
+            }
+        }
+        if now - stamp > self.params.timeout_s {
+            return Err(CommandError::TooOld {
+                stamp,
+                age: now - stamp,
+            });
+        }
+        self.set(raw, stamp)
     }
 
     /// Whether the last command is older than the timeout (or there is none).
@@ -205,6 +262,56 @@ mod tests {
         assert_eq!(f.target(0.01), [0.5, 0.0, 0.0], "previous command kept");
         f.reset();
         assert_eq!(f.current(), [0.0; 3]);
+    }
+
+    #[test]
+    fn stamped_commands_are_timed_by_their_stamp() {
+        let dt = 0.02;
+        let mut f = filter();
+        // sent 0.4 s before it arrived: fresh for 0.1 s more, not 0.5
+        f.set_stamped([0.5, 0.0, 0.0], 9.6, 10.0, dt).unwrap();
+        assert!(!f.is_stale(10.09) && f.is_stale(10.11));
+        // an unset stamp is timed by arrival
+        f.set_stamped([0.4, 0.0, 0.0], 0.0, 10.2, dt).unwrap();
+        assert_eq!(f.target(10.6), [0.4, 0.0, 0.0]);
+        // a reordered older one does not replace it
+        assert!(matches!(
+            f.set_stamped([1.0, 0.0, 0.0], 10.1, 10.3, dt),
+            Err(CommandError::OutOfOrder { .. })
+        ));
+        assert_eq!(f.target(10.3), [0.4, 0.0, 0.0]);
+        // a wall-clock stamp against sim time is refused with a reason
+        let e = f.set_stamped([1.0, 0.0, 0.0], 1.7e9, 10.3, dt).unwrap_err();
+        assert!(matches!(e, CommandError::FromTheFuture { .. }));
+        assert!(e.to_string().contains("same clock"), "{e}");
+        // within a period ahead (the sender's tick may lead ours) is accepted
+        f.set_stamped([0.3, 0.0, 0.0], 10.31, 10.3, dt).unwrap();
+        assert_eq!(f.target(10.3), [0.3, 0.0, 0.0]);
+        // already past the timeout: refused, the command in use ages out as before
+        assert!(matches!(
+            f.set_stamped([1.0, 0.0, 0.0], 10.35, 11.0, dt),
+            Err(CommandError::TooOld { .. })
+        ));
+        assert!(f.is_stale(11.0));
+        // non-finite is refused whatever the stamp
+        assert!(matches!(
+            f.set_stamped([f64::NAN, 0.0, 0.0], 10.32, 10.32, dt),
+            Err(CommandError::NonFinite(_))
+        ));
+    }
+
+    #[test]
+    fn stamps_move_to_the_controller_clock() {
+        // sim time or lockstep: the controller runs on ROS time already
+        assert_eq!(stamp_on_controller_clock(12.5, 12.6, None), 12.5);
+        // wall clock: 0.1 s old in ROS time is 0.1 s old on the loop's clock
+        let s = stamp_on_controller_clock(1.7e9 - 0.1, 3.0, Some(1.7e9));
+        assert!((s - 2.9).abs() < 1e-6, "{s}");
+        assert_eq!(
+            stamp_on_controller_clock(0.0, 3.0, Some(1.7e9)),
+            0.0,
+            "unset stays unset"
+        );
     }
 
     #[test]

@@ -2,7 +2,7 @@
 //! QoS, ROS parameters, `/rosout`, and the two loop modes. Everything that decides anything is
 //! in the library's pure parts; this file only moves messages and time.
 
-use crate::command::from_twist;
+use crate::command::{from_twist, stamp_on_controller_clock};
 use crate::config::{DiscoveryRange, LoopMode, NodeConfig};
 use crate::safety::{Mode, Operator};
 use crate::tick::{Controller, TickReport};
@@ -25,7 +25,7 @@ use serde::Serialize;
 use std::net::{IpAddr, Ipv4Addr};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
-use std::time::{Duration, Instant};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 const SENSOR_QOS: QosProfile = QosProfile::subscription_default()
     .reliability_best_effort()
@@ -520,10 +520,12 @@ pub fn run(
         }
         if let Some(s) = &io.cmd_stamped {
             while let Ok(Some((m, _))) = s.take() {
-                if let Err(err) = ctl.on_command(
-                    from_twist(&m.twist),
-                    clock_now(sim_time, lock_now, clock_seen_at),
-                ) {
+                let now = clock_now(sim_time, lock_now, clock_seen_at);
+                // lockstep and sim time run on ROS time; the wall-clock loop counts from its start
+                let ros_now =
+                    (cfg.mode == LoopMode::Realtime && !cfg.use_sim_time).then(wall_clock_s);
+                let stamp = stamp_on_controller_clock(m.header.stamp.as_secs_f64(), now, ros_now);
+                if let Err(err) = ctl.on_command_stamped(from_twist(&m.twist), stamp, now) {
                     warn!("{err}");
                 }
             }
@@ -705,6 +707,13 @@ fn publish_state(io: &Io, ctl: &Controller, now: f64, stats: &LoopStats) {
         }
         Err(e) => error!("state JSON: {e}"),
     }
+}
+
+/// ROS time on the wall clock (seconds since the epoch), as publishers stamp headers.
+fn wall_clock_s() -> f64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0.0, |d| d.as_secs_f64())
 }
 
 #[cfg(test)]

@@ -172,6 +172,21 @@ impl Controller {
             .inspect_err(|_| self.counters.rejected_cmd_msgs += 1)
     }
 
+    /// A TwistStamped command `(vx, vy, yaw_rate)` stamped `stamp` arrived at `now`
+    /// (`CommandFilter::set_stamped`).
+    pub fn on_command_stamped(
+        &mut self,
+        raw: [f64; 3],
+        stamp: f64,
+        now: f64,
+    ) -> Result<(), CommandError> {
+        self.counters.cmd_msgs += 1;
+        let period = self.policy.contract.control_period_s;
+        self.cmd
+            .set_stamped(raw, stamp, now, period)
+            .inspect_err(|_| self.counters.rejected_cmd_msgs += 1)
+    }
+
     /// A base height measurement (optional fall check) arrived at `now`. Non-finite is ignored.
     pub fn on_base_height(&mut self, height_m: f64, now: f64) {
         if height_m.is_finite() {
