@@ -128,6 +128,7 @@ def inner() -> int:
         w_js = DataWriter(dp, T("/joint_states", msgs.JointState), qos=dds.sensor_qos(depth=10))
         w_imu = DataWriter(dp, T("/imu/data", msgs.Imu), qos=dds.sensor_qos(depth=10))
         w_cmd = DataWriter(dp, T("/cmd_vel", msgs.Twist), qos=dds.reliable_qos())
+        w_cmds = DataWriter(dp, T("/cmd_vel_stamped", msgs.TwistStamped), qos=dds.reliable_qos())
         r_cmd = dds.Reader(dp, T("/joint_commands", msgs.JointState), dds.reliable_qos(depth=100))
         r_fwd = dds.Reader(
             dp,
@@ -265,6 +266,23 @@ def inner() -> int:
             f"{len(walking)} policy ticks, states seen {len(states)}"
         )
 
+        # TwistStamped is timed by its stamp: one stamped from another clock (far ahead) and one
+        # stamped before the command in use are refused, with the reason in the log.
+        before = states[-1]["counters"]["rejected_cmd_msgs"]
+        for ns in (10**18, 500_000_000):
+            w_cmds.write(
+                msgs.TwistStamped(
+                    header=msgs.Header(stamp=msgs.time_from_ns(ns)),
+                    twist=msgs.Twist(linear=msgs.Vector3(x=1.0)),
+                )
+            )
+        # (in lockstep /policy/state goes out with ticks: the counters are checked after the flood)
+        t0 = time.monotonic()
+        reasons = ("ahead of the node's clock", "before the command in use")
+        while not all(r in Path("/tmp/policy_node_dds_test.log").read_text() for r in reasons):
+            assert time.monotonic() - t0 < 10, "TwistStamped refusals not logged"
+            time.sleep(0.1)
+
         # Flood with bad input: NaN, missing joints, wrong lengths, zero quaternion.
         base = 2_000_000_000
         for i in range(600):
@@ -303,6 +321,7 @@ def inner() -> int:
         assert states, "no /policy/state after the flood"
         last = states[-1]
         assert last["counters"]["rejected_joint_msgs"] > 0, last
+        assert last["counters"]["rejected_cmd_msgs"] == before + 2, last
         assert last["mode"] == "DAMPING", last
         assert last["last_transition"]["reason"]["kind"] == "invalid_input", last["last_transition"]
         print(
