@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import os
 import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -25,6 +26,11 @@ MJCF = ROOT / "sim_bridge" / "sim_bridge" / "model" / "reemc.xml"
 run_in_netns = h.run_in_netns
 assert_netns = h._assert_netns
 Bridge = h.Bridge
+
+
+def demo_argv(out: Path, policy: Path | str) -> list[str]:
+    """The sim-in-loop demo's command line (more options go after it)."""
+    return [sys.executable, "-m", "reemc_tools.demo", "--out", str(out), "--policy", str(policy)]
 
 
 def node_binary() -> Path:

@@ -105,13 +105,7 @@ def inner_no_packet_on_a_real_interface() -> None:
     lo0 = _tx("lo")
     r = subprocess.run(
         [
-            sys.executable,
-            "-m",
-            "reemc_tools.demo",
-            "--out",
-            str(out),
-            "--policy",
-            str(_sil.RANDOM_POLICY),
+            *_sil.demo_argv(out, _sil.RANDOM_POLICY),
             "--script",
             "stand:3:0,0,0;walk:5:0.5,0,0",
             "--no-bag",

@@ -539,7 +539,6 @@ def test_bag_written_by_rosbags_plays_into_the_node():
 def test_demo_runs_and_writes_a_rosbags_readable_bag_and_plot(tmp_path):
     import os
     import subprocess
-    import sys
 
     if not _sil.h._netns_available():
         pytest.skip("needs `unshare -n`")
@@ -550,13 +549,7 @@ def test_demo_runs_and_writes_a_rosbags_readable_bag_and_plot(tmp_path):
             "nice",
             "-n",
             "10",
-            sys.executable,
-            "-m",
-            "reemc_tools.demo",
-            "--out",
-            str(out),
-            "--policy",
-            str(POLICY),
+            *_sil.demo_argv(out, POLICY),
             "--script",
             "stand:3:0,0,0;forward:2:1,0,0;turn:1:0,0,0.5",
         ],
@@ -640,7 +633,6 @@ def test_demo_lockstep_is_deterministic(tmp_path):
     tick's command)."""
     import os
     import subprocess
-    import sys
 
     from reemc_tools.bag import read_bag
     from sim_bridge import msgs
@@ -652,13 +644,7 @@ def test_demo_lockstep_is_deterministic(tmp_path):
         out = tmp_path / f"run{i}"
         r = subprocess.run(
             [
-                sys.executable,
-                "-m",
-                "reemc_tools.demo",
-                "--out",
-                str(out),
-                "--policy",
-                str(POLICY),
+                *_sil.demo_argv(out, POLICY),
                 "--seed",
                 "9",
                 "--script",

@@ -15,11 +15,11 @@ import json
 import math
 import os
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
+import _sil
 import test_bridge_dds as h
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -55,13 +55,7 @@ def _demo(tmp_path: Path, script: str, domain: int) -> dict:
     out = tmp_path / "demo"
     r = subprocess.run(
         [
-            sys.executable,
-            "-m",
-            "reemc_tools.demo",
-            "--out",
-            str(out),
-            "--policy",
-            str(POLICY),
+            *_sil.demo_argv(out, POLICY),
             "--script",
             script,
             "--no-bag",
