@@ -31,6 +31,7 @@ policy_node:
     damping: soften                           # soften | hold
     # commands
     cmd_timeout_s: 0.5
+    cmd_stamp_tolerance_s: 0.1                # how far a TwistStamped may lead our clock (s)
     cmd_max_rate: [1.0, 1.0, 2.0]             # m/s², m/s², rad/s²
     # robot checks
     expected_joints: []                       # the robot's joint names; [] = not checked

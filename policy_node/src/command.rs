@@ -11,6 +11,9 @@ pub struct CommandParams {
     pub timeout_s: f64,
     /// Largest change per second of `vx, vy, yaw_rate` (m/s², m/s², rad/s²).
     pub max_rate: [f64; 3],
+    /// How far (s) a TwistStamped's stamp may lead the node's clock: hosts' clocks differ
+    /// (chrony keeps them within milliseconds) and a sender's tick may lead ours.
+    pub stamp_tolerance_s: f64,
 }
 
 impl Default for CommandParams {
@@ -18,6 +21,7 @@ impl Default for CommandParams {
         CommandParams {
             timeout_s: 0.5,
             max_rate: [1.0, 1.0, 2.0],
+            stamp_tolerance_s: 0.1,
         }
     }
 }
@@ -29,17 +33,23 @@ pub enum CommandError {
     NonFinite([f64; 3]),
     #[error(
         "TwistStamped is stamped {ahead:.3} s ahead of the node's clock; ignored \
-         (is its publisher on the same clock? use_sim_time)"
+         (is its publisher on the same clock? use_sim_time, chrony)"
     )]
     FromTheFuture { stamp: f64, ahead: f64 },
+    #[error(
+        "TwistStamped is stamped {age:.3} s ago, past the command timeout; ignored{}",
+        if *age > OTHER_CLOCK_S { " (is its publisher on the same clock? use_sim_time)" } else { "" }
+    )]
+    TooOld { stamp: f64, age: f64 },
     #[error(
         "TwistStamped is stamped {:.3} s before the command in use; ignored (reordered)",
         latest - stamp
     )]
     OutOfOrder { stamp: f64, latest: f64 },
-    #[error("TwistStamped is stamped {age:.3} s ago, past the command timeout; ignored")]
-    TooOld { stamp: f64, age: f64 },
 }
+
+/// A stamp this far in the past is more likely another clock than a slow network.
+const OTHER_CLOCK_S: f64 = 60.0;
 
 /// `(vx, vy, yaw_rate)` from a Twist: `linear.x`, `linear.y`, `angular.z`. Other fields unused.
 pub fn from_twist(t: &Twist) -> [f64; 3] {
@@ -53,6 +63,33 @@ pub fn stamp_on_controller_clock(stamp: f64, now: f64, ros_now: Option<f64>) -> 
     match ros_now {
         Some(ros) if stamp != 0.0 => now - (ros - stamp),
         _ => stamp,
+    }
+}
+
+/// Which refused commands to log: the first of each kind until a command is accepted again, so
+/// a publisher on the wrong clock does not flood the log (the counters count every refusal).
+#[derive(Debug, Default)]
+pub struct RefusalLog {
+    logged: Vec<std::mem::Discriminant<CommandError>>,
+}
+
+impl RefusalLog {
+    /// Whether this outcome of `set` / `set_stamped` should be logged.
+    pub fn should_log(&mut self, outcome: &Result<(), CommandError>) -> bool {
+        match outcome {
+            Ok(()) => {
+                self.logged.clear();
+                false
+            }
+            Err(e) => {
+                let kind = std::mem::discriminant(e);
+                let new = !self.logged.contains(&kind);
+                if new {
+                    self.logged.push(kind);
+                }
+                new
+            }
+        }
     }
 }
 
@@ -85,39 +122,33 @@ impl CommandFilter {
         Ok(())
     }
 
-    /// Accept a TwistStamped: it is timed by its header stamp, so a command that waited in a
-    /// queue ages from when it was sent, and replays time commands as they were recorded. A zero
-    /// stamp (publishers that leave it unset) is timed by arrival, like a Twist. Stamps ahead of
-    /// the node's clock by more than one control period, older than the command in use, or
-    /// already past the timeout are refused: the command in use stays and ages out as usual.
-    pub fn set_stamped(
-        &mut self,
-        raw: [f64; 3],
-        stamp: f64,
-        now: f64,
-        period_s: f64,
-    ) -> Result<(), CommandError> {
-        if stamp == 0.0 {
+    /// Accept a TwistStamped: it is timed by its header stamp (on the controller's clock), so
+    /// a command that waited in a queue ages from when it was sent, and replays time commands as
+    /// they were recorded. A zero stamp (publishers that leave it unset) is timed by arrival,
+    /// like a Twist. Refused, in this order: non-finite, stamped more than `stamp_tolerance_s`
+    /// ahead of `now`, already past the timeout, older than the command in use. A refusal
+    /// keeps the command in use, which ages out as usual.
+    pub fn set_stamped(&mut self, raw: [f64; 3], stamp: f64, now: f64) -> Result<(), CommandError> {
+        if stamp == 0.0 || raw.iter().any(|v| !v.is_finite()) {
             return self.set(raw, now);
         }
-        if stamp > now + period_s {
+        if stamp > now + self.params.stamp_tolerance_s {
             return Err(CommandError::FromTheFuture {
                 stamp,
                 ahead: stamp - now,
             });
+        }
+        let age = now - stamp;
+        if age > self.params.timeout_s {
+            return Err(CommandError::TooOld { stamp, age });
         }
         if let Some((_, latest)) = self.latest {
             if stamp < latest {
                 return Err(CommandError::OutOfOrder { stamp, latest });
             }
         }
-        if now - stamp > self.params.timeout_s {
-            return Err(CommandError::TooOld {
-                stamp,
-                age: now - stamp,
-            });
-        }
-        self.set(raw, stamp)
+        // a stamp just ahead of our clock counts as now: it must not outlive the timeout
+        self.set(raw, stamp.min(now))
     }
 
     /// Whether the last command is older than the timeout (or there is none).
@@ -178,6 +209,7 @@ mod tests {
             CommandParams {
                 timeout_s: 0.5,
                 max_rate: [1.0, 1.0, 2.0],
+                stamp_tolerance_s: 0.1,
             },
         )
     }
@@ -266,38 +298,43 @@ mod tests {
 
     #[test]
     fn stamped_commands_are_timed_by_their_stamp() {
-        let dt = 0.02;
         let mut f = filter();
         // sent 0.4 s before it arrived: fresh for 0.1 s more, not 0.5
-        f.set_stamped([0.5, 0.0, 0.0], 9.6, 10.0, dt).unwrap();
+        f.set_stamped([0.5, 0.0, 0.0], 9.6, 10.0).unwrap();
         assert!(!f.is_stale(10.09) && f.is_stale(10.11));
         // an unset stamp is timed by arrival
-        f.set_stamped([0.4, 0.0, 0.0], 0.0, 10.2, dt).unwrap();
+        f.set_stamped([0.4, 0.0, 0.0], 0.0, 10.2).unwrap();
         assert_eq!(f.target(10.6), [0.4, 0.0, 0.0]);
         // a reordered older one does not replace it
-        assert!(matches!(
-            f.set_stamped([1.0, 0.0, 0.0], 10.1, 10.3, dt),
-            Err(CommandError::OutOfOrder { .. })
-        ));
+        let e = f.set_stamped([1.0, 0.0, 0.0], 10.1, 10.3).unwrap_err();
+        assert!(matches!(e, CommandError::OutOfOrder { .. }), "{e}");
         assert_eq!(f.target(10.3), [0.4, 0.0, 0.0]);
-        // a wall-clock stamp against sim time is refused with a reason
-        let e = f.set_stamped([1.0, 0.0, 0.0], 1.7e9, 10.3, dt).unwrap_err();
+        // a wall-clock stamp against sim time is refused, naming the clocks
+        let e = f.set_stamped([1.0, 0.0, 0.0], 1.7e9, 10.3).unwrap_err();
         assert!(matches!(e, CommandError::FromTheFuture { .. }));
         assert!(e.to_string().contains("same clock"), "{e}");
-        // within a period ahead (the sender's tick may lead ours) is accepted
-        f.set_stamped([0.3, 0.0, 0.0], 10.31, 10.3, dt).unwrap();
+        // ... and so is a sim-time stamp against the wall clock's, not called reordered
+        let e = f
+            .set_stamped([1.0, 0.0, 0.0], 10.3 - 1.7e9, 10.3)
+            .unwrap_err();
+        assert!(matches!(e, CommandError::TooOld { .. }), "{e}");
+        assert!(e.to_string().contains("same clock"), "{e}");
+        // within the tolerance ahead is accepted, timed as now: it ages out on time
+        f.set_stamped([0.3, 0.0, 0.0], 10.35, 10.3).unwrap();
         assert_eq!(f.target(10.3), [0.3, 0.0, 0.0]);
-        // already past the timeout: refused, the command in use ages out as before
-        assert!(matches!(
-            f.set_stamped([1.0, 0.0, 0.0], 10.35, 11.0, dt),
-            Err(CommandError::TooOld { .. })
-        ));
+        assert!(!f.is_stale(10.8) && f.is_stale(10.81));
+        // already past the timeout: refused (no clock hint for a slow network)
+        let e = f.set_stamped([1.0, 0.0, 0.0], 10.35, 11.0).unwrap_err();
+        assert!(matches!(e, CommandError::TooOld { .. }), "{e}");
+        assert!(!e.to_string().contains("same clock"), "{e}");
         assert!(f.is_stale(11.0));
-        // non-finite is refused whatever the stamp
-        assert!(matches!(
-            f.set_stamped([f64::NAN, 0.0, 0.0], 10.32, 10.32, dt),
-            Err(CommandError::NonFinite(_))
-        ));
+        // non-finite is refused as such whatever the stamp
+        for stamp in [0.0, 10.32, 1.7e9, 1.0] {
+            assert!(matches!(
+                f.set_stamped([f64::NAN, 0.0, 0.0], stamp, 10.32),
+                Err(CommandError::NonFinite(_))
+            ));
+        }
     }
 
     #[test]
@@ -311,6 +348,27 @@ mod tests {
             stamp_on_controller_clock(0.0, 3.0, Some(1.7e9)),
             0.0,
             "unset stays unset"
+        );
+    }
+
+    #[test]
+    fn refusals_are_logged_once_per_kind_until_one_is_accepted() {
+        let mut log = RefusalLog::default();
+        let future = || {
+            Err(CommandError::FromTheFuture {
+                stamp: 9.0,
+                ahead: 9.0,
+            })
+        };
+        let nan = || Err(CommandError::NonFinite([f64::NAN; 3]));
+        assert!(log.should_log(&future()));
+        assert!(!log.should_log(&future()));
+        assert!(log.should_log(&nan()));
+        assert!(!log.should_log(&future()) && !log.should_log(&nan()));
+        assert!(!log.should_log(&Ok(())));
+        assert!(
+            log.should_log(&future()),
+            "logged again after an accepted command"
         );
     }
 

@@ -62,6 +62,8 @@ pub struct NodeConfig {
     pub min_base_height_m: f64,
     pub damping: DampingBehavior,
     pub cmd_timeout_s: f64,
+    /// How far a TwistStamped's stamp may lead the node's clock (s).
+    pub cmd_stamp_tolerance_s: f64,
     pub cmd_max_rate: Vec<f64>,
 
     /// The robot's joint names; when non-empty the contract's joint set must equal it.
@@ -99,6 +101,7 @@ impl Default for NodeConfig {
             min_base_height_m: -1.0,
             damping: DampingBehavior::Soften,
             cmd_timeout_s: 0.5,
+            cmd_stamp_tolerance_s: 0.1,
             cmd_max_rate: vec![1.0, 1.0, 2.0],
             expected_joints: Vec::new(),
             mjcf_path: String::new(),
@@ -226,6 +229,7 @@ impl NodeConfig {
         for (n, v) in [
             ("stand_ramp_s", self.stand_ramp_s),
             ("stand_settle_s", self.stand_settle_s),
+            ("cmd_stamp_tolerance_s", self.cmd_stamp_tolerance_s),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return bad(n, format!("must be finite and ≥ 0, found {v}"));
@@ -289,7 +293,14 @@ impl NodeConfig {
                 self.cmd_max_rate[1],
                 self.cmd_max_rate[2],
             ],
+            stamp_tolerance_s: self.cmd_stamp_tolerance_s,
         }
+    }
+
+    /// Whether the controller's clock is ROS time (sensor stamps in lockstep, `/clock` with
+    /// `use_sim_time`) rather than the realtime loop's own, counted from its start.
+    pub fn clock_is_ros_time(&self) -> bool {
+        self.mode == LoopMode::Lockstep || self.use_sim_time
     }
 
     /// Resolve `policy_dir` / `mjcf_path` relative to `base` when they are relative.
@@ -351,6 +362,20 @@ pub fn domain_id(var: Option<&str>) -> Result<u16, String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn controller_clock_is_ros_time_in_lockstep_and_with_sim_time() {
+        let mut c = NodeConfig::default();
+        assert!(
+            !c.clock_is_ros_time(),
+            "realtime on the wall clock counts from its start"
+        );
+        c.use_sim_time = true;
+        assert!(c.clock_is_ros_time());
+        c.use_sim_time = false;
+        c.mode = LoopMode::Lockstep;
+        assert!(c.clock_is_ros_time());
+    }
 
     #[test]
     fn yaml_sections_and_overrides() {
@@ -449,6 +474,7 @@ mod tests {
         let e = NodeConfig::default().entries();
         assert!(e.iter().any(|(k, _)| k == "policy_dir"));
         assert!(e.iter().any(|(k, _)| k == "cmd_max_rate"));
-        assert_eq!(e.len(), 29);
+        assert!(e.iter().any(|(k, _)| k == "cmd_stamp_tolerance_s"));
+        assert_eq!(e.len(), 30);
     }
 }

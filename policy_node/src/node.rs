@@ -2,7 +2,7 @@
 //! QoS, ROS parameters, `/rosout`, and the two loop modes. Everything that decides anything is
 //! in the library's pure parts; this file only moves messages and time.
 
-use crate::command::{from_twist, stamp_on_controller_clock};
+use crate::command::{from_twist, stamp_on_controller_clock, CommandError, RefusalLog};
 use crate::config::{DiscoveryRange, LoopMode, NodeConfig};
 use crate::safety::{Mode, Operator};
 use crate::tick::{Controller, TickReport};
@@ -431,6 +431,7 @@ pub fn run(
         }
     };
 
+    let mut refusals = RefusalLog::default();
     while !stop.load(Ordering::Relaxed) {
         let timeout = match cfg.mode {
             // epoll's timeout has millisecond granularity: wake early, sleep the rest precisely
@@ -512,22 +513,17 @@ pub fn run(
             }
         }
         while let Ok(Some((m, _))) = io.cmd.take() {
-            if let Err(err) =
-                ctl.on_command(from_twist(&m), clock_now(sim_time, lock_now, clock_seen_at))
-            {
-                warn!("{err}");
-            }
+            let now = clock_now(sim_time, lock_now, clock_seen_at);
+            let outcome = ctl.on_command(from_twist(&m), now);
+            log_refusal(&mut refusals, &outcome);
         }
         if let Some(s) = &io.cmd_stamped {
             while let Ok(Some((m, _))) = s.take() {
                 let now = clock_now(sim_time, lock_now, clock_seen_at);
-                // lockstep and sim time run on ROS time; the wall-clock loop counts from its start
-                let ros_now =
-                    (cfg.mode == LoopMode::Realtime && !cfg.use_sim_time).then(wall_clock_s);
+                let ros_now = (!cfg.clock_is_ros_time()).then(wall_clock_s);
                 let stamp = stamp_on_controller_clock(m.header.stamp.as_secs_f64(), now, ros_now);
-                if let Err(err) = ctl.on_command_stamped(from_twist(&m.twist), stamp, now) {
-                    warn!("{err}");
-                }
+                let outcome = ctl.on_command_stamped(from_twist(&m.twist), stamp, now);
+                log_refusal(&mut refusals, &outcome);
             }
         }
         while let Ok(Some((m, _))) = io.operator.take() {
@@ -706,6 +702,18 @@ fn publish_state(io: &Io, ctl: &Controller, now: f64, stats: &LoopStats) {
             let _ = io.state.publish(msgs::std_msgs::String { data });
         }
         Err(e) => error!("state JSON: {e}"),
+    }
+}
+
+fn log_refusal(refusals: &mut RefusalLog, outcome: &Result<(), CommandError>) {
+    if let Err(err) = outcome {
+        if refusals.should_log(outcome) {
+            warn!("{err} (more like it are counted in /policy/state, not logged)");
+        } else {
+            debug!("{err}");
+        }
+    } else {
+        refusals.should_log(outcome);
     }
 }
 

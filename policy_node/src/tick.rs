@@ -172,8 +172,8 @@ impl Controller {
             .inspect_err(|_| self.counters.rejected_cmd_msgs += 1)
     }
 
-    /// A TwistStamped command `(vx, vy, yaw_rate)` stamped `stamp` arrived at `now`
-    /// (`CommandFilter::set_stamped`).
+    /// A TwistStamped command `(vx, vy, yaw_rate)` stamped `stamp` (controller clock) arrived
+    /// at `now` (`CommandFilter::set_stamped`).
     pub fn on_command_stamped(
         &mut self,
         raw: [f64; 3],
@@ -181,9 +181,8 @@ impl Controller {
         now: f64,
     ) -> Result<(), CommandError> {
         self.counters.cmd_msgs += 1;
-        let period = self.policy.contract.control_period_s;
         self.cmd
-            .set_stamped(raw, stamp, now, period)
+            .set_stamped(raw, stamp, now)
             .inspect_err(|_| self.counters.rejected_cmd_msgs += 1)
     }
 
