@@ -164,6 +164,8 @@ def train_mjx(
     patch_jax_for_brax()
     robot = load_robot()
     env = ReemcMjxEnv(robot, env_cfg)
+    # no drop_after here (the native route's resume clean-up): Brax counts steps from 0 again
+    # when it restores params, so a resumed GPU run appends rows from step 0
     log = MetricsLog(run / "metrics.csv")
     t0 = time.time()
     num_evals = int(prof.get("num_evals", 20))

@@ -59,7 +59,8 @@ class RewardWeights:
     pose: float = -0.4
     head_over_base: float = -2.0
     base_height: float = -100.0
-    # not in the paper: a hinge on the soles' lateral overlap (see `EnvConfig.feet_separation_min`)
+    # not in the paper: a hinge on feet closer than about the standing width
+    # (`EnvConfig.feet_separation_min`)
     feet_separation: float = 0.0
 
 
@@ -68,8 +69,9 @@ class RewardWeights:
 # contact ~15 times a second and skated 0.3-0.4 m/s in stance (training/runs/reemc_walk_v1/
 # changes.json). The shipped configuration raises them; `PAPER_REWARDS` stays selectable.
 PAPER_REWARDS = RewardWeights()
-# It also charges the soles' overlap: at 140M steps every fall of reemc_walk_v1's grid was the
-# feet-crossed termination, sidestepping while turning (changes.json).
+# It also charges feet closer than about the standing width: at 140M steps every fall of
+# reemc_walk_v1's grid was the feet-crossed termination, sidestepping while turning
+# (changes.json).
 WALK_REWARDS = dataclasses.replace(
     PAPER_REWARDS, stance_contact=0.5, swing_velocity=0.5, feet_separation=-10.0
 )
@@ -119,8 +121,9 @@ class EnvConfig:
     max_tilt_rad: float = 0.8
     joint_limit_margin: float = 0.05
     min_feet_distance: float = 0.08  # lateral, heading frame: below, the feet would collide
-    # lateral sole distance below which the `feet_separation` reward charges: the soles are
-    # 0.14 m wide (reemc.xml, checked by a test), so below 0.14 m they overlap
+    # lateral distance of the sole sites below which `feet_separation` charges: 1 cm inside the
+    # standing width (0.15 m), 2 cm before the soles' boxes touch (0.12 m; both from reemc.xml,
+    # checked by a test)
     feet_separation_min: float = 0.14
     max_contact_force: float = 1500.0
     stand_still_threshold: float = 0.1
@@ -283,7 +286,9 @@ def target_stance(cfg: EnvConfig, phase: jax.Array, command: jax.Array) -> jax.A
 
 
 def sample_command(cfg: EnvConfig, rng: jax.Array) -> jax.Array:
-    k1, k2, k3, k4, k5 = jax.random.split(rng, 5)
+    k1, k2, k3 = jax.random.split(rng, 3)
+    # separate keys for the ends, so k1-k3 (and every draw with cmd_extreme_prob 0) stay as before
+    k4, k5 = jax.random.split(jax.random.fold_in(rng, 1))
     lo, hi = jnp.array(cfg.cmd_lower), jnp.array(cfg.cmd_upper)
     cmd = jax.random.uniform(k1, (3,), minval=lo, maxval=hi)
     end = jnp.where(jax.random.uniform(k4, (3,)) < 0.5, lo, hi)
@@ -412,7 +417,8 @@ def reward_terms(
         "pose": w.pose * jnp.sum(dq**2),
         "head_over_base": w.head_over_base * jnp.sum((rs.base_pos[:2] - rs.head_pos[:2]) ** 2),
         "base_height": w.base_height * (rs.base_pos[2] - cfg.base_height_target) ** 2,
-        # metres of overlap: graded where the feet-crossed termination is all or nothing
+        # metres closer than the threshold: graded where the feet-crossed termination (0.08 m)
+        # is all or nothing
         "feet_separation": w.feet_separation
         * jnp.maximum(cfg.feet_separation_min - feet_lateral_distance(rs), 0.0),
     }

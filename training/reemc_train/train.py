@@ -244,6 +244,8 @@ def change_run(
         if k not in SETTABLE_ENV:
             raise SystemExit(f"--set: {k!r} cannot be changed in a run; these can: {SETTABLE_ENV}")
         settings[k] = _parse_value(f"--set {k}", v, getattr(env_cfg, k))
+        if k.endswith("_prob") and not 0.0 <= settings[k] <= 1.0:
+            raise SystemExit(f"--set {k}: a probability, in [0, 1]; got {settings[k]}")
     entry: dict[str, Any] = {
         "at_env_steps": steps,
         "time": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),

@@ -94,11 +94,18 @@ def test_every_weight_has_a_term(rc) -> None:
 
 
 def test_feet_separation_charges_the_soles_overlap(rc, robot: Robot) -> None:
-    # the threshold is where the soles touch: their width in the MJCF
+    # the threshold lies between where the soles touch and the standing width, both from the
+    # MJCF: the distance is measured between the sole sites, each foot's box sits further out
     import mujoco
 
-    g = mujoco.mj_name2id(robot.model, mujoco.mjtObj.mjOBJ_GEOM, "left_foot")
-    assert CFG.feet_separation_min == pytest.approx(2 * robot.model.geom_size[g][1])
+    m, d = robot.model, mujoco.MjData(robot.model)
+    d.qpos[:] = robot.init_qpos
+    mujoco.mj_forward(m, d)
+    site = [d.site(n).xpos[1] for n in ("left_sole", "right_sole")]
+    box = [d.geom(n).xpos[1] for n in ("left_foot", "right_foot")]
+    standing_width = site[0] - site[1]
+    touching = standing_width - (box[0] - box[1] - 2 * m.geom("left_foot").size[1])
+    assert touching < CFG.feet_separation_min < standing_width, (touching, standing_width)
     assert terms(rc, standing(rc), mstate(rc))["feet_separation"] == 0.0  # 0.15 m apart
     close = jnp.array([[0.0, 0.05, 0.0], [0.0, -0.05, 0.0]])  # 0.10 m: 4 cm overlap
     t = terms(rc, standing(rc, foot_pos=close), mstate(rc))["feet_separation"]

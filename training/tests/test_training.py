@@ -123,6 +123,8 @@ def test_changing_a_run_is_recorded_and_bounded(tmp_path: Path, monkeypatch) -> 
         change_run(tmp_path, saved, cfg, [], ["episode_s=5"])
     with pytest.raises(SystemExit, match="true or false"):
         change_run(tmp_path, saved, cfg, [], ["stand_at_zero_command=maybe"])
+    with pytest.raises(SystemExit, match="a probability"):
+        change_run(tmp_path, saved, cfg, [], ["cmd_extreme_prob=1.5"])
     with pytest.raises(SystemExit, match="unknown term"):
         change_run(tmp_path, saved, cfg, ["speed=1"], [])
     # a configuration written before the standing gate existed trained without it
