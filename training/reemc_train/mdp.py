@@ -115,7 +115,7 @@ class EnvConfig:
     cmd_extreme_prob: float = 0.0
     cmd_resample_s: float = 10.0
     episode_s: float = 20.0
-    tracking_sigma: float = 0.1  # docs/ARCHITECTURE.md 3b; legged_gym-style code uses 0.25
+    tracking_sigma: float = 0.05  # docs/ARCHITECTURE.md 3b; legged_gym-style code uses 0.25
     base_height_target: float = 0.8
     min_base_height: float = 0.7
     max_tilt_rad: float = 0.8
