@@ -706,14 +706,13 @@ fn publish_state(io: &Io, ctl: &Controller, now: f64, stats: &LoopStats) {
 }
 
 fn log_refusal(refusals: &mut RefusalLog, outcome: &Result<(), CommandError>) {
+    let first = refusals.should_log(outcome); // also forgets the kinds once one is accepted
     if let Err(err) = outcome {
-        if refusals.should_log(outcome) {
+        if first {
             warn!("{err} (more like it are counted in /policy/state, not logged)");
         } else {
             debug!("{err}");
         }
-    } else {
-        refusals.should_log(outcome);
     }
 }
 

@@ -166,10 +166,8 @@ impl Controller {
 
     /// A velocity command `(vx, vy, yaw_rate)` arrived at `now`.
     pub fn on_command(&mut self, raw: [f64; 3], now: f64) -> Result<(), CommandError> {
-        self.counters.cmd_msgs += 1;
-        self.cmd
-            .set(raw, now)
-            .inspect_err(|_| self.counters.rejected_cmd_msgs += 1)
+        let outcome = self.cmd.set(raw, now);
+        self.count_command(outcome)
     }
 
     /// A TwistStamped command `(vx, vy, yaw_rate)` stamped `stamp` (controller clock) arrived
@@ -180,10 +178,13 @@ impl Controller {
         stamp: f64,
         now: f64,
     ) -> Result<(), CommandError> {
+        let outcome = self.cmd.set_stamped(raw, stamp, now);
+        self.count_command(outcome)
+    }
+
+    fn count_command(&mut self, outcome: Result<(), CommandError>) -> Result<(), CommandError> {
         self.counters.cmd_msgs += 1;
-        self.cmd
-            .set_stamped(raw, stamp, now)
-            .inspect_err(|_| self.counters.rejected_cmd_msgs += 1)
+        outcome.inspect_err(|_| self.counters.rejected_cmd_msgs += 1)
     }
 
     /// A base height measurement (optional fall check) arrived at `now`. Non-finite is ignored.

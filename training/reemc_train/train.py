@@ -101,18 +101,25 @@ class MetricsLog:
             with open(path) as f:
                 self.fields = next(csv.reader(f), None)
 
+    def _rows(self) -> list[dict[str, str]]:
+        with open(self.path, newline="") as f:
+            return list(csv.DictReader(f))
+
+    def _rewrite(self, rows: list[dict[str, str]]) -> None:
+        assert self.fields is not None
+        with open(self.path, "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=self.fields)
+            w.writeheader()
+            w.writerows(rows)
+
     def drop_after(self, env_steps: int) -> None:
         """Forget the rows of iterations past `env_steps` (a run killed between checkpoints)."""
         if self.fields is None:
             return
-        with open(self.path, newline="") as f:
-            rows = list(csv.DictReader(f))
+        rows = self._rows()
         keep = [r for r in rows if float(r["env_steps"]) <= env_steps]
         if len(keep) < len(rows):
-            with open(self.path, "w", newline="") as f:
-                w = csv.DictWriter(f, fieldnames=self.fields)
-                w.writeheader()
-                w.writerows(keep)
+            self._rewrite(keep)
 
     def write(self, row: dict[str, float]) -> None:
         new = self.fields is None
@@ -120,13 +127,9 @@ class MetricsLog:
             self.fields = list(row)
         elif added := [k for k in row if k not in self.fields]:
             # a term added to a resumed run: widen the header, earlier rows leave it blank
-            with open(self.path, newline="") as f:
-                rows = list(csv.DictReader(f))
+            rows = self._rows()
             self.fields = [*self.fields, *added]
-            with open(self.path, "w", newline="") as f:
-                w = csv.DictWriter(f, fieldnames=self.fields)
-                w.writeheader()
-                w.writerows(rows)
+            self._rewrite(rows)
         with open(self.path, "a", newline="") as f:
             w = csv.DictWriter(f, fieldnames=self.fields, extrasaction="ignore")
             if new:
