@@ -148,20 +148,23 @@ def inner() -> int:
         cmd = [0.4, -0.1, 0.2]
         steps = []
         got: dict[tuple[int, int], list[float]] = {}
+        answers: dict[tuple[int, int], int] = {}  # how often each stamp was answered
         fwd, acts, obss, states = [], [], [], []
 
         def drain() -> None:
             for s in r_cmd.take():
                 assert list(s.name) == names, f"joint_commands names {s.name}"
-                got[(s.header.stamp.sec, s.header.stamp.nanosec)] = list(s.position)
+                k = (s.header.stamp.sec, s.header.stamp.nanosec)
+                assert got.setdefault(k, list(s.position)) == list(s.position), "answer changed"
+                answers[k] = answers.get(k, 0) + 1
             fwd.extend(list(s.data) for s in r_fwd.take())
             acts.extend(list(s.data) for s in r_act.take())
             obss.extend(list(s.data) for s in r_obs.take())
             states.extend(json.loads(s.data) for s in r_state.take())
 
-        # The node answers each stamp once: an answer that leaves before its /joint_commands
-        # writer has matched our reader is lost. Wait for the match (and a little for the node's
-        # side of discovery) before the first tick.
+        # An answer that leaves before the node's /joint_commands writer has matched our reader
+        # is lost (the node answers a re-sent tick again, below). Wait for the match (and a
+        # little for the node's side of discovery) before the first tick.
         t0 = time.monotonic()
         while r_cmd.matched_writers() == 0:
             assert time.monotonic() - t0 < 30, "the node's /joint_commands writer never matched"
@@ -199,8 +202,7 @@ def inner() -> int:
                     "gyro": gyro,
                 }
             )
-            # Discovery may take a while for the first tick: resend the same stamp until answered
-            # (the node answers each stamp once).
+            # Discovery may take a while for the first tick: resend the same stamp until answered.
             deadline = time.monotonic() + (15.0 if k == 0 else 3.0)
             while key not in got:
                 assert time.monotonic() < deadline, f"no /joint_commands for tick {k} stamp {key}"
@@ -222,6 +224,19 @@ def inner() -> int:
         print(f"{N_TICKS} lockstep ticks in {time.monotonic() - t_start:.2f} s")
         time.sleep(0.3)
         drain()
+
+        # The last tick sent again (as the bridge republishes when no answer came back) is
+        # answered again with the same targets (checked in drain), without a second tick.
+        n_answers, ticks = answers[key], states[-1]["counters"]["ticks"]
+        repeated = states[-1]["loop"]["repeated_answers"]
+        w_js.write(js)
+        w_imu.write(imu)
+        t0 = time.monotonic()
+        while answers[key] == n_answers or states[-1]["loop"]["repeated_answers"] == repeated:
+            assert time.monotonic() - t0 < 5, "a re-sent tick was not answered again"
+            time.sleep(0.02)
+            drain()
+        assert states[-1]["counters"]["ticks"] == ticks, "the controller ticked a re-sent stamp"
 
         # The library's output for the same inputs.
         rep = subprocess.run(

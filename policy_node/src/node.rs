@@ -175,6 +175,8 @@ pub struct LoopStats {
     pub skipped_ticks: u64,
     pub publish_errors: u64,
     pub max_tick_us: u64,
+    /// Lockstep: answers sent again because the peer re-sent a tick already answered.
+    pub repeated_answers: u64,
 }
 
 /// Run the node until `stop` is set. The controller is built (and the policy validated) before
@@ -470,9 +472,15 @@ pub fn run(
         // Drain every subscription (edge-triggered): cheap when empty, robust to missed events.
         // Newest stamp of a rejected sensor message (lockstep answers it with a DAMPING tick).
         let mut rejected: Option<Time> = None;
+        // Lockstep: the peer re-sends a tick's sensors when no answer came back (a sample, or
+        // our answer, was lost, e.g. written before discovery matched the peer's reader).
+        let mut resent: Option<Time> = None;
         for _ in 0..MAX_DRAIN {
             match io.js.take() {
                 Ok(Some((m, _))) => {
+                    if cfg.mode == LoopMode::Lockstep && last_ticked == Some(m.header.stamp) {
+                        resent = last_ticked;
+                    }
                     let t = if cfg.mode == LoopMode::Lockstep {
                         m.header.stamp.as_secs_f64()
                     } else {
@@ -618,6 +626,11 @@ pub fn run(
                 publish_state(&io, &ctl, now, &stats);
                 last_state = Instant::now();
             }
+        } else if let Some(stamp) = resent {
+            // Answer the tick again, unchanged: ticking twice would break determinism.
+            if publish_joint_commands(&io, &ctl, &names, stamp, &mut stats) {
+                stats.repeated_answers += 1;
+            }
         } else if last_state.elapsed() >= state_every {
             publish_state(
                 &io,
@@ -645,28 +658,14 @@ fn publish_tick(
     stamp: Time,
     stats: &mut LoopStats,
 ) {
-    if let Some(targets) = ctl.targets() {
-        let js = JointState {
-            header: Header {
-                stamp,
-                frame_id: String::new(),
-            },
-            name: names.to_vec(),
-            position: targets.to_vec(),
-            velocity: vec![],
-            effort: vec![],
+    publish_joint_commands(io, ctl, names, stamp, stats);
+    if let (Some(fw), Some(targets)) = (&io.forward, ctl.targets()) {
+        let m = Float64MultiArray {
+            layout: MultiArrayLayout::vector("joints", targets.len()),
+            data: targets.to_vec(),
         };
-        if io.joint_commands.publish(js).is_err() {
+        if fw.publish(m).is_err() {
             stats.publish_errors += 1;
-        }
-        if let Some(fw) = &io.forward {
-            let m = Float64MultiArray {
-                layout: MultiArrayLayout::vector("joints", targets.len()),
-                data: targets.to_vec(),
-            };
-            if fw.publish(m).is_err() {
-                stats.publish_errors += 1;
-            }
         }
     }
     if r.policy_ran {
@@ -682,6 +681,34 @@ fn publish_tick(
             stats.publish_errors += 1;
         }
     }
+}
+
+/// The controller's current targets on /joint_commands, stamped with the sensor stamp they
+/// answer. False when there are no targets yet.
+fn publish_joint_commands(
+    io: &Io,
+    ctl: &Controller,
+    names: &[String],
+    stamp: Time,
+    stats: &mut LoopStats,
+) -> bool {
+    let Some(targets) = ctl.targets() else {
+        return false;
+    };
+    let js = JointState {
+        header: Header {
+            stamp,
+            frame_id: String::new(),
+        },
+        name: names.to_vec(),
+        position: targets.to_vec(),
+        velocity: vec![],
+        effort: vec![],
+    };
+    if io.joint_commands.publish(js).is_err() {
+        stats.publish_errors += 1;
+    }
+    true
 }
 
 #[derive(Serialize)]

@@ -151,6 +151,7 @@ class BridgeStats:
     commands_future: int = 0  # lockstep: stamp ahead of the current tick
     lockstep_timeouts: int = 0
     lockstep_republished: int = 0
+    commands_repeated: int = 0  # lockstep: a tick's answer sent again (after a republish)
     resets: int = 0
     command_age_ms_mean: float = 0.0  # real-time: sim time from sensor stamp to application
     command_age_ms_max: float = 0.0
@@ -416,7 +417,16 @@ class Bridge:
         next_republish = (
             start + opt.lockstep_republish_s if opt.lockstep_republish_s > 0 else math.inf
         )
-        answered = False
+        answered: set[tuple] = set()  # this tick's commands applied (a repeat is not re-applied)
+
+        def apply(cmd: msgs.JointState) -> None:
+            key = (tuple(cmd.name), tuple(cmd.position), tuple(cmd.velocity), tuple(cmd.effort))
+            if key in answered:
+                self.stats.commands_repeated += 1
+                return
+            answered.add(key)
+            self.handle_command(cmd)  # a rejected answer still answers this tick
+
         while not answered:
             now = time.perf_counter()
             if now >= deadline:
@@ -450,12 +460,11 @@ class Bridge:
                         t_ns * 1e-9,
                     )
                     continue
-                self.handle_command(cmd)  # a rejected answer still answers this tick
-                answered = True
+                apply(cmd)
         # partial commands for the same tick that are already here
         for cmd in self.io.take_commands(0.0):
             if msgs.ns_from_time(cmd.header.stamp) == t_ns:
-                self.handle_command(cmd)
+                apply(cmd)
             else:
                 self.stats.commands_stale += 1
 

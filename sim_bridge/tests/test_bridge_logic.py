@@ -89,6 +89,20 @@ def test_lockstep_merges_partial_commands_of_one_tick():
     assert sim.targets[sim.joint_index["leg_right_4_joint"]] == 1.1
 
 
+def test_lockstep_applies_a_repeated_answer_once():
+    """The node answers a republished tick again; the second copy is counted, not applied."""
+    sim = Sim()
+
+    def script(t_ns, n):
+        return [js(t_ns, ["leg_left_4_joint"], [1.0]), js(t_ns, ["leg_left_4_joint"], [1.0])]
+
+    b = Bridge(sim, FakeIO(script), BridgeOptions(lockstep=True, lockstep_timeout_s=0.2))
+    stats = b.run_lockstep(max_ticks=3)
+    assert stats.commands_accepted == 3
+    assert stats.commands_repeated >= 3
+    assert stats.lockstep_timeouts == 0
+
+
 def test_lockstep_timeout_keeps_targets_and_republishes(caplog):
     sim = Sim()
     io = FakeIO()
