@@ -30,12 +30,13 @@ print("jax", jax.__version__, jax.devices(), "mujoco", mujoco.__version__, "brax
 PY
 command -v nvidia-smi >/dev/null && nvidia-smi --query-gpu=name,memory.total --format=csv
 run="$out/run"
-# continue a carried checkpoint if one is given (e.g. a CPU run): RESUME=training/runs/x. Only
-# the parameters travel: a run folder's config.json would pin its own (CPU) profile.
+# continue a carried checkpoint if one is given (e.g. a CPU run): RESUME=training/runs/x, with
+# STEPS=<total> past its step count (the run goes on counting from the checkpoint). Only the
+# parameters travel: a run folder's config.json would pin its own (CPU) profile.
 if [ -n "${RESUME:-}" ]; then mkdir -p "$run"; cp "$RESUME"/checkpoint.pkl "$run"/; fi
 start=$(date +%s)
 python3 -m reemc_train.train --profile "$profile" --run "$run" --minutes "$minutes" --quiet \
-  --export "$run/policy"
+  ${STEPS:+--steps "$STEPS"} --export "$run/policy"
 rc=$?
 echo "train exit $rc after $(( $(date +%s) - start )) s"
 cp "$run/metrics.csv" "$out/" 2>/dev/null

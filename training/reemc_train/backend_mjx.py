@@ -164,21 +164,35 @@ def train_mjx(
     patch_jax_for_brax()
     robot = load_robot()
     env = ReemcMjxEnv(robot, env_cfg)
-    # no drop_after here (the native route's resume clean-up): Brax counts steps from 0 again
-    # when it restores params, so a resumed GPU run appends rows from step 0
+    # Brax counts steps (and time) from 0 again when it restores params: a resumed run adds the
+    # checkpoint's, so metrics, provenance and `--steps` (the total) go on where it stopped
+    restore, done_steps, done_wall = None, 0, 0.0
+    if (run / "checkpoint.pkl").exists():  # continue any route's checkpoint (CPU runs too)
+        from reemc_train.ppo_native import brax_params, load_checkpoint
+
+        ts, _ = load_checkpoint(run / "checkpoint.pkl")
+        restore, done_steps, done_wall = brax_params(ts), int(ts.env_steps), float(ts.wall_s)
+        print(f"resuming from {run / 'checkpoint.pkl'} ({done_steps:,} steps before)")
+    if steps <= done_steps:
+        print(f"already at {done_steps:,} steps, past --steps {steps:,} (a total): nothing to do")
+        return
     log = MetricsLog(run / "metrics.csv")
+    log.drop_after(done_steps)
     t0 = time.time()
     num_evals = int(prof.get("num_evals", 20))
 
+    def wall() -> float:
+        return done_wall + time.time() - t0
+
     def progress(step: int, metrics: dict[str, Any]) -> None:
-        row = {"env_steps": step, "wall_s": time.time() - t0}
+        row = {"env_steps": done_steps + step, "wall_s": wall()}
         for k, v in metrics.items():
             row[k.replace("eval/episode_", "")] = float(np.asarray(v))
         log.write(row)
         print(
             json.dumps(
                 {
-                    "steps": step,
+                    "steps": row["env_steps"],
                     "wall_s": round(row["wall_s"]),
                     "return": row.get("reward", float("nan")),
                 }
@@ -187,25 +201,18 @@ def train_mjx(
         )
 
     def policy_params_fn(step: int, make_policy: Any, params: Any) -> None:
-        _save(run, params, step, time.time() - t0, ppo_cfg, robot)
+        _save(run, params, done_steps + step, wall(), ppo_cfg, robot)
         if deadline is not None and time.time() > deadline:
             raise TimeoutError("wall-clock budget reached")
 
     net_factory = functools.partial(make_networks_factory, ppo_cfg=ppo_cfg)
-    restore = None
-    if (run / "checkpoint.pkl").exists():  # continue any route's checkpoint (CPU runs too)
-        from reemc_train.ppo_native import brax_params, load_checkpoint
-
-        ts, _ = load_checkpoint(run / "checkpoint.pkl")
-        restore = brax_params(ts)
-        print(f"resuming from {run / 'checkpoint.pkl'} ({ts.env_steps:,} steps before)")
     episode_length = int(
         prof.get("episode_length", round(env_cfg.episode_s / robot.control_period_s))
     )
     try:
         _, params, _ = ppo.train(
             environment=env,
-            num_timesteps=steps,
+            num_timesteps=steps - done_steps,
             num_evals=num_evals,
             episode_length=episode_length,
             num_eval_envs=int(prof.get("num_eval_envs", 128)),
@@ -231,7 +238,7 @@ def train_mjx(
             policy_params_fn=policy_params_fn,
             seed=seed,
         )
-        _save(run, params, steps, time.time() - t0, ppo_cfg, robot)
+        _save(run, params, steps, wall(), ppo_cfg, robot)
     except TimeoutError as e:
         print(f"stopped: {e}; the last checkpoint is kept")
     (run / "hardware.txt").write_text(hardware() + "\n" + str(jax.devices()) + "\n")

@@ -9,6 +9,7 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
+from brax.training.agents.ppo import losses as ppo_losses
 
 from reemc_train import mdp
 from reemc_train.robot import Robot
@@ -47,6 +48,44 @@ def test_cpu_smoke_training_improves_return_and_resumes(tmp_path: Path) -> None:
     rows2 = list(csv.DictReader(open(run / "metrics.csv")))
     assert len(rows2) == len(rows) + 2
     assert int(rows2[-1]["env_steps"]) == steps + 64 * 20 * 2
+
+
+def test_gpu_route_resumes_where_it_stopped(tmp_path: Path) -> None:
+    """The device script's route (Brax PPO on MJX, shrunk) resumed from a checkpoint goes on
+    counting from it, in metrics.csv and in the checkpoint's provenance (Brax itself restarts
+    from 0). One short run: the checkpoint is a fresh network saved as if 1000 steps (and
+    1e5 s) in."""
+    from brax.training.acme import running_statistics, specs
+
+    from reemc_train.ppo_native import (
+        PPOConfig,
+        TrainState,
+        load_checkpoint,
+        make_networks,
+        save_checkpoint,
+    )
+    from reemc_train.train import MetricsLog
+
+    run = tmp_path / "run"
+    net = make_networks(PPOConfig(), mdp.OBS_SIZE, 12)
+    kp, kv = jax.random.split(jax.random.PRNGKey(0))
+    params = ppo_losses.PPONetworkParams(
+        policy=net.policy_network.init(kp), value=net.value_network.init(kv)
+    )
+    normalizer = running_statistics.init_state(specs.Array((mdp.OBS_SIZE,), jnp.float32))
+    ts = TrainState(params, normalizer, None, 1000, 7, 1e5, jax.random.PRNGKey(1))
+    save_checkpoint(run / "checkpoint.pkl", ts, {})
+    log = MetricsLog(run / "metrics.csv")
+    for step in (500, 1000, 1500):  # 1500: an iteration past the checkpoint, redone now
+        log.write({"env_steps": step, "wall_s": step / 200})
+    train_main(
+        ["--profile", "gpu-tiny", "--run", str(run), "--quiet", "--no-dr", "--steps", "1320"]
+    )
+    again = load_checkpoint(run / "checkpoint.pkl")[0]
+    assert again.env_steps == 1320 and again.wall_s > 1e5, (again.env_steps, again.wall_s)
+    steps = [float(r["env_steps"]) for r in csv.DictReader(open(run / "metrics.csv"))]
+    assert steps[:2] == [500, 1000] and 1500 not in steps, steps
+    assert steps == sorted(steps) and steps[-1] > 1000, steps
 
 
 def test_native_and_mjx_backends_agree(robot: Robot) -> None:
