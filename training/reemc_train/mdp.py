@@ -39,8 +39,8 @@ WALK_CLOCK = GaitClock(0.10, 0.40)
 
 @dataclasses.dataclass(frozen=True)
 class RewardWeights:
-    """The paper's 17 terms (shared/reference/paper_*.tex §2.2), weights as published, and one
-    of ours (`feet_separation`, 0 in the paper's configuration)."""
+    """The paper's 17 terms (shared/reference/paper_*.tex §2.2), weights as published, and two
+    of ours (`feet_separation`, `feet_slip`: 0 in the paper's configuration)."""
 
     lin_vel_tracking: float = 3.0
     yaw_rate_tracking: float = 3.0
@@ -62,6 +62,8 @@ class RewardWeights:
     # not in the paper: a hinge on feet closer than about the standing width
     # (`EnvConfig.feet_separation_min`)
     feet_separation: float = 0.0
+    # not in the paper: squared horizontal speed of a sole in contact (legged_gym's feet slip)
+    feet_slip: float = 0.0
 
 
 # The paper's weights on the two clock-indicator terms (0.02, 0.2) are too small to shape a gait
@@ -72,8 +74,11 @@ PAPER_REWARDS = RewardWeights()
 # It also charges feet closer than about the standing width: at 140M steps every fall of
 # reemc_walk_v1's grid was the feet-crossed termination, sidestepping while turning
 # (changes.json).
+# And it charges a sole that moves while in contact: at 278M steps three quarters of the stance
+# slip at 1.0 m/s was the touchdown tick, the swing foot landing at 1-2.5 m/s (the swing term
+# pays foot speed until the clock says stance).
 WALK_REWARDS = dataclasses.replace(
-    PAPER_REWARDS, stance_contact=0.5, swing_velocity=0.5, feet_separation=-10.0
+    PAPER_REWARDS, stance_contact=0.5, swing_velocity=0.5, feet_separation=-10.0, feet_slip=-0.5
 )
 # share of each command axis drawn at an end of its range in the shipped configuration
 WALK_CMD_EXTREME_PROB = 0.5
@@ -421,6 +426,9 @@ def reward_terms(
         # is all or nothing
         "feet_separation": w.feet_separation
         * jnp.maximum(cfg.feet_separation_min - feet_lateral_distance(rs), 0.0),
+        # bounded at 3 m/s so a foot flung in a fall cannot dominate the return
+        "feet_slip": w.feet_slip
+        * jnp.sum(now_contact * jnp.minimum(jnp.sum(rs.foot_linvel[:, :2] ** 2, axis=-1), 9.0)),
     }
 
 

@@ -31,10 +31,10 @@ def test_paper_weights_are_the_published_ones() -> None:
     )
     assert (p.gait_phase, p.joint_vel_rate, p.pose, p.head_over_base) == (1, -0.001, -0.4, -2)
     assert p.base_height == -100
-    assert p.feet_separation == 0  # ours, off in the paper's configuration
-    # the shipped configuration differs in the two clock-indicator weights and the soles' overlap
+    assert p.feet_separation == 0 and p.feet_slip == 0  # ours, off in the paper's configuration
+    # the shipped configuration differs in the two clock-indicator weights and our two terms
     diff = {n for n in mdp.REWARD_NAMES if getattr(p, n) != getattr(mdp.WALK_REWARDS, n)}
-    assert diff == {"stance_contact", "swing_velocity", "feet_separation"}
+    assert diff == {"stance_contact", "swing_velocity", "feet_separation", "feet_slip"}
 
 
 @pytest.fixture(scope="module")
@@ -88,9 +88,27 @@ def quat_axis_angle(axis, angle) -> jnp.ndarray:
 
 
 def test_every_weight_has_a_term(rc) -> None:
-    # the paper's 17 and our feet_separation
+    # the paper's 17 and our feet_separation and feet_slip
     assert set(terms(rc, standing(rc), mstate(rc))) == set(mdp.REWARD_NAMES)
-    assert len(mdp.REWARD_NAMES) == 18
+    assert len(mdp.REWARD_NAMES) == 19
+
+
+def test_feet_slip_charges_a_sole_moving_in_contact(rc) -> None:
+    still = terms(rc, standing(rc), mstate(rc))["feet_slip"]
+    assert still == 0.0
+    # left sole loaded and sliding 0.3 m/s forward, 0.4 m/s sideways: 0.25 (m/s)^2
+    sliding = jnp.array([[0.3, 0.4, 0.0], [0.0, 0.0, 0.0]])
+    t = terms(rc, standing(rc, foot_linvel=sliding), mstate(rc))["feet_slip"]
+    assert t == pytest.approx(W.feet_slip * 0.25, rel=1e-5) and t < 0
+    # the same speed in the air (swing), or straight down onto the floor, costs nothing
+    w = rc.mass * 9.81
+    air = standing(rc, foot_linvel=sliding, foot_force=jnp.array([0.0, w]))
+    assert terms(rc, air, mstate(rc))["feet_slip"] == 0.0
+    down = standing(rc, foot_linvel=jnp.array([[0.0, 0.0, -1.0], [0.0, 0.0, 0.0]]))
+    assert terms(rc, down, mstate(rc))["feet_slip"] == 0.0
+    # bounded: a foot flung at 10 m/s counts as 3 m/s
+    flung = standing(rc, foot_linvel=jnp.array([[10.0, 0.0, 0.0], [0.0, 0.0, 0.0]]))
+    assert terms(rc, flung, mstate(rc))["feet_slip"] == pytest.approx(W.feet_slip * 9.0)
 
 
 def test_feet_separation_charges_the_soles_overlap(rc, robot: Robot) -> None:
