@@ -87,6 +87,33 @@ def load_checkpoint(path: Path) -> tuple[TrainState, dict[str, Any]]:
     return TrainState(**blob["state"]), blob["meta"]
 
 
+def make_optimizer(cfg: PPOConfig) -> optax.GradientTransformation:
+    return optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), optax.adam(cfg.learning_rate))
+
+
+def initial_state(
+    net: ppo_networks.PPONetworks,
+    optimizer: optax.GradientTransformation,
+    obs_size: int,
+    seed: int,
+) -> TrainState:
+    """A fresh run: initialised networks, an empty observation normaliser, step 0."""
+    key = jax.random.PRNGKey(seed)
+    key, kp, kv = jax.random.split(key, 3)
+    params = ppo_losses.PPONetworkParams(
+        policy=net.policy_network.init(kp), value=net.value_network.init(kv)
+    )
+    return TrainState(
+        params=params,
+        normalizer=running_statistics.init_state(specs.Array((obs_size,), jnp.dtype("float32"))),
+        opt_state=optimizer.init(params),
+        env_steps=0,
+        iteration=0,
+        wall_s=0.0,
+        key=key,
+    )
+
+
 def train(
     env: NativeEnv,
     cfg: PPOConfig,
@@ -100,28 +127,8 @@ def train(
     obs_size, nu = mdp.OBS_SIZE, env.robot.nu
     net = make_networks(cfg, obs_size, nu)
     make_policy = ppo_networks.make_inference_fn(net)
-    optimizer = optax.chain(
-        optax.clip_by_global_norm(cfg.max_grad_norm), optax.adam(cfg.learning_rate)
-    )
-    if resume is None:
-        key = jax.random.PRNGKey(seed)
-        key, kp, kv = jax.random.split(key, 3)
-        params = ppo_losses.PPONetworkParams(
-            policy=net.policy_network.init(kp), value=net.value_network.init(kv)
-        )
-        ts = TrainState(
-            params=params,
-            normalizer=running_statistics.init_state(
-                specs.Array((obs_size,), jnp.dtype("float32"))
-            ),
-            opt_state=optimizer.init(params),
-            env_steps=0,
-            iteration=0,
-            wall_s=0.0,
-            key=key,
-        )
-    else:
-        ts = resume
+    optimizer = make_optimizer(cfg)
+    ts = initial_state(net, optimizer, obs_size, seed) if resume is None else resume
 
     loss_fn = functools.partial(
         ppo_losses.compute_ppo_loss,

@@ -9,7 +9,6 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
-from brax.training.agents.ppo import losses as ppo_losses
 
 from reemc_train import mdp
 from reemc_train.robot import Robot
@@ -50,31 +49,26 @@ def test_cpu_smoke_training_improves_return_and_resumes(tmp_path: Path) -> None:
     assert int(rows2[-1]["env_steps"]) == steps + 64 * 20 * 2
 
 
-def test_gpu_route_resumes_where_it_stopped(tmp_path: Path) -> None:
+def test_gpu_route_resumes_where_it_stopped(tmp_path: Path, robot: Robot) -> None:
     """The device script's route (Brax PPO on MJX, shrunk) resumed from a checkpoint goes on
     counting from it, in metrics.csv and in the checkpoint's provenance (Brax itself restarts
     from 0). One short run: the checkpoint is a fresh network saved as if 1000 steps (and
     1e5 s) in."""
-    from brax.training.acme import running_statistics, specs
-
     from reemc_train.ppo_native import (
         PPOConfig,
-        TrainState,
+        initial_state,
         load_checkpoint,
         make_networks,
+        make_optimizer,
         save_checkpoint,
     )
     from reemc_train.train import MetricsLog
 
     run = tmp_path / "run"
-    net = make_networks(PPOConfig(), mdp.OBS_SIZE, 12)
-    kp, kv = jax.random.split(jax.random.PRNGKey(0))
-    params = ppo_losses.PPONetworkParams(
-        policy=net.policy_network.init(kp), value=net.value_network.init(kv)
-    )
-    normalizer = running_statistics.init_state(specs.Array((mdp.OBS_SIZE,), jnp.float32))
-    ts = TrainState(params, normalizer, None, 1000, 7, 1e5, jax.random.PRNGKey(1))
-    save_checkpoint(run / "checkpoint.pkl", ts, {})
+    cfg = PPOConfig()
+    net = make_networks(cfg, mdp.OBS_SIZE, robot.nu)
+    ts = initial_state(net, make_optimizer(cfg), mdp.OBS_SIZE, seed=0)
+    save_checkpoint(run / "checkpoint.pkl", ts._replace(env_steps=1000, wall_s=1e5), {})
     log = MetricsLog(run / "metrics.csv")
     for step in (500, 1000, 1500):  # 1500: an iteration past the checkpoint, redone now
         log.write({"env_steps": step, "wall_s": step / 200})
