@@ -222,6 +222,8 @@ def inner_observation_parity() -> None:
                 "command": np.asarray(command, np.float32),
                 "tick": np.int32(k_walk),
                 "last_action": np.asarray(last_action, np.float32),
+                "imu_quat": np.array([1.0, 0.0, 0.0, 0.0], np.float32),  # the nominal mount
+                "noise_scale": np.float32(1.0),
             }
             ms = mdp.MdpState(**{f: known.get(f, np.int32(0)) for f in mdp.MdpState._fields})
             expect = np.asarray(obs_fn(rs, ms), dtype=np.float64)

@@ -20,7 +20,7 @@ import numpy as np
 from brax.envs.base import Env, State
 from mujoco import mjx
 
-from reemc_train import mdp
+from reemc_train import actuation, mdp
 from reemc_train.ppo_native import PPOConfig
 from reemc_train.robot import Robot, load_robot
 from reemc_train.robot_state import StateLayout, robot_consts, robot_state_from_arrays
@@ -51,6 +51,8 @@ class ReemcMjxEnv(Env):
         self._default = jnp.asarray(robot.default_q)
         self._qadr = jnp.asarray(robot.qpos_adr)
         self._sub = robot.control_substeps
+        lat_hi = cfg.dr.latency_substeps[1] if cfg.dr.enabled else 0
+        self._depth = actuation.history_depth(lat_hi, self._sub)
 
     @property
     def observation_size(self) -> int:
@@ -83,7 +85,7 @@ class ReemcMjxEnv(Env):
         lo, hi = self.cfg.dr.latency_substeps if self.cfg.dr.enabled else (0, 0)
         info = {
             "ms": ms,
-            "prev_target": self._default,
+            "history": jnp.tile(self._default, (self._depth, 1)),
             "latency": jax.random.randint(k_lat, (), lo, hi + 1),
         }
         metrics = {f"reward/{k}": jnp.zeros(()) for k in mdp.REWARD_NAMES}
@@ -91,16 +93,17 @@ class ReemcMjxEnv(Env):
 
     def step(self, state: State, action: jax.Array) -> State:
         target = mdp.action_to_target(self.rc, action)
-        prev, lat = state.info["prev_target"], state.info["latency"]
+        history = actuation.push_target(state.info["history"], target, jnp)
+        ctrl = actuation.substep_targets(history, state.info["latency"], self._sub, jnp)
 
         def substep(j: int, d: mjx.Data) -> mjx.Data:
-            return mjx.step(self.sys, d.replace(ctrl=jnp.where(j < lat, prev, target)))
+            return mjx.step(self.sys, d.replace(ctrl=ctrl[j]))
 
         d = jax.lax.fori_loop(0, self._sub, substep, state.pipeline_state)
         rs = robot_state_from_arrays(self.lay, self._state_vec(d), d.sensordata)
         out = mdp.step_mdp(self.cfg, self.rc, rs, state.info["ms"], action)
         d = d.replace(qvel=d.qvel.at[0:2].add(out.push))
-        info = {**state.info, "ms": out.ms, "prev_target": target}
+        info = {**state.info, "ms": out.ms, "history": history}
         # keep what Brax's wrappers put in the metrics dict; the scan carry must keep its shape
         metrics = {**state.metrics, **{f"reward/{k}": v for k, v in out.terms.items()}}
         # time limits are Brax's EpisodeWrapper's job; `done` here means a real termination
@@ -120,25 +123,28 @@ def randomization_fn(robot: Robot, cfg: mdp.EnvConfig, sys: mjx.Model, rng: jax.
 
     @jax.vmap
     def one(key: jax.Array):
-        ps = mdp.sample_physics(cfg, nbody, nu, key)
+        ps = mdp.sample_physics(cfg, nbody, nu, key, model_mass=robot.mass)
         kp = jnp.asarray(robot.kp) * ps.kp_scale
         kd = jnp.asarray(robot.kd) * ps.kd_scale
         mass = sys.body_mass * ps.mass_scale
+        limit = robot.effort_limits(ps.effort_blend)
         return (
             sys.pair_friction.at[:, :2].set(ps.friction),
             mass.at[1].add(ps.base_mass_add),
             sys.body_inertia * ps.mass_scale[:, None],
             sys.actuator_gainprm.at[:, 0].set(kp),
             sys.actuator_biasprm.at[:, 1].set(-kp).at[:, 2].set(-kd),
+            jnp.stack([-limit, limit], axis=1),
         )
 
-    fr, mass, inertia, gain, bias = one(rng)
+    fr, mass, inertia, gain, bias, force = one(rng)
     fields = {
         "pair_friction": fr,
         "body_mass": mass,
         "body_inertia": inertia,
         "actuator_gainprm": gain,
         "actuator_biasprm": bias,
+        "actuator_forcerange": force,
     }
     sys_v = sys.tree_replace(fields)
     in_axes = jax.tree.map(lambda _: None, sys)

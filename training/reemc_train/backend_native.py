@@ -17,7 +17,7 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
-from reemc_train import mdp
+from reemc_train import actuation, mdp
 from reemc_train.robot import Robot
 from reemc_train.robot_state import (
     StateLayout,
@@ -32,7 +32,9 @@ def randomize_model(robot: Robot, cfg: mdp.EnvConfig, key: jax.Array) -> mujoco.
     m = copy.deepcopy(robot.model)
     if not cfg.dr.enabled:
         return m
-    ps = jax.tree.map(np.asarray, mdp.sample_physics(cfg, m.nbody, robot.nu, key))
+    ps = jax.tree.map(
+        np.asarray, mdp.sample_physics(cfg, m.nbody, robot.nu, key, model_mass=robot.mass)
+    )
     m.pair_friction[:, :2] = ps.friction
     m.body_mass[:] = robot.model.body_mass * ps.mass_scale
     m.body_inertia[:] = robot.model.body_inertia * ps.mass_scale[:, None]
@@ -41,6 +43,8 @@ def randomize_model(robot: Robot, cfg: mdp.EnvConfig, key: jax.Array) -> mujoco.
     m.actuator_gainprm[:, 0] = kp
     m.actuator_biasprm[:, 1] = -kp
     m.actuator_biasprm[:, 2] = -kd
+    limit = robot.effort_limits(ps.effort_blend)
+    m.actuator_forcerange[:] = np.stack([-limit, limit], axis=1)
     return m
 
 
@@ -68,7 +72,10 @@ class NativeEnv:
         self.control = np.zeros((num_envs, self.sub, robot.nu))
         self._st = np.zeros((num_envs, self.sub, self.lay.nstate))
         self._sd = np.zeros((num_envs, self.sub, robot.model.nsensordata))
-        self.prev_target = np.tile(robot.default_q, (num_envs, 1))
+        lat_hi = cfg.dr.latency_substeps[1] if cfg.dr.enabled else 0
+        self.depth = actuation.history_depth(lat_hi, self.sub)
+        # targets of this and earlier periods, newest first (the latency queue)
+        self.history = np.tile(robot.default_q, (num_envs, self.depth, 1))
         self.latency = np.zeros(num_envs, dtype=np.int64)
         self._build_fns()
         self.key = jax.random.PRNGKey(seed)
@@ -120,7 +127,7 @@ class NativeEnv:
         n = self.n
         fresh = self.initial_states(n)
         self.state[ended] = fresh[ended]
-        self.prev_target[ended] = self.robot.default_q
+        self.history[ended] = self.robot.default_q
         lo, hi = self.cfg.dr.latency_substeps if self.cfg.dr.enabled else (0, 0)
         self.latency[ended] = self.np_rng.integers(lo, hi + 1, n)[ended]
         self.key, k = jax.random.split(self.key)
@@ -135,11 +142,8 @@ class NativeEnv:
         reset where an episode ended) and the step's outputs (terminal values)."""
         assert self.ms is not None
         target = np.asarray(self._target(action), dtype=np.float64)
-        sub = np.arange(self.sub)[None, :, None]
-        self.control[:] = np.where(
-            sub < self.latency[:, None, None], self.prev_target[:, None, :], target[:, None, :]
-        )
-        self.prev_target = target
+        self.history = actuation.push_target(self.history, target, np)
+        self.control[:] = actuation.substep_targets(self.history, self.latency, self.sub, np)
         st, sd = self._st, self._sd
         self.roller.rollout(
             self.models,

@@ -29,7 +29,7 @@ import mujoco
 import numpy as np
 from sim_bridge.model import STAND_KEY
 
-from reemc_train import mdp
+from reemc_train import actuation, mdp
 from reemc_train.contract import Policy, load_policy
 from reemc_train.robot import load_robot
 from reemc_train.robot_state import StateLayout, robot_consts, robot_state_from_arrays
@@ -191,7 +191,10 @@ class Evaluator:
         time returning it. The command is written into the MDP state each tick (a fixed
         command, never resampled)."""
         cfg = replace(
-            self.cfg, dr=replace(self.cfg.dr, enabled=dr, push_velocity=0.0), cmd_resample_s=1e6
+            self.cfg,
+            dr=replace(self.cfg.dr, enabled=dr, push_velocity=0.0),
+            cmd_resample_s=1e6,
+            cmd_change_s=None,
         )
         reset, step = self._fns(cfg)
         r = self.robot
@@ -224,7 +227,7 @@ class Evaluator:
             jax.random.PRNGKey(seed),
             np.asarray(cmd_at(0.0), np.float32),
         )
-        prev = r.default_q.copy()
+        history = np.tile(r.default_q, (actuation.history_depth(lat, r.control_substeps), 1))
         base_id = 1
         renderer = None
         if frames is not None:
@@ -235,10 +238,11 @@ class Evaluator:
         for k in range(n):
             t = k * r.control_period_s
             action = self.policy.action(np.asarray(obs))
-            target = self.policy.target(action)
+            history = actuation.push_target(history, self.policy.target(action), np)
+            ctrl = actuation.substep_targets(history, lat, r.control_substeps, np)
             for j in range(r.control_substeps):
                 ts = t + j * m.opt.timestep
-                d.ctrl[:] = prev if j < lat else target
+                d.ctrl[:] = ctrl[j]
                 d.xfrc_applied[base_id, :] = 0.0
                 for i, p in enumerate(pushes):
                     if p.start_s <= ts < p.start_s + p.duration_s:
@@ -250,7 +254,6 @@ class Evaluator:
                             push_world[i] = rot @ np.asarray(p.force_xy)
                         d.xfrc_applied[base_id, 0:2] = push_world[i]
                 mujoco.mj_step(m, d)
-            prev = target
             cmd_now = ms.command
             out, ex = step(
                 vec(),

@@ -12,6 +12,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+from sim_bridge import box
 
 # ----------------------------------------------------------------------------------------------
 # Configuration
@@ -99,6 +100,40 @@ class DomainRandomization:
     noise_gravity: float = 0.02
     noise_q: float = 0.01
     noise_qd: float = 0.3
+    # --- the robustness box (sim_bridge/box.py); the defaults are reemc_walk_v1's training
+    # whole-robot mass drawn uniformly (kg): below the model's, every link is scaled down; above,
+    # the rest is a payload on the base. None: `base_mass_add_kg` alone, as v1 trained.
+    whole_mass_kg: tuple[float, float] | None = None
+    # per joint, effort limit = URDF + t * (MJCF - URDF) with t drawn here; None: the MJCF's
+    effort_blend: tuple[float, float] | None = None
+    # per episode: the IMU frame rotated by up to this (deg, roll and pitch each, uniform)
+    imu_tilt_deg: float = 0.0
+    # per episode: every noise standard deviation above times a factor drawn here
+    noise_scale: tuple[float, float] = (1.0, 1.0)
+
+
+# Domain randomisation over the whole robustness box (sim_bridge/box.py, DESIGN.md §9), each
+# axis a little wider than the box so its edges are inside what training saw, not on the rim.
+_MASS = box.AXIS["mass_kg"]
+BOX_DR = DomainRandomization(
+    friction=(box.AXIS["friction"].lo - 0.05, box.AXIS["friction"].hi + 0.05),
+    mass_scale=(0.95, 1.05),  # every link on its own, on top of the whole-robot mass
+    base_mass_add_kg=(0.0, 0.0),
+    whole_mass_kg=(_MASS.lo - 1.5, _MASS.hi + 1.5),
+    kp_scale=(box.AXIS["kp_scale"].lo - 0.05, box.AXIS["kp_scale"].hi + 0.1),
+    kd_scale=(box.AXIS["kd_scale"].lo - 0.05, box.AXIS["kd_scale"].hi + 0.1),
+    effort_blend=(box.AXIS["effort_blend"].lo - 0.05, box.AXIS["effort_blend"].hi),
+    # 2 control periods are 8 substeps of the MJCF's 5 ms; one more for margin (a test checks
+    # this against the MJCF)
+    latency_substeps=(0, 9),
+    imu_tilt_deg=box.AXIS["imu_roll_deg"].hi + 0.5,
+    noise_scale=(0.0, box.AXIS["noise_scale"].hi + 0.2),
+    # 200 N for 0.2 s is 0.42-0.58 m/s on 96-69 kg, spread over 0.2 s; a kick is harsher
+    push_velocity=0.5,
+)
+# commands change every 1-3 s in the box's training, sometimes to zero (cmd_zero_prob), often
+# across the range (cmd_extreme_prob draws the ends)
+BOX_CMD_CHANGE_S = (1.0, 3.0)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -119,6 +154,9 @@ class EnvConfig:
     # uniformly: 0.
     cmd_extreme_prob: float = 0.0
     cmd_resample_s: float = 10.0
+    # commands change after a random time drawn here (s), anywhere in the episode; None: every
+    # `cmd_resample_s` on the dot (reemc_walk_v1)
+    cmd_change_s: tuple[float, float] | None = None
     episode_s: float = 20.0
     tracking_sigma: float = 0.05  # docs/ARCHITECTURE.md 3b; legged_gym-style code uses 0.25
     base_height_target: float = 0.8
@@ -200,6 +238,10 @@ class MdpState(NamedTuple):
     segment_rewarded: jax.Array  # bool, this segment's gait-phase reward was paid
     next_push_tick: jax.Array  # int32
     rng: jax.Array
+    # per-episode sensor differences (the box): IMU frame in the base frame, noise factor
+    imu_quat: jax.Array  # (4,) w x y z
+    noise_scale: jax.Array  # ()
+    next_cmd_tick: jax.Array  # int32, when `cmd_change_s` is set
 
 
 # ----------------------------------------------------------------------------------------------
@@ -310,13 +352,17 @@ def observation(
     cfg: EnvConfig, rc: RobotConsts, rs: RobotState, ms: MdpState, noise_rng: jax.Array | None
 ) -> jax.Array:
     """The 45-dim observation, in the contract's segment order and scaling."""
-    gyro, grav, q, qd = rs.gyro, projected_gravity(rs.base_quat), rs.q, rs.qd
+    # what an IMU mounted as `ms.imu_quat` in the base frame reports, in its own frame
+    gyro = quat_rotate_inverse(ms.imu_quat, rs.gyro)
+    grav = quat_rotate_inverse(ms.imu_quat, projected_gravity(rs.base_quat))
+    q, qd = rs.q, rs.qd
     if noise_rng is not None and cfg.dr.enabled:
         k = jax.random.split(noise_rng, 4)
-        gyro = gyro + cfg.dr.noise_gyro * jax.random.normal(k[0], (3,))
-        grav = grav + cfg.dr.noise_gravity * jax.random.normal(k[1], (3,))
-        q = q + cfg.dr.noise_q * jax.random.normal(k[2], q.shape)
-        qd = qd + cfg.dr.noise_qd * jax.random.normal(k[3], qd.shape)
+        f = ms.noise_scale
+        gyro = gyro + f * cfg.dr.noise_gyro * jax.random.normal(k[0], (3,))
+        grav = grav + f * cfg.dr.noise_gravity * jax.random.normal(k[1], (3,))
+        q = q + f * cfg.dr.noise_q * jax.random.normal(k[2], q.shape)
+        qd = qd + f * cfg.dr.noise_qd * jax.random.normal(k[3], qd.shape)
     phase = clock_phase(cfg.clock, ms.tick, rc.dt)
     return jnp.concatenate(
         [
@@ -440,23 +486,70 @@ class PhysicsSample(NamedTuple):
     base_mass_add: jax.Array  # () kg on base_link
     kp_scale: jax.Array  # (nu,)
     kd_scale: jax.Array  # (nu,)
+    effort_blend: jax.Array  # (nu,) 0 = the URDF's effort limit, 1 = the MJCF's
 
 
-def sample_physics(cfg: EnvConfig, nbody: int, nu: int, rng: jax.Array) -> PhysicsSample:
+def sample_physics(
+    cfg: EnvConfig, nbody: int, nu: int, rng: jax.Array, model_mass: float = 0.0
+) -> PhysicsSample:
+    """One draw. `model_mass` (the MJCF's whole-robot mass) is needed with `whole_mass_kg`."""
     dr = cfg.dr
     k = jax.random.split(rng, 5)
+    # keys of the box's axes apart, so every draw of a v1 configuration stays as it was
+    kb = jax.random.split(jax.random.fold_in(rng, 11), 2)
 
     def u(key: jax.Array, rng_: tuple[float, float], shape: tuple[int, ...] = ()) -> jax.Array:
         return jax.random.uniform(key, shape, minval=rng_[0], maxval=rng_[1])
 
     mass_scale = u(k[1], dr.mass_scale, (nbody,)).at[0].set(1.0)
+    base_add = u(k[2], dr.base_mass_add_kg)
+    if dr.whole_mass_kg is not None:
+        assert model_mass > 0.0, "whole_mass_kg needs the model's mass"
+        total = u(kb[0], dr.whole_mass_kg)
+        mass_scale = mass_scale * jnp.minimum(total / model_mass, 1.0)
+        mass_scale = mass_scale.at[0].set(1.0)
+        base_add = base_add + jnp.maximum(total - model_mass, 0.0)
+    blend = jnp.ones((nu,)) if dr.effort_blend is None else u(kb[1], dr.effort_blend, (nu,))
     return PhysicsSample(
         friction=u(k[0], dr.friction),
         mass_scale=mass_scale,
-        base_mass_add=u(k[2], dr.base_mass_add_kg),
+        base_mass_add=base_add,
         kp_scale=u(k[3], dr.kp_scale, (nu,)),
         kd_scale=u(k[4], dr.kd_scale, (nu,)),
+        effort_blend=blend,
     )
+
+
+def imu_mount(cfg: EnvConfig, rng: jax.Array) -> jax.Array:
+    """A per-episode IMU mounting error: roll and pitch each uniform in +-imu_tilt_deg."""
+    lim = jnp.deg2rad(cfg.dr.imu_tilt_deg) * cfg.dr.enabled
+    r, p = jax.random.uniform(rng, (2,), minval=-1.0, maxval=1.0) * lim
+    return quat_from_rpy(r, p, jnp.zeros(()))
+
+
+def quat_from_rpy(roll: jax.Array, pitch: jax.Array, yaw_: jax.Array) -> jax.Array:
+    """w x y z of R = Rz(yaw) Ry(pitch) Rx(roll) (ROS's fixed-axis rpy)."""
+    cr, sr = jnp.cos(roll / 2), jnp.sin(roll / 2)
+    cp, sp = jnp.cos(pitch / 2), jnp.sin(pitch / 2)
+    cy, sy = jnp.cos(yaw_ / 2), jnp.sin(yaw_ / 2)
+    return jnp.stack(
+        [
+            cr * cp * cy + sr * sp * sy,
+            sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy,
+        ]
+    )
+
+
+def _next_command_tick(
+    cfg: EnvConfig, rc: RobotConsts, tick: jax.Array, rng: jax.Array
+) -> jax.Array:
+    if cfg.cmd_change_s is None:
+        return tick + int(round(cfg.cmd_resample_s / rc.dt))
+    lo, hi = cfg.cmd_change_s
+    gap = jax.random.uniform(rng, minval=lo / rc.dt, maxval=hi / rc.dt)
+    return tick + jnp.maximum(gap.astype(jnp.int32), 1)
 
 
 REWARD_NAMES = tuple(f.name for f in dataclasses.fields(RewardWeights))
@@ -468,6 +561,8 @@ REWARD_NAMES = tuple(f.name for f in dataclasses.fields(RewardWeights))
 
 def reset_mdp(cfg: EnvConfig, rc: RobotConsts, rs: RobotState, rng: jax.Array) -> MdpState:
     k_cmd, k_push, k_next = jax.random.split(rng, 3)
+    k_imu, k_noise, k_change = jax.random.split(jax.random.fold_in(rng, 7), 3)
+    noise_lo, noise_hi = cfg.dr.noise_scale
     return MdpState(
         command=sample_command(cfg, k_cmd),
         tick=jnp.zeros((), jnp.int32),
@@ -479,6 +574,9 @@ def reset_mdp(cfg: EnvConfig, rc: RobotConsts, rs: RobotState, rng: jax.Array) -
         segment_rewarded=jnp.ones((), bool),  # standing still in double support earns nothing
         next_push_tick=_next_push(cfg, rc, jnp.zeros((), jnp.int32), k_push),
         rng=k_next,
+        imu_quat=imu_mount(cfg, k_imu),
+        noise_scale=jax.random.uniform(k_noise, minval=noise_lo, maxval=noise_hi),
+        next_cmd_tick=_next_command_tick(cfg, rc, jnp.zeros((), jnp.int32), k_change),
     )
 
 
@@ -511,8 +609,16 @@ def step_mdp(
     seg = clock_segment(cfg.clock, phase)
     paid = (seg == ms.segment) & ms.segment_rewarded
     rng, k_cmd, k_noise, k_push, k_dir = jax.random.split(ms.rng, 5)
-    resample = jnp.mod(tick, int(round(cfg.cmd_resample_s / rc.dt))) == 0
+    if cfg.cmd_change_s is None:
+        resample = jnp.mod(tick, int(round(cfg.cmd_resample_s / rc.dt))) == 0
+    else:
+        resample = tick >= ms.next_cmd_tick
     command = jnp.where(resample, sample_command(cfg, k_cmd), ms.command)
+    next_cmd = jnp.where(
+        resample,
+        _next_command_tick(cfg, rc, tick, jax.random.fold_in(k_cmd, 3)),
+        ms.next_cmd_tick,
+    )
     do_push = cfg.dr.enabled & (tick >= ms.next_push_tick)
     ang = jax.random.uniform(k_dir, minval=0.0, maxval=2 * jnp.pi)
     push = do_push * cfg.dr.push_velocity * jnp.array([jnp.cos(ang), jnp.sin(ang)])
@@ -528,6 +634,9 @@ def step_mdp(
         segment_rewarded=paid | (terms["gait_phase"] != 0),
         next_push_tick=next_push,
         rng=rng,
+        imu_quat=ms.imu_quat,
+        noise_scale=ms.noise_scale,
+        next_cmd_tick=next_cmd,
     )
     obs = observation(cfg, rc, rs, new_ms, k_noise)
     truncated = tick >= int(round(cfg.episode_s / rc.dt))

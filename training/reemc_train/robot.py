@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import mujoco
 import numpy as np
+from sim_bridge.box import urdf_effort_limit
 from sim_bridge.model import MODEL_PATH, STAND_KEY, leg_joint_names, load_model, model_sha256
 
 
@@ -22,6 +24,7 @@ class Robot:
     kp: np.ndarray
     kd: np.ndarray
     effort_limit: np.ndarray
+    urdf_effort_limit: np.ndarray  # the URDF's (the robustness box's lower end)
     mass: float
     sensor: dict[str, slice]  # sensor name -> slice of sensordata
     mjcf_sha256: str
@@ -31,6 +34,10 @@ class Robot:
     @property
     def nu(self) -> int:
         return len(self.joint_names)
+
+    def effort_limits(self, blend: Any) -> Any:
+        """Per joint: blend 0 = the URDF's effort limit, 1 = the MJCF's (numpy or jax)."""
+        return self.urdf_effort_limit + blend * (self.effort_limit - self.urdf_effort_limit)
 
 
 CONTROL_PERIOD_S = 0.02  # 50 Hz, the policy rate
@@ -62,6 +69,7 @@ def load_robot() -> Robot:
         kp=m.actuator_gainprm[:, 0].copy(),
         kd=-m.actuator_biasprm[:, 2].copy(),
         effort_limit=m.actuator_forcerange[:, 1].copy(),
+        urdf_effort_limit=np.array([urdf_effort_limit(n) for n in names]),
         mass=float(m.body_subtreemass[1]),
         sensor=sensors,
         mjcf_sha256=model_sha256(MODEL_PATH),

@@ -271,6 +271,44 @@ def change_run(
     return env_cfg
 
 
+def init_from(run: Path, source: Path, env_cfg: mdp.EnvConfig) -> PPOConfig:
+    """Start `run` from `source`'s checkpoint: copy it with its metrics and changes, and log
+    the new environment configuration as a change at the checkpoint's steps. The networks and
+    PPO settings are the source's (they must match its parameters)."""
+    import shutil
+
+    from reemc_train.ppo_native import load_checkpoint
+
+    ckpt = source / "checkpoint.pkl"
+    if not ckpt.exists():
+        raise SystemExit(f"--init-from {source}: no checkpoint.pkl there")
+    src_cfg = json.loads((source / "config.json").read_text())
+    old_env = env_config_from_dict(src_cfg["env"])
+    shutil.copy2(ckpt, run / "checkpoint.pkl")
+    for name in ("metrics.csv", "changes.json"):
+        if (source / name).exists():
+            shutil.copy2(source / name, run / name)
+    steps = int(load_checkpoint(ckpt)[0].env_steps)
+    old, new = dataclasses.asdict(old_env), dataclasses.asdict(env_cfg)
+    diff = {k: [old[k], new[k]] for k in new if old.get(k) != new[k] and k != "dr"}
+    dr_diff = {k: [old["dr"].get(k), v] for k, v in new["dr"].items() if old["dr"].get(k) != v}
+    log_file = run / "changes.json"
+    log = json.loads(log_file.read_text()) if log_file.exists() else []
+    log.append(
+        {
+            "at_env_steps": steps,
+            "time": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+            "init_from": str(source),
+            "env": diff,
+            "dr": dr_diff,
+            "note": os.environ.get("REEMC_CHANGE_NOTE", ""),
+        }
+    )
+    log_file.write_text(json.dumps(log, indent=1) + "\n")
+    print(f"run starts from {ckpt} at {steps:,} steps; changed: {sorted(diff) + sorted(dr_diff)}")
+    return ppo_config_from_dict(src_cfg["ppo"])
+
+
 def run_native(
     run: Path,
     env_cfg: mdp.EnvConfig,
@@ -377,6 +415,20 @@ def main(argv: list[str] | None = None) -> None:
         f"{', '.join(SETTABLE_ENV)}",
     )
     p.add_argument("--no-dr", action="store_true", help="train without domain randomisation")
+    p.add_argument(
+        "--dr",
+        choices=["v1", "box"],
+        default="v1",
+        help="a new run's randomisation: v1 (reemc_walk_v1's narrow ranges, default) or box "
+        "(the whole robustness box of sim_bridge/box.py, commands changing every 1-3 s)",
+    )
+    p.add_argument(
+        "--init-from",
+        type=Path,
+        metavar="RUN",
+        help="a new run starts from this run's checkpoint (fine-tuning; its metrics and "
+        "changes come along, the new configuration is logged in changes.json)",
+    )
     p.add_argument("--checkpoint-every", type=int, default=10, help="iterations")
     p.add_argument("--minutes", type=float, help="stop (and checkpoint) after this wall time")
     p.add_argument("--export", type=Path, help="export the policy contract here at the end")
@@ -398,12 +450,14 @@ def main(argv: list[str] | None = None) -> None:
         if a.set_reward or a.set:
             env_cfg = change_run(run, saved, env_cfg, a.set_reward, a.set)
     else:
+        dr = mdp.BOX_DR if a.dr == "box" else mdp.DomainRandomization()
         env_cfg = mdp.EnvConfig(
             clock=mdp.WALK_CLOCK if a.clock == "walk" else mdp.PAPER_CLOCK,
             rewards=mdp.WALK_REWARDS if a.rewards == "walk" else mdp.PAPER_REWARDS,
-            dr=mdp.DomainRandomization(enabled=not a.no_dr),
+            dr=dataclasses.replace(dr, enabled=not a.no_dr),
             stand_at_zero_command=a.rewards == "walk",
             cmd_extreme_prob=mdp.WALK_CMD_EXTREME_PROB if a.rewards == "walk" else 0.0,
+            cmd_change_s=mdp.BOX_CMD_CHANGE_S if a.dr == "box" else None,
         )
         ppo_cfg = PPOConfig(
             num_envs=prof["num_envs"],
@@ -411,6 +465,8 @@ def main(argv: list[str] | None = None) -> None:
             num_minibatches=prof["num_minibatches"],
             num_updates_per_batch=prof["num_updates_per_batch"],
         )
+        if a.init_from:
+            ppo_cfg = init_from(run, a.init_from, env_cfg)
         cfg_file.write_text(json.dumps(config_dict(env_cfg, ppo_cfg, prof), indent=1))
 
     deadline = time.time() + 60 * a.minutes if a.minutes else None

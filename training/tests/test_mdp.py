@@ -72,6 +72,9 @@ def mstate(rc: mdp.RobotConsts, cmd=(0.0, 0.0, 0.0), tick: int = 0, **kw: object
         segment_rewarded=jnp.asarray(True),
         next_push_tick=jnp.asarray(10**6, jnp.int32),
         rng=jax.random.PRNGKey(0),
+        imu_quat=jnp.array([1.0, 0.0, 0.0, 0.0]),
+        noise_scale=jnp.asarray(1.0),
+        next_cmd_tick=jnp.asarray(10**6, jnp.int32),
     )
     return ms._replace(**kw)  # type: ignore[arg-type]
 
