@@ -90,6 +90,11 @@ AXES: tuple[Axis, ...] = (
 )
 AXIS: dict[str, Axis] = {a.name: a for a in AXES}
 
+#: The sensor noise training randomises with (standard deviations): gyro rad/s, projected
+#: gravity (unitless, ~ rad of tilt), joint position rad, joint velocity rad/s. The box's
+#: `noise_scale` multiplies these.
+TRAINING_NOISE = {"gyro": 0.05, "gravity": 0.02, "joint_pos": 0.01, "joint_vel": 0.3}
+
 #: pushes the box asks to survive: 0.2 s, up to 200 N, any direction
 PUSH_DURATION_S = 0.2
 PUSH_MAX_N = 200.0

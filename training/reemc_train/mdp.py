@@ -96,10 +96,10 @@ class DomainRandomization:
     latency_substeps: tuple[int, int] = (0, 1)  # 0-5 ms before a new target acts
     push_interval_s: tuple[float, float] = (4.0, 8.0)
     push_velocity: float = 0.4  # m/s kick of the base in xy
-    noise_gyro: float = 0.05
-    noise_gravity: float = 0.02
-    noise_q: float = 0.01
-    noise_qd: float = 0.3
+    noise_gyro: float = box.TRAINING_NOISE["gyro"]
+    noise_gravity: float = box.TRAINING_NOISE["gravity"]
+    noise_q: float = box.TRAINING_NOISE["joint_pos"]
+    noise_qd: float = box.TRAINING_NOISE["joint_vel"]
     # --- the robustness box (sim_bridge/box.py); the defaults are reemc_walk_v1's training
     # whole-robot mass drawn uniformly (kg): below the model's, every link is scaled down; above,
     # the rest is a payload on the base. None: `base_mass_add_kg` alone, as v1 trained.
