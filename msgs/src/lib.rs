@@ -175,7 +175,14 @@ pub mod std_msgs {
         pub data: Vec<f32>,
     }
 
+    /// `std_msgs/Bool`. CDR encodes it as one byte, 0 or 1.
+    #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+    pub struct Bool {
+        pub data: bool,
+    }
+
     ros_message!(Header, "std_msgs", "Header");
+    ros_message!(Bool, "std_msgs", "Bool");
     ros_message!(String, "std_msgs", "String");
     ros_message!(MultiArrayDimension, "std_msgs", "MultiArrayDimension");
     ros_message!(MultiArrayLayout, "std_msgs", "MultiArrayLayout");
@@ -379,6 +386,39 @@ pub mod rosgraph_msgs {
     ros_message!(Clock, "rosgraph_msgs", "Clock");
 }
 
+pub mod trajectory_msgs {
+    use super::*;
+    use crate::builtin_interfaces::Duration;
+    use crate::std_msgs::Header;
+
+    /// `trajectory_msgs/JointTrajectoryPoint`. Arrays are parallel to the trajectory's
+    /// `joint_names`; any may be empty (a position controller reads `positions` only).
+    #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+    pub struct JointTrajectoryPoint {
+        pub positions: Vec<f64>,
+        pub velocities: Vec<f64>,
+        pub accelerations: Vec<f64>,
+        pub effort: Vec<f64>,
+        pub time_from_start: Duration,
+    }
+
+    /// `trajectory_msgs/JointTrajectory`. A zero header stamp means "start now" to ros_control's
+    /// JointTrajectoryController.
+    #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+    pub struct JointTrajectory {
+        pub header: Header,
+        pub joint_names: Vec<String>,
+        pub points: Vec<JointTrajectoryPoint>,
+    }
+
+    ros_message!(
+        JointTrajectoryPoint,
+        "trajectory_msgs",
+        "JointTrajectoryPoint"
+    );
+    ros_message!(JointTrajectory, "trajectory_msgs", "JointTrajectory");
+}
+
 #[cfg(test)]
 mod tests {
     use super::builtin_interfaces::Time;
@@ -467,5 +507,26 @@ mod tests {
         check::<geometry_msgs::WrenchStamped>();
         check::<nav_msgs::Odometry>();
         check::<rosgraph_msgs::Clock>();
+        check::<std_msgs::Bool>();
+        check::<trajectory_msgs::JointTrajectoryPoint>();
+        check::<trajectory_msgs::JointTrajectory>();
+    }
+
+    /// Hashes of the types added for PAL's interfaces, as published by ROS 2 Jazzy (`ros2
+    /// interface` / rosbags 0.11.9).
+    #[test]
+    fn pal_interface_hashes() {
+        assert_eq!(
+            trajectory_msgs::JointTrajectory::rihs01(),
+            Some("RIHS01_179b33eba59d676f6d967ac71fe35e7ca2f64b2f3928f4a018cec115e213796e")
+        );
+        assert_eq!(
+            std_msgs::Bool::rihs01(),
+            Some("RIHS01_feb91e995ff9ebd09c0cb3d2aed18b11077585839fb5db80193b62d74528f6c9")
+        );
+        assert!(trajectory_msgs::JointTrajectory::DEFINITION
+            .contains("MSG: trajectory_msgs/JointTrajectoryPoint\n"));
+        assert!(trajectory_msgs::JointTrajectory::DEFINITION
+            .contains("MSG: builtin_interfaces/Duration\n"));
     }
 }

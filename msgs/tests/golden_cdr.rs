@@ -9,8 +9,9 @@ use msgs::nav_msgs::Odometry;
 use msgs::rosgraph_msgs::Clock;
 use msgs::sensor_msgs::{Imu, JointState};
 use msgs::std_msgs::{
-    Float32MultiArray, Float64MultiArray, Header, MultiArrayDimension, MultiArrayLayout,
+    Bool, Float32MultiArray, Float64MultiArray, Header, MultiArrayDimension, MultiArrayLayout,
 };
+use msgs::trajectory_msgs::{JointTrajectory, JointTrajectoryPoint};
 use serde::{de::DeserializeOwned, Serialize};
 use std::fmt::Debug;
 use std::path::PathBuf;
@@ -270,6 +271,60 @@ fn odometry() {
     );
 }
 
+#[test]
+fn bool() {
+    golden("bool_true", Bool { data: true });
+    golden("bool_false", Bool { data: false });
+    // Any byte but 0 or 1 is not a bool: refused, not read as true.
+    let mut bad = fixture("bool_true");
+    bad[4] = 2;
+    assert!(from_payload::<Bool>(&bad).is_err());
+}
+
+#[test]
+fn joint_trajectory() {
+    golden(
+        "joint_trajectory",
+        JointTrajectory {
+            header: header(5, 20_000_000, ""),
+            joint_names: leg_joints()[..6].to_vec(),
+            points: vec![JointTrajectoryPoint {
+                positions: (0..6).map(|i| -0.45 + 0.1 * f64::from(i)).collect(),
+                time_from_start: Duration {
+                    sec: 0,
+                    nanosec: 20_000_000,
+                },
+                ..Default::default()
+            }],
+        },
+    );
+    golden(
+        "joint_trajectory_full",
+        JointTrajectory {
+            header: header(1, 2, "odd"),
+            joint_names: vec!["j".into()],
+            points: vec![
+                JointTrajectoryPoint {
+                    positions: vec![1.0],
+                    velocities: vec![-0.5],
+                    accelerations: vec![0.25],
+                    effort: vec![10.0],
+                    time_from_start: Duration { sec: 1, nanosec: 5 },
+                },
+                JointTrajectoryPoint {
+                    positions: vec![2.0],
+                    time_from_start: Duration {
+                        sec: -1,
+                        nanosec: 999_999_999,
+                    },
+                    ..Default::default()
+                },
+            ],
+        },
+    );
+    golden("joint_trajectory_empty", JointTrajectory::default());
+}
+
 /// Every fixture file is used by a test above (a new fixture without a test fails here).
 #[test]
 fn every_fixture_is_tested() {
@@ -292,6 +347,11 @@ fn every_fixture_is_tested() {
         "twist_stamped",
         "wrench_stamped",
         "odometry",
+        "bool_true",
+        "bool_false",
+        "joint_trajectory",
+        "joint_trajectory_full",
+        "joint_trajectory_empty",
     ];
     let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("fixtures");
     let mut found: Vec<String> = std::fs::read_dir(dir)
