@@ -3,8 +3,11 @@
 `Sim` loads the project's MJCF, holds position targets for the 12 leg actuators (matched by
 name), steps physics one control period at a time and returns sensor snapshots as plain
 dataclasses. It also carries the tester's knobs: reset pose, seed, pushes, sensor noise,
-command latency and drops, floor friction. Everything the robot *is* (joint names and order,
-limits, gains, force limits, default pose) comes from the MJCF; nothing is restated here.
+command latency and drops, floor friction, and a `Variant` (sim_bridge.variant): a robot that
+differs from the MJCF in masses, gains, effort limits, IMU mount and biases, encoder offsets,
+latency. Everything the robot *is* (joint names and order, limits, gains, force limits, default
+pose) comes from the MJCF and, where the variant changes it, from the variant; nothing is
+restated here.
 
 Determinism: for a given model, config, seed and command sequence the trajectory is identical
 (MuJoCo is deterministic on one thread; every random draw comes from generators seeded by
@@ -24,6 +27,7 @@ import numpy as np
 import numpy.typing as npt
 
 from sim_bridge.model import MODEL_PATH, STAND_KEY
+from sim_bridge.variant import Variant
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -89,16 +93,50 @@ class NoiseConfig:
             if not (math.isfinite(v) and v >= 0.0):
                 raise ValueError(f"noise {name} must be finite and >= 0, got {v}")
 
+    def combined(self, other: NoiseConfig) -> NoiseConfig:
+        """Both noises at once (independent, so standard deviations add in quadrature)."""
+        return NoiseConfig(
+            *(
+                math.hypot(a, b)
+                for a, b in zip(vars(self).values(), vars(other).values(), strict=True)
+            )
+        )
+
+    @staticmethod
+    def from_variant(v: Variant) -> NoiseConfig:
+        """A variant's `noise_scale` x the training noise; projected-gravity noise becomes an
+        orientation noise of the same size (a small tilt moves projected gravity by its angle)."""
+        n = v.noise_std()
+        return NoiseConfig(
+            gyro_std=n["gyro"],
+            orientation_std=n["gravity"],
+            joint_pos_std=n["joint_pos"],
+            joint_vel_std=n["joint_vel"],
+        )
+
+
+#: the frames a push's force may be given in
+PUSH_FRAMES = ("world", "heading")
+
 
 @dataclass(frozen=True)
 class Push:
-    """A constant external force (and torque), world frame, on a body for a time window."""
+    """A constant external force (and torque) on a body for a time window.
+
+    frame "world": as given; "heading": force and torque in the base's yaw-only frame as it is
+    at the push's onset (fixed for the push's duration), as scenarios give pushes.
+    """
 
     start_s: float
     duration_s: float
     force: tuple[float, float, float]
     torque: tuple[float, float, float] = (0.0, 0.0, 0.0)
     body: str = "base_link"
+    frame: str = "world"
+
+    def __post_init__(self) -> None:
+        if self.frame not in PUSH_FRAMES:
+            raise ValueError(f"push frame {self.frame!r} unknown; known {list(PUSH_FRAMES)}")
 
     @staticmethod
     def parse(text: str) -> Push:
@@ -135,8 +173,13 @@ class SimConfig:
     faults: FaultConfig = field(default_factory=FaultConfig)
     pushes: tuple[Push, ...] = ()
     floor_friction: float | None = None  # sliding friction of every contact with the floor
-    #: constant bias added to reported joint positions (encoder offset fault), by joint name
+    #: constant bias added to reported joint positions (encoder offset fault), by joint name;
+    #: adds to the variant's `encoder_offsets`
     joint_offsets: tuple[tuple[str, float], ...] = ()
+    #: the robot played (physics, IMU mount and biases, offsets, latency, noise); `noise`,
+    #: `faults.command_latency_s`, `floor_friction` and `joint_offsets` add to (friction:
+    #: overrides) what it says
+    variant: Variant = field(default_factory=Variant)
 
 
 # --------------------------------------------------------------------------------------------
@@ -254,11 +297,20 @@ class Sim:
     def __init__(
         self, config: SimConfig | None = None, model: mujoco.MjModel | None = None
     ) -> None:
+        """`model`: the MJCF as loaded (default: `config.model_path`). A non-nominal variant
+        plays a copy of it (`base_model` keeps the original for a Sim built again)."""
         self.config = config or SimConfig()
-        self.model = (
+        self.base_model = (
             model
             if model is not None
             else mujoco.MjModel.from_xml_path(str(self.config.model_path))
+        )
+        self.variant = self.config.variant
+        # the nominal variant leaves the model untouched (bit-identical physics to before)
+        self.model = (
+            self.base_model
+            if self.variant.is_nominal()
+            else self.variant.apply_to_model(self.base_model)
         )
         m = self.model
         self.data = mujoco.MjData(m)
@@ -320,15 +372,31 @@ class Sim:
             self.set_floor_friction(self.config.floor_friction)
 
         self._joint_offset = np.zeros(m.nu)
-        for name, off in self.config.joint_offsets:
+        for name, off in (*self.variant.encoder_offsets, *self.config.joint_offsets):
             if name not in self.joint_index:
                 raise ValueError(f"joint offset for unknown joint {name!r}")
             if not math.isfinite(off):
                 raise ValueError(f"joint offset for {name} is not finite")
-            self._joint_offset[self.joint_index[name]] = off
+            self._joint_offset[self.joint_index[name]] += off
+        v = self.variant
+        self.noise = self.config.noise.combined(NoiseConfig.from_variant(v))
+        # IMU mount: the sensor frame in base_link, and the biases in that frame
+        self._imu_mount = v.imu_quat()
+        self._imu_mounted = bool(np.any(self._imu_mount[1:] != 0.0))
+        self._gyro_bias = np.asarray(v.gyro_bias, dtype=np.float64)
+        self._accel_bias = np.asarray(v.accel_bias, dtype=np.float64)
+        # sensor -> target latency in physics steps: the fault's seconds (rounded up) plus the
+        # variant's whole control periods
+        f = self.config.faults
+        self.latency_steps = math.ceil(
+            f.command_latency_s * 1e9 / self.timestep_ns - 1e-9
+        ) + v.latency_substeps(float(m.opt.timestep), self.control_period_s)
         self._push_bodies = [
             _name2id(m, mujoco.mjtObj.mjOBJ_BODY, p.body) for p in self.config.pushes
         ]
+        self._push_world: list[tuple[FloatArray, FloatArray] | None] = [None] * len(
+            self.config.pushes
+        )
         self.targets = self.default_pose.copy()
         self._pending: deque[tuple[int, npt.NDArray[np.intp], FloatArray]] = deque()
         self.n_steps = 0
@@ -404,6 +472,7 @@ class Sim:
         d.ctrl[:] = self.targets
         d.xfrc_applied[:] = 0.0
         self._pending.clear()
+        self._push_world = [None] * len(self.config.pushes)
         self.n_steps = 0
         d.time = 0.0
         ss = np.random.SeedSequence(seed)
@@ -499,9 +568,8 @@ class Sim:
         f = self.config.faults
         if f.command_drop_prob > 0.0 and self._fault_rng.random() < f.command_drop_prob:
             return CommandOutcome(applied=False, dropped=True, clamped=clamped)
-        if f.command_latency_s > 0.0:
-            delay_steps = math.ceil(f.command_latency_s * 1e9 / self.timestep_ns - 1e-9)
-            self._pending.append((self.n_steps + delay_steps, idx, clipped))
+        if self.latency_steps > 0:
+            self._pending.append((self.n_steps + self.latency_steps, idx, clipped))
         else:
             self.targets[idx] = clipped
         return CommandOutcome(applied=True, dropped=False, clamped=clamped)
@@ -519,10 +587,13 @@ class Sim:
             if pushes:
                 t = self.time_s
                 d.xfrc_applied[:] = 0.0
-                for p, b in zip(pushes, self._push_bodies, strict=True):
+                for i, (p, b) in enumerate(zip(pushes, self._push_bodies, strict=True)):
                     if p.start_s <= t < p.start_s + p.duration_s:
-                        d.xfrc_applied[b, 0:3] += p.force
-                        d.xfrc_applied[b, 3:6] += p.torque
+                        fw = self._push_world[i]
+                        if fw is None:  # onset: fix the frame for the whole push
+                            fw = self._push_world[i] = self._push_in_world(p)
+                        d.xfrc_applied[b, 0:3] += fw[0]
+                        d.xfrc_applied[b, 3:6] += fw[1]
             d.ctrl[:] = self.targets
             mujoco.mj_step(m, d)
             self.n_steps += 1
@@ -531,6 +602,16 @@ class Sim:
 
     def step_control_period(self) -> None:
         self.step(self.substeps)
+
+    def _push_in_world(self, p: Push) -> tuple[FloatArray, FloatArray]:
+        f, tq = np.asarray(p.force, dtype=np.float64), np.asarray(p.torque, dtype=np.float64)
+        if p.frame == "world":
+            return f, tq
+        q = self.data.qpos[self._root_q + 3 : self._root_q + 7]
+        yaw = math.atan2(2.0 * (q[0] * q[3] + q[1] * q[2]), 1.0 - 2.0 * (q[2] ** 2 + q[3] ** 2))
+        c, s = math.cos(yaw), math.sin(yaw)
+        R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        return R @ f, R @ tq
 
     # ----------------------------------------------------------------------------------------
     # sensors
@@ -553,7 +634,7 @@ class Sim:
         self.ensure_forward()
         d = self.data
         sd = d.sensordata
-        noise = self.config.noise
+        noise = self.noise
         rng = self._noise_rng
 
         pos = d.qpos[self._qadr] + self._joint_offset
@@ -563,6 +644,13 @@ class Sim:
         quat /= np.linalg.norm(quat)
         gyro = sd[self._sens["imu_gyro"]].copy()
         acc = sd[self._sens["imu_acc"]].copy()
+        if self._imu_mounted:  # what an IMU mounted rotated in base_link reports, in its frame
+            mount = self._imu_mount
+            quat = quat_mul(quat, mount)
+            gyro = quat_rotate_inverse(mount, gyro)
+            acc = quat_rotate_inverse(mount, acc)
+        gyro += self._gyro_bias
+        acc += self._accel_bias
         # MuJoCo's force/torque sensors report what the parent exerts on the sensor body;
         # the ground's wrench on the foot is the opposite (+z up when standing).
         lf = -sd[self._sens["left_foot_force"]]
