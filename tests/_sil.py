@@ -16,6 +16,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from reemc_tools import proctree
+
 import test_bridge_dds as h
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -54,7 +56,7 @@ class NodeProc:
         cmd = [str(node_binary()), "--policy-dir", str(policy), "--mode", mode]
         for p in params:
             cmd += ["-p", p]
-        self.proc = subprocess.Popen(
+        self.proc = proctree.popen(
             cmd,
             stdout=self._log,
             stderr=subprocess.STDOUT,
@@ -64,13 +66,7 @@ class NodeProc:
         )
 
     def stop(self) -> str:
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
+        proctree.stop(self.proc, timeout_s=10.0)  # TERM, then the whole group
         self._log.close()
         return self.log_path.read_text()
 

@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from reemc_tools import proctree
 
 HERE = Path(__file__).resolve().parent
 IN_NETNS = os.environ.get("SIM_BRIDGE_TEST_NETNS") == "1"
@@ -54,13 +55,13 @@ def run_in_netns(
         f"export ROS_DOMAIN_ID={domain} SIM_BRIDGE_TEST_NETNS=1; unset CYCLONEDDS_URI; "
         f"exec nice -n 10 {shlex.quote(sys.executable)} -c {shlex.quote(code)}"
     )
-    r = subprocess.run(
+    # a timeout ends the whole tree (bridge, node, ...), not only `unshare` (issue 15.2)
+    r = proctree.run(
         ["unshare", "-n", "bash", "-c", script],
         capture_output=True,
         text=True,
         timeout=timeout,
         cwd=HERE,
-        check=False,
     )
     out = r.stdout + r.stderr
     assert r.returncode == 0, f"{inner} failed in the namespace:\n{out[-6000:]}"
@@ -85,7 +86,7 @@ class Bridge:
         self.stats_path = self.dir / "stats.json"
         self.log_path = self.dir / "bridge.log"
         self._log = self.log_path.open("w")
-        self.proc = subprocess.Popen(
+        self.proc = proctree.popen(
             [
                 sys.executable,
                 "-m",
@@ -100,7 +101,11 @@ class Bridge:
         )
 
     def wait(self, timeout: float = 120.0) -> tuple[dict[str, Any], str]:
-        rc = self.proc.wait(timeout=timeout)
+        try:
+            rc = self.proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            proctree.stop(self.proc, timeout_s=2.0)
+            raise
         self._log.close()
         log = self.log_path.read_text()
         assert rc == 0, f"sim_bridge exited {rc}:\n{log}"

@@ -252,6 +252,9 @@ class BridgeIO:
             writers.append(self.rosout.writer)
         self.graph = dds.GraphAnnouncer(self.dp, node_name, namespace)
         self.graph.announce(readers=[self.r_commands.reader, self.r_reset.reader], writers=writers)
+        self._readers = [self.r_commands, self.r_reset]
+        self._writers = [*writers, self.graph.writer]
+        self.closed = False
 
     def publish(self, m: Messages, clock: bool = True, ground_truth: bool = True) -> None:
         if clock:
@@ -282,10 +285,23 @@ class BridgeIO:
             self.dp, self.cmd_topic, msgs.JointState.__idl_typename__, True, self.domain_id
         )
 
-    def close(self) -> None:
+    def close(self, timeout_s: float = 3.0) -> bool:
+        """Delete every DDS entity now, readers then writers then the participant, waiting at
+        most `timeout_s`. False: Cyclone is stuck; the caller should leave with `os._exit`.
+
+        Never left to `Entity.__del__` at interpreter shutdown: that is where the bridge hung in
+        `dds_writer_close` (issue 15.1; why in `dds.close_entities`)."""
+        from sim_bridge import dds
+
         if self.rosout is not None:
             logging.getLogger("sim_bridge").removeHandler(self.rosout)
             self.rosout = None
+        if self.closed:
+            return True
+        self.closed = True
+        return dds.close_entities(
+            dds.shutdown_order(self.dp, self._readers, self._writers), timeout_s
+        )
 
 
 # --------------------------------------------------------------------------------------------

@@ -355,7 +355,10 @@ def main(argv: list[str] | None = None) -> int:
             for t in threading.enumerate():
                 if t is not threading.current_thread():
                     t.join(timeout=5.0)
-        io.close()
+        closed = io.close(CLOSE_TIMEOUT_S)
+        if not closed and sys.exc_info()[0] is not None:
+            log.exception("sim_bridge failed")
+            _hard_exit(1)
     log.info(
         "done: %d ticks, %.2f s sim in %.2f s wall (real-time factor %.3f); commands %d "
         "accepted, %s rejected, %d dropped, %d lockstep timeouts",
@@ -370,7 +373,27 @@ def main(argv: list[str] | None = None) -> int:
     )
     if args.stats_json is not None:
         args.stats_json.write_text(stats.to_json())
+    if not closed:
+        _hard_exit(0)  # the run itself succeeded
     return 0
+
+
+CLOSE_TIMEOUT_S = 3.0
+
+
+def _hard_exit(status: int) -> None:
+    """Leave without interpreter shutdown: a DDS entity that would not close in time would
+    block `Entity.__del__` there (issue 15.1). Output is flushed first."""
+    log.error(
+        "DDS entities did not close within %.1f s (Cyclone blocked); exiting %d without "
+        "interpreter shutdown",
+        CLOSE_TIMEOUT_S,
+        status,
+    )
+    logging.shutdown()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(status)
 
 
 if __name__ == "__main__":

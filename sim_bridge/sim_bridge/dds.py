@@ -11,6 +11,7 @@ from __future__ import annotations
 import logging
 import os
 import re
+import threading
 import time
 import xml.etree.ElementTree as ET
 from collections.abc import Iterable, MutableMapping
@@ -410,3 +411,67 @@ def diagnose_missing_writer(
         topics = sorted({w.topic for w in writers})
         lines.append(f"remote writers exist on other topics: {topics} (topic name or namespace?)")
     return " ".join(lines)
+
+
+# --------------------------------------------------------------------------------------------
+# orderly shutdown
+
+
+def delete_entities(entities: Iterable[Any]) -> None:
+    """dds_delete each entity in the order given, and unregister it from cyclonedds-python so
+    that its `Entity.__del__` never deletes it again (at interpreter shutdown, from GC)."""
+    from cyclonedds.core import Entity
+
+    for ent in entities:
+        ref = getattr(ent, "_ref", None)
+        if ref is None or Entity._entities.pop(ref, None) is None:
+            continue  # not an entity, or already deleted
+        ent._delete(ref)  # a ctypes call: releases the GIL while Cyclone works
+
+
+def close_entities(entities: Iterable[Any], timeout_s: float = 3.0) -> bool:
+    """Delete `entities` in order on a daemon thread; False if that did not finish in time.
+
+    Why (issue 15.1): Cyclone's `dds_writer_close` hands the DDSI writer to its garbage-collector
+    thread and waits on a condition variable, without a timeout, until that thread has torn it
+    down. The teardown waits for every thread Cyclone knows to make progress, and the Python
+    binding's type hooks (sertype free/compare) take the GIL from Cyclone's threads; left to
+    `Entity.__del__` at interpreter shutdown, in whatever order GC picks, one stuck step is a
+    hang forever. Here the order is explicit and the wait bounded. A caller that gets False
+    should flush its output and leave with `os._exit`, leaving nothing for `Entity.__del__`.
+    """
+    ents = list(entities)
+    done = threading.Event()
+
+    def work() -> None:
+        try:
+            delete_entities(ents)
+        finally:
+            done.set()
+
+    threading.Thread(target=work, name="dds-close", daemon=True).start()
+    return done.wait(timeout_s)
+
+
+def shutdown_order(
+    dp: DomainParticipant, readers: Iterable[Reader], writers: Iterable[Any]
+) -> list[Any]:
+    """The participant's entities in deletion order: each reader's waitset, condition and
+    reader, the writers, the topics and implicit publishers/subscribers they kept alive, then
+    the participant itself."""
+    rds = [r.reader for r in readers]
+    first: list[Any] = [e for r in readers for e in (r._ws, r._cond, r.reader)]
+    wrs = list(writers)
+    kept = [
+        k
+        for e in (*rds, *wrs)
+        for k in getattr(e, "_keepalive_entities", [])
+        if k is not None and k is not dp
+    ]
+    out: list[Any] = []
+    seen: set[int] = set()
+    for e in (*first, *wrs, *kept, dp):
+        if e._ref not in seen:
+            seen.add(e._ref)
+            out.append(e)
+    return out
