@@ -1,19 +1,25 @@
-//! Offline replay of a lockstep input sequence through the library, exactly as the node's
-//! lockstep loop feeds it (used by `tests/test_node_dds.py` to check that the node publishes the
-//! library's output). Reads JSON on stdin, writes one JSON line per tick on stdout:
+//! Offline replay of a lockstep input sequence through the library, with the node's own
+//! lockstep pieces: the controller clock on sensor stamps, the [`Inbox`] that feeds messages
+//! in, and the [`Lockstep`] decision (used by `tests/test_node_dds.py` to check that the node
+//! publishes the library's output). Reads JSON on stdin, writes one JSON line per answer on
+//! stdout (`"repeated": true` for a re-sent tick answered again):
 //! `{"policy_dir": "...", "params": ["name=value", ...],
 //!   "steps": [{"stamp": [sec, nanosec], "cmd": [vx, vy, wz] | null,
 //!              "names": [...], "position": [...], "velocity": [...],
 //!              "orientation": [x, y, z, w], "gyro": [x, y, z]}, ...]}`
 
 use msgs::builtin_interfaces::Time;
-use msgs::geometry_msgs::{Quaternion, Vector3};
+use msgs::geometry_msgs::{Quaternion, Twist, Vector3};
 use msgs::sensor_msgs::{Imu, JointState};
+use policy_node::clock::{ControllerClock, Source};
 use policy_node::config::NodeConfig;
 use policy_node::contract::Policy;
+use policy_node::inbox::Inbox;
+use policy_node::schedule::{Decision, Lockstep, SensorState};
 use policy_node::tick::Controller;
 use serde::Deserialize;
 use std::io::Read;
+use std::time::Instant;
 
 #[derive(Deserialize)]
 struct Input {
@@ -47,15 +53,20 @@ fn main() -> anyhow::Result<()> {
     let policy = Policy::load(std::path::Path::new(&inp.policy_dir))?;
     let safety = cfg.safety(&policy.contract);
     let mut ctl = Controller::new(policy, safety, cfg.command());
-    let mut lock_now = 0.0f64;
+    // Lockstep time is the sensor stamps': the instants passed below do not matter.
+    let at = Instant::now();
+    let mut clock = ControllerClock::new(Source::SensorStamps, cfg.sensor_timeout_s, at);
+    let mut lockstep = Lockstep::new(cfg.sensor_timeout_s);
     for s in &inp.steps {
         let stamp = Time {
             sec: s.stamp.0,
             nanosec: s.stamp.1,
         };
-        let t = stamp.as_secs_f64();
-        if let Some(c) = s.cmd {
-            let _ = ctl.on_command(c, lock_now);
+        let mut inbox = Inbox::new(&mut ctl, &mut clock, lockstep.answered());
+        if let Some([x, y, wz]) = s.cmd {
+            let mut twist = Twist::default();
+            (twist.linear.x, twist.linear.y, twist.angular.z) = (x, y, wz);
+            let _ = inbox.command(&twist, at);
         }
         let mut js = JointState {
             name: s.names.clone(),
@@ -75,17 +86,23 @@ fn main() -> anyhow::Result<()> {
             z: s.gyro[2],
         };
         imu.header.stamp = stamp;
-        lock_now = lock_now.max(t);
-        let _ = ctl.on_joint_state(&js, t);
-        let _ = ctl.on_imu(&imu, t);
-        let r = ctl.tick(t);
+        let _ = inbox.joint_state(&js, at);
+        let _ = inbox.imu(&imu, at);
+        let seen = inbox.seen;
+        let (stamp, report) = match lockstep.decide(SensorState::of(&ctl), seen) {
+            Decision::Tick { now, stamp } => (stamp, Some(ctl.tick(now))),
+            Decision::Repeat { stamp } => (stamp, None),
+            Decision::Wait => continue,
+        };
+        let ran = report.as_ref().is_some_and(|r| r.policy_ran);
         let line = serde_json::json!({
             "stamp": [stamp.sec, stamp.nanosec],
-            "mode": r.mode,
+            "mode": ctl.mode(),
             "targets": ctl.targets(),
-            "policy_ran": r.policy_ran,
-            "action": if r.policy_ran { Some(ctl.action()) } else { None },
-            "observation": if r.policy_ran { Some(ctl.observation()) } else { None },
+            "policy_ran": ran,
+            "repeated": report.is_none(),
+            "action": if ran { Some(ctl.action()) } else { None },
+            "observation": if ran { Some(ctl.observation()) } else { None },
         });
         println!("{line}");
     }

@@ -6,19 +6,28 @@
 //! * [`gait_clock`]: the phase and its sin/cos inputs;
 //! * [`command`]: velocity command clamping, rate limiting and staleness;
 //! * [`safety`]: the WAITING → STANDING → WALKING → DAMPING state machine and target guards;
-//! * [`tick`]: one control step combining all of them, with no I/O.
+//! * [`tick`]: one control step combining all of them, with no I/O;
+//! * [`clock`], [`schedule`], [`inbox`]: the controller's clock, when it ticks (real-time
+//!   deadlines, the lockstep rules) and how messages reach it, pure and testable;
+//! * [`node`] with [`ports`], [`logger`], [`payload`]: the ROS 2 node (DDS, `/rosout`).
 
 // Index loops over parallel fixed-size arrays (lower/upper/scale) read better than zips.
 #![allow(clippy::needless_range_loop)]
 
+pub mod clock;
 pub mod command;
 pub mod config;
 pub mod contract;
 pub mod gait_clock;
+pub mod inbox;
+pub mod logger;
 pub mod mlp;
 pub mod node;
 pub mod observation;
+pub mod payload;
+pub mod ports;
 pub mod safety;
+pub mod schedule;
 #[doc(hidden)]
 pub mod test_support;
 pub mod tick;

@@ -32,6 +32,8 @@ pub struct Counters {
     pub rejected_joint_msgs: u64,
     pub rejected_imu_msgs: u64,
     pub rejected_cmd_msgs: u64,
+    /// Messages on any subscription that could not be decoded (e.g. a non-UTF-8 string).
+    pub undecodable_msgs: u64,
     pub transitions: u64,
 }
 
@@ -195,6 +197,11 @@ impl Controller {
                 at: now,
             });
         }
+    }
+
+    /// A message on some subscription could not be decoded; it is only counted.
+    pub fn on_undecodable(&mut self) {
+        self.counters.undecodable_msgs += 1;
     }
 
     /// An operator request; applied on the next tick.

@@ -1,0 +1,448 @@
+//! The node's DDS side: its topics with their QoS, the subscriptions drained into the
+//! controller (through [`Inbox`]) and the publishers of its output. It moves messages only;
+//! what they mean is decided in the library.
+
+use crate::command::{CommandError, RefusalLog};
+use crate::config::NodeConfig;
+use crate::inbox::Inbox;
+use crate::payload;
+use crate::safety::Operator;
+use crate::schedule::LoopStats;
+use crate::tick::{Controller, Status, TickReport};
+use anyhow::{anyhow, Result};
+use log::{debug, error, info, warn};
+use msgs::builtin_interfaces::Time;
+use msgs::geometry_msgs::{Twist, TwistStamped};
+use msgs::nav_msgs::Odometry;
+use msgs::rosgraph_msgs::Clock;
+use msgs::sensor_msgs::{Imu, JointState};
+use msgs::std_msgs::{Float32MultiArray, Float64MultiArray, Header, MultiArrayLayout};
+use ros2_client::dds::rustdds::mio1::{Interest, Registry, Token};
+use ros2_client::qos::{History, WhenFull};
+use ros2_client::{MessageTypeName, Name, Node, Publisher, QosProfile, ReadError, Subscription};
+use serde::de::DeserializeOwned;
+use serde::Serialize;
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+const SENSOR_QOS: QosProfile = QosProfile::subscription_default()
+    .reliability_best_effort()
+    .history(History::KeepLast { depth: 10 });
+const RELIABLE_IN_QOS: QosProfile = QosProfile::subscription_default()
+    .reliability_reliable(WhenFull::Wait(Duration::from_millis(1)))
+    .history(History::KeepLast { depth: 10 });
+const COMMAND_OUT_QOS: QosProfile = QosProfile::publisher_default()
+    .reliability_reliable(WhenFull::Wait(Duration::from_millis(1)))
+    .history(History::KeepLast { depth: 1 });
+const DEBUG_OUT_QOS: QosProfile = QosProfile::publisher_default()
+    .reliability_reliable(WhenFull::Wait(Duration::from_millis(1)))
+    .history(History::KeepLast { depth: 10 });
+
+/// Most samples taken from one subscription per drain (bounds the work per wake-up).
+const MAX_DRAIN: usize = 1000;
+
+/// Split an absolute topic name into a ros2-client `Name`; relative names go under `namespace`.
+pub fn topic_name(topic: &str, namespace: &str) -> Result<Name> {
+    let full = if topic.starts_with('/') {
+        topic.to_owned()
+    } else {
+        format!("{}/{}", namespace.trim_end_matches('/'), topic)
+    };
+    let (ns, base) = full
+        .rsplit_once('/')
+        .ok_or_else(|| anyhow!("bad topic name {topic:?}"))?;
+    let ns = if ns.is_empty() { "/" } else { ns };
+    Name::new(ns, base).map_err(|e| anyhow!("bad topic name {topic:?}: {e:?}"))
+}
+
+/// ROS time on the wall clock, as publishers stamp headers.
+pub fn wall_time() -> Time {
+    let d = SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .unwrap_or_default();
+    Time::from_nanos(i64::try_from(d.as_nanos()).unwrap_or(i64::MAX))
+}
+
+/// One subscription, with its topic for the log and whether its next undecodable message is
+/// warned about (once per subscription until a message decodes again; all are counted).
+struct In<M> {
+    sub: Subscription<M>,
+    topic: String,
+    warn_undecodable: bool,
+}
+
+impl<M: 'static + DeserializeOwned> In<M> {
+    fn new(
+        node: &mut Node,
+        cfg: &NodeConfig,
+        topic: &str,
+        ty: (&str, &str),
+        qos: QosProfile,
+    ) -> Result<In<M>> {
+        let t = node
+            .create_topic(
+                &topic_name(topic, &cfg.namespace)?,
+                MessageTypeName::new(ty.0, ty.1),
+                &qos,
+            )
+            .map_err(|e| anyhow!("topic {topic}: {e:?}"))?;
+        let sub = node
+            .create_subscription(&t, Some(qos))
+            .map_err(|e| anyhow!("subscribing to {topic}: {e:?}"))?;
+        Ok(In {
+            sub,
+            topic: topic.to_owned(),
+            warn_undecodable: true,
+        })
+    }
+
+    /// Take what has arrived (edge-triggered: drain all; cheap when empty, robust to missed
+    /// events), feeding each message with `feed`.
+    fn drain(&mut self, inbox: &mut Inbox<'_>, mut feed: impl FnMut(&mut Inbox<'_>, M)) {
+        for _ in 0..MAX_DRAIN {
+            match self.sub.take() {
+                Ok(Some((m, _))) => {
+                    self.warn_undecodable = true;
+                    feed(inbox, m);
+                }
+                Ok(None) => break,
+                Err(e) => self.undecodable(inbox, &e),
+            }
+        }
+    }
+
+    fn undecodable(&mut self, inbox: &mut Inbox<'_>, e: &ReadError) {
+        inbox.undecodable();
+        let detail = e.to_string();
+        let detail = payload::cut(&detail, 2 * payload::PREFIX_BYTES);
+        if std::mem::replace(&mut self.warn_undecodable, false) {
+            warn!(
+                "undecodable message on {}: {detail} (more like it are counted in /policy/state, not logged)",
+                self.topic
+            );
+        } else {
+            debug!("undecodable message on {}: {detail}", self.topic);
+        }
+    }
+
+    fn register(&mut self, registry: &Registry, token: Token) -> std::io::Result<()> {
+        registry.register(&mut self.sub, token, Interest::READABLE)
+    }
+}
+
+fn publisher<M: Serialize>(
+    node: &mut Node,
+    cfg: &NodeConfig,
+    topic: &str,
+    ty: (&str, &str),
+    qos: QosProfile,
+) -> Result<Publisher<M>> {
+    let t = node
+        .create_topic(
+            &topic_name(topic, &cfg.namespace)?,
+            MessageTypeName::new(ty.0, ty.1),
+            &qos,
+        )
+        .map_err(|e| anyhow!("topic {topic}: {e:?}"))?;
+    node.create_publisher(&t, Some(qos))
+        .map_err(|e| anyhow!("publishing {topic}: {e:?}"))
+}
+
+/// An optional topic: empty name (or a switch off) means none.
+fn optional<T>(on: bool, make: impl FnOnce() -> Result<T>) -> Result<Option<T>> {
+    on.then(make).transpose()
+}
+
+/// Every subscription and publisher of the node.
+pub struct Ports {
+    joint_states: In<JointState>,
+    imu: In<Imu>,
+    cmd: In<Twist>,
+    cmd_stamped: Option<In<TwistStamped>>,
+    operator: In<msgs::std_msgs::String>,
+    height: Option<In<Odometry>>,
+    clock: Option<In<Clock>>,
+    joint_commands: Publisher<JointState>,
+    forward: Option<Publisher<Float64MultiArray>>,
+    state: Publisher<msgs::std_msgs::String>,
+    observation: Publisher<Float32MultiArray>,
+    action: Publisher<Float32MultiArray>,
+    /// Joint names of `/joint_commands`, in policy order.
+    names: Vec<String>,
+    refusals: RefusalLog,
+}
+
+impl Ports {
+    /// Create the topics of `cfg` on `node`.
+    pub fn create(node: &mut Node, cfg: &NodeConfig, joint_names: Vec<String>) -> Result<Ports> {
+        let c = cfg;
+        Ok(Ports {
+            joint_states: In::new(
+                node,
+                c,
+                &c.joint_states_topic,
+                ("sensor_msgs", "JointState"),
+                SENSOR_QOS,
+            )?,
+            imu: In::new(node, c, &c.imu_topic, ("sensor_msgs", "Imu"), SENSOR_QOS)?,
+            cmd: In::new(
+                node,
+                c,
+                &c.cmd_vel_topic,
+                ("geometry_msgs", "Twist"),
+                SENSOR_QOS,
+            )?,
+            cmd_stamped: optional(!c.cmd_vel_stamped_topic.is_empty(), || {
+                In::new(
+                    node,
+                    c,
+                    &c.cmd_vel_stamped_topic,
+                    ("geometry_msgs", "TwistStamped"),
+                    SENSOR_QOS,
+                )
+            })?,
+            operator: In::new(
+                node,
+                c,
+                &c.operator_topic,
+                ("std_msgs", "String"),
+                RELIABLE_IN_QOS,
+            )?,
+            height: optional(!c.base_height_topic.is_empty(), || {
+                In::new(
+                    node,
+                    c,
+                    &c.base_height_topic,
+                    ("nav_msgs", "Odometry"),
+                    SENSOR_QOS,
+                )
+            })?,
+            // Our own /clock reader with the right type (ros2-client's built-in one declares
+            // builtin_interfaces/Time, which a strict peer such as Cyclone does not match).
+            clock: optional(c.use_sim_time, || {
+                In::new(node, c, "/clock", ("rosgraph_msgs", "Clock"), SENSOR_QOS)
+            })?,
+            joint_commands: publisher(
+                node,
+                c,
+                &c.joint_commands_topic,
+                ("sensor_msgs", "JointState"),
+                COMMAND_OUT_QOS,
+            )?,
+            forward: optional(c.publish_forward_commands, || {
+                publisher(
+                    node,
+                    c,
+                    &c.forward_commands_topic,
+                    ("std_msgs", "Float64MultiArray"),
+                    COMMAND_OUT_QOS,
+                )
+            })?,
+            state: publisher(
+                node,
+                c,
+                &c.state_topic,
+                ("std_msgs", "String"),
+                DEBUG_OUT_QOS,
+            )?,
+            observation: publisher(
+                node,
+                c,
+                &c.observation_topic,
+                ("std_msgs", "Float32MultiArray"),
+                DEBUG_OUT_QOS,
+            )?,
+            action: publisher(
+                node,
+                c,
+                &c.action_topic,
+                ("std_msgs", "Float32MultiArray"),
+                DEBUG_OUT_QOS,
+            )?,
+            names: joint_names,
+            refusals: RefusalLog::default(),
+        })
+    }
+
+    /// Wake the poll on every subscription.
+    pub fn register(&mut self, registry: &Registry) -> std::io::Result<()> {
+        self.joint_states.register(registry, Token(0))?;
+        self.imu.register(registry, Token(1))?;
+        self.cmd.register(registry, Token(2))?;
+        if let Some(s) = self.cmd_stamped.as_mut() {
+            s.register(registry, Token(3))?;
+        }
+        self.operator.register(registry, Token(4))?;
+        if let Some(s) = self.height.as_mut() {
+            s.register(registry, Token(5))?;
+        }
+        if let Some(s) = self.clock.as_mut() {
+            s.register(registry, Token(6))?;
+        }
+        Ok(())
+    }
+
+    /// Feed everything that has arrived into the controller: `/clock` first (it times the
+    /// rest), then sensors, commands, operator requests, base height.
+    pub fn drain(&mut self, inbox: &mut Inbox<'_>) {
+        if let Some(s) = self.clock.as_mut() {
+            s.drain(inbox, |i, m| i.clock(m.clock, Instant::now()));
+        }
+        self.joint_states.drain(inbox, |i, m| {
+            if let Err(err) = i.joint_state(&m, Instant::now()) {
+                debug!("rejected JointState: {err}");
+            }
+        });
+        self.imu.drain(inbox, |i, m| {
+            if let Err(err) = i.imu(&m, Instant::now()) {
+                debug!("rejected Imu: {err}");
+            }
+        });
+        let refusals = &mut self.refusals;
+        self.cmd.drain(inbox, |i, m| {
+            log_refusal(refusals, &i.command(&m, Instant::now()));
+        });
+        if let Some(s) = self.cmd_stamped.as_mut() {
+            s.drain(inbox, |i, m| {
+                let wall_s = wall_time().as_secs_f64();
+                log_refusal(refusals, &i.command_stamped(&m, Instant::now(), wall_s));
+            });
+        }
+        self.operator
+            .drain(inbox, |i, m| match m.data.parse::<Operator>() {
+                Ok(op) => {
+                    info!("operator request: {op:?}");
+                    i.operator(op);
+                }
+                Err(err) => warn!("{err}"),
+            });
+        if let Some(s) = self.height.as_mut() {
+            s.drain(inbox, |i, m| {
+                i.base_height(m.pose.pose.position.z, Instant::now())
+            });
+        }
+    }
+
+    /// A tick's output: `/joint_commands` stamped `stamp`, the forward commands, and the
+    /// observation and action when the policy ran.
+    pub fn publish_tick(
+        &self,
+        ctl: &Controller,
+        r: &TickReport,
+        stamp: Time,
+        stats: &mut LoopStats,
+    ) {
+        self.publish_joint_commands(ctl, stamp, stats);
+        if let (Some(fw), Some(targets)) = (&self.forward, ctl.targets()) {
+            let m = Float64MultiArray {
+                layout: MultiArrayLayout::vector("joints", targets.len()),
+                data: targets.to_vec(),
+            };
+            if fw.publish(m).is_err() {
+                stats.publish_errors += 1;
+            }
+        }
+        if r.policy_ran {
+            let obs = Float32MultiArray {
+                layout: MultiArrayLayout::vector("observation", ctl.observation().len()),
+                data: ctl.observation().to_vec(),
+            };
+            let act = Float32MultiArray {
+                layout: MultiArrayLayout::vector("action", ctl.action().len()),
+                data: ctl.action().to_vec(),
+            };
+            if self.observation.publish(obs).is_err() || self.action.publish(act).is_err() {
+                stats.publish_errors += 1;
+            }
+        }
+    }
+
+    /// The controller's current targets on `/joint_commands`, stamped with the sensor stamp
+    /// they answer. False when there are no targets yet.
+    pub fn publish_joint_commands(
+        &self,
+        ctl: &Controller,
+        stamp: Time,
+        stats: &mut LoopStats,
+    ) -> bool {
+        let Some(targets) = ctl.targets() else {
+            return false;
+        };
+        let js = JointState {
+            header: Header {
+                stamp,
+                frame_id: String::new(),
+            },
+            name: self.names.clone(),
+            position: targets.to_vec(),
+            velocity: vec![],
+            effort: vec![],
+        };
+        if self.joint_commands.publish(js).is_err() {
+            stats.publish_errors += 1;
+        }
+        true
+    }
+
+    /// `/policy/state`: the controller's status at `now` and the loop's counters.
+    pub fn publish_state(&self, ctl: &Controller, now: f64, stats: &LoopStats) {
+        let msg = StateMsg {
+            status: ctl.status(now),
+            loop_stats: stats,
+        };
+        match serde_json::to_string(&msg) {
+            Ok(data) => {
+                let _ = self.state.publish(msgs::std_msgs::String { data });
+            }
+            Err(e) => error!("state JSON: {e}"),
+        }
+    }
+}
+
+#[derive(Serialize)]
+struct StateMsg<'a> {
+    #[serde(flatten)]
+    status: Status<'a>,
+    #[serde(rename = "loop")]
+    loop_stats: &'a LoopStats,
+}
+
+fn log_refusal(refusals: &mut RefusalLog, outcome: &Result<(), CommandError>) {
+    let first = refusals.should_log(outcome); // also forgets the kinds once one is accepted
+    if let Err(err) = outcome {
+        if first {
+            warn!("{err} (more like it are counted in /policy/state, not logged)");
+        } else {
+            debug!("{err}");
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ros2_client::NodeName;
+
+    #[test]
+    fn topic_names_map_to_dds_names() {
+        let node = NodeName::new("/", "policy_node").unwrap();
+        let dds = |t: &str, ns: &str| topic_name(t, ns).unwrap().to_dds_name("rt", &node, "");
+        assert_eq!(dds("/joint_states", "/"), "rt/joint_states");
+        assert_eq!(dds("/imu/data", "/"), "rt/imu/data");
+        assert_eq!(
+            dds("/leg_position_controller/commands", "/"),
+            "rt/leg_position_controller/commands"
+        );
+        assert_eq!(dds("cmd_vel", "/robot"), "rt/robot/cmd_vel");
+        assert!(topic_name("/bad name", "/").is_err());
+    }
+
+    #[test]
+    fn wall_time_is_ros_time_now() {
+        let a = wall_time().as_secs_f64();
+        let b = SystemTime::now()
+            .duration_since(UNIX_EPOCH)
+            .unwrap()
+            .as_secs_f64();
+        assert!((b - a).abs() < 1.0 && a > 1.6e9, "{a} {b}");
+    }
+}
