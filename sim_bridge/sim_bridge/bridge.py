@@ -18,12 +18,16 @@ from typing import Any
 import numpy as np
 
 from sim_bridge import msgs
+from sim_bridge.play import ScenarioPlay
 from sim_bridge.sim import CommandRejected, SensorSnapshot, Sim
 from sim_bridge.timing import Pacer
 
 log = logging.getLogger("sim_bridge")
 
 TickHook = Callable[[Sim], None]
+
+#: scenario: wall time between all peers matched and tick 0 (see Bridge.wait_for_peer)
+SCENARIO_SETTLE_S = 0.2
 
 
 # --------------------------------------------------------------------------------------------
@@ -42,6 +46,8 @@ class Topics:
     clock: str = "/clock"
     ground_truth: str = "/sim/ground_truth"
     reset: str = "/sim/reset"
+    variant: str = "/sim/variant"  # latched: the robot variant in force (JSON)
+    cmd_vel: str = "/cmd_vel"  # written only when playing a scenario
 
     def remap(self, rules: list[str]) -> Topics:
         """Apply `from:=to` rules (from = a default name or a field name)."""
@@ -160,6 +166,12 @@ class BridgeStats:
     lateness_p50_ms: float = 0.0
     lateness_p99_ms: float = 0.0
     lateness_max_ms: float = 0.0
+    #: the robot played (Variant.to_dict) and the scenario, if one
+    variant: dict[str, Any] = field(default_factory=dict)
+    scenario: str = ""
+    sensor_dropout_ticks: int = 0  # scenario fault: ticks whose sensors were not published
+    command_drop_ticks: int = 0  # scenario fault: ticks whose answer was ignored
+    cmd_vel_published: int = 0
 
     def to_json(self) -> str:
         return json.dumps(asdict(self), indent=2, sort_keys=True)
@@ -201,6 +213,7 @@ class BridgeIO:
         namespace: str = "/",
         sensor_reliable: bool = False,
         rosout: bool = True,
+        cmd_vel: bool = False,
     ) -> None:
         from cyclonedds.pub import DataWriter
         from cyclonedds.topic import Topic
@@ -225,6 +238,10 @@ class BridgeIO:
         self.w_right_ft = writer(topics.right_ft, msgs.WrenchStamped, sq)
         self.w_ground_truth = writer(topics.ground_truth, msgs.Odometry, sq)
         self.w_clock = writer(topics.clock, msgs.Clock, dds.reliable_qos())
+        # latched (transient local, reliable, last 1): a late joiner or a bag still learns it
+        self.w_variant = writer(topics.variant, msgs.String, dds.discovery_qos())
+        # a scenario's command script; reliable like the demo's (the node reads best effort)
+        self.w_cmd_vel = writer(topics.cmd_vel, msgs.Twist, dds.reliable_qos()) if cmd_vel else None
         self.cmd_topic = dds.dds_topic_name(topics.joint_commands, namespace)
         # reliable like the node's writer (DESIGN §4); a little history so that a command split
         # over several partial messages is never overwritten before it is read
@@ -244,7 +261,10 @@ class BridgeIO:
             self.w_right_ft,
             self.w_ground_truth,
             self.w_clock,
+            self.w_variant,
         ]
+        if self.w_cmd_vel is not None:
+            writers.append(self.w_cmd_vel)
         if rosout:
             self.rosout = dds.RosoutHandler(self.dp, node_name)
             self.rosout.setLevel(logging.INFO)
@@ -256,15 +276,31 @@ class BridgeIO:
         self._writers = [*writers, self.graph.writer]
         self.closed = False
 
-    def publish(self, m: Messages, clock: bool = True, ground_truth: bool = True) -> None:
+    def publish(
+        self, m: Messages, clock: bool = True, ground_truth: bool = True, sensors: bool = True
+    ) -> None:
         if clock:
             self.w_clock.write(m.clock)
-        self.w_joint_states.write(m.joint_states)
-        self.w_imu.write(m.imu)
-        self.w_left_ft.write(m.left_ft)
-        self.w_right_ft.write(m.right_ft)
+        if sensors:
+            self.w_joint_states.write(m.joint_states)
+            self.w_imu.write(m.imu)
+            self.w_left_ft.write(m.left_ft)
+            self.w_right_ft.write(m.right_ft)
         if ground_truth:
             self.w_ground_truth.write(m.ground_truth)
+
+    def publish_variant(self, variant_json: str) -> None:
+        self.w_variant.write(msgs.String(data=variant_json))
+
+    def publish_cmd_vel(self, cmd: tuple[float, float, float]) -> None:
+        if self.w_cmd_vel is None:
+            raise RuntimeError("BridgeIO was made without a /cmd_vel writer (cmd_vel=False)")
+        self.w_cmd_vel.write(
+            msgs.Twist(
+                linear=msgs.Vector3(x=cmd[0], y=cmd[1], z=0.0),
+                angular=msgs.Vector3(x=0.0, y=0.0, z=cmd[2]),
+            )
+        )
 
     def take_commands(self, timeout_s: float = 0.0) -> list[msgs.JointState]:
         return self.r_commands.take(timeout_s)
@@ -277,6 +313,11 @@ class BridgeIO:
 
     def matched_sensor_readers(self) -> int:
         return int(self.w_joint_states.get_publication_matched_status().current_count)
+
+    def matched_cmd_vel_readers(self) -> int:
+        if self.w_cmd_vel is None:
+            return 0
+        return int(self.w_cmd_vel.get_publication_matched_status().current_count)
 
     def diagnose(self) -> str:
         from sim_bridge import dds
@@ -322,11 +363,28 @@ class BridgeOptions:
 
 
 class Bridge:
-    def __init__(self, sim: Sim, io: BridgeIO, options: BridgeOptions | None = None) -> None:
+    def __init__(
+        self,
+        sim: Sim,
+        io: BridgeIO,
+        options: BridgeOptions | None = None,
+        play: ScenarioPlay | None = None,
+    ) -> None:
+        """`play`: a scenario to play (lockstep only): its faults and its /cmd_vel script; its
+        variant and pushes are already in `sim` (play.scenario_sim_config)."""
         self.sim = sim
         self.io = io
         self.opt = options or BridgeOptions()
-        self.stats = BridgeStats(mode="lockstep" if self.opt.lockstep else "realtime")
+        self.play = play
+        if play is not None and not self.opt.lockstep:
+            raise ValueError("a scenario is played in lockstep only")
+        self.stats = BridgeStats(
+            mode="lockstep" if self.opt.lockstep else "realtime",
+            variant=sim.variant.to_dict(),
+            scenario=play.scenario.name if play is not None else "",
+        )
+        self._cmd_vel: tuple[float, float, float] | None = None
+        self._commands_on = True
         self.hooks: list[TickHook] = []
         self.stop_event = threading.Event()
         self._warn = RateLimitedWarning(log)
@@ -357,7 +415,9 @@ class Bridge:
             )
         return True
 
-    def _handle_resets(self) -> None:
+    def _handle_resets(self) -> bool:
+        """Apply /sim/reset requests; True if the sim was reset."""
+        done = False
         for r in self.io.take_resets():
             try:
                 spec = json.loads(r.data) if r.data.strip() else {}
@@ -370,7 +430,9 @@ class Bridge:
                 self._warn.warn("reset", "rejected /sim/reset %r: %s", r.data, e)
                 continue
             self.stats.resets += 1
+            done = True
             log.info("reset (seed %d, pose %s): sim time back to 0", seed, pose or "default")
+        return done
 
     def reset(self, seed: int = 0, **kw: Any) -> None:
         self._reset_seed = seed
@@ -378,12 +440,29 @@ class Bridge:
 
     # -- publishing ----------------------------------------------------------------------------
 
-    def publish(self, snap: SensorSnapshot) -> None:
-        n = self.sim.config.noise
+    def publish(self, snap: SensorSnapshot, sensors: bool = True) -> None:
+        n = self.sim.noise
         m = snapshot_to_messages(
             snap, n.gyro_std, n.acc_std, n.orientation_std, self.opt.world_frame
         )
-        self.io.publish(m, clock=self.opt.publish_clock, ground_truth=self.opt.publish_ground_truth)
+        self.io.publish(
+            m,
+            clock=self.opt.publish_clock,
+            ground_truth=self.opt.publish_ground_truth,
+            sensors=sensors,
+        )
+
+    def publish_variant(self) -> None:
+        """The robot in force, once, latched (a bag then says which robot it came from)."""
+        self.io.publish_variant(self.sim.variant.to_json())
+
+    def _publish_cmd_vel(self, t_ns: int) -> None:
+        """The scenario's command for the tick stamped t_ns (sent before its sensors)."""
+        if self.play is None:
+            return
+        self._cmd_vel = self.play.command(t_ns / 1e9)
+        self.io.publish_cmd_vel(self._cmd_vel)
+        self.stats.cmd_vel_published += 1
 
     def _after_tick(self) -> None:
         self.stats.ticks += 1
@@ -395,7 +474,15 @@ class Bridge:
     def wait_for_peer(self) -> bool:
         end = time.monotonic() + self.opt.wait_for_peer_s
         while time.monotonic() < end and not self.stop_event.is_set():
-            if self.io.matched_command_writers() > 0 and self.io.matched_sensor_readers() > 0:
+            if (
+                self.io.matched_command_writers() > 0
+                and self.io.matched_sensor_readers() > 0
+                and (self.play is None or self.io.matched_cmd_vel_readers() > 0)
+            ):
+                if self.play is not None:
+                    # a scenario's tick-0 /cmd_vel is best effort to the node: give the reader's
+                    # side of discovery (which may trail our match) a moment; wall time only
+                    time.sleep(SCENARIO_SETTLE_S)
                 return True
             time.sleep(0.01)
         ok = self.io.matched_command_writers() > 0
@@ -407,18 +494,32 @@ class Bridge:
         self, max_ticks: int | None = None, duration_s: float | None = None
     ) -> BridgeStats:
         """Publish tick k, wait for the command stamped t_k (or time out), step; repeat."""
-        sim = self.sim
+        sim, play = self.sim, self.play
         wall0 = time.perf_counter()
         ticks = 0
+        dt_ns = sim.substeps * sim.timestep_ns
+        self._publish_cmd_vel(sim.time_ns)
         while not self.stop_event.is_set():
             if max_ticks is not None and ticks >= max_ticks:
                 break
             if duration_s is not None and ticks * sim.control_period_s >= duration_s - 1e-9:
                 break
-            self._handle_resets()
+            if self._handle_resets():
+                self._publish_cmd_vel(sim.time_ns)  # sim time is back at 0
             snap = sim.read_sensors()
-            self.publish(snap)
-            self._await_command(snap)
+            t_s = snap.time_ns / 1e9
+            if play is None or play.sensors_on(t_s):
+                self._commands_on = play is None or play.commands_on(t_s)
+                if not self._commands_on:
+                    self.stats.command_drop_ticks += 1
+                self.publish(snap)
+                self._await_command(snap)
+            else:
+                # sensor dropout: nothing for the node to answer; the targets are held
+                self.stats.sensor_dropout_ticks += 1
+                self.publish(snap, sensors=False)
+            # after this tick's answer, before the next tick's sensors (play.py)
+            self._publish_cmd_vel(snap.time_ns + dt_ns)
             sim.step_control_period()
             ticks += 1
             self._after_tick()
@@ -441,6 +542,8 @@ class Bridge:
                 self.stats.commands_repeated += 1
                 return
             answered.add(key)
+            if not self._commands_on:  # scenario fault: the answer is ignored
+                return
             self.handle_command(cmd)  # a rejected answer still answers this tick
 
         while not answered:
@@ -458,6 +561,8 @@ class Bridge:
             if now >= next_republish:
                 # a best-effort sample may have been lost (or the peer joined late)
                 # the same snapshot: re-reading would draw new noise and break determinism
+                if self._cmd_vel is not None:  # this tick's command, in case it was lost too
+                    self.io.publish_cmd_vel(self._cmd_vel)
                 self.publish(snap)
                 self.stats.lockstep_republished += 1
                 next_republish = now + opt.lockstep_republish_s

@@ -14,6 +14,8 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
+from sim_bridge import cli_variant
+
 log = logging.getLogger("sim_bridge")
 
 
@@ -96,7 +98,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     g = p.add_argument_group("robot and world")
     g.add_argument("--model", type=Path, default=None, help="MJCF (default: the project's)")
-    g.add_argument("--seed", type=int, default=0)
+    g.add_argument("--seed", type=int, default=None, help="default 0 (a scenario's seed)")
     g.add_argument(
         "--init-pose",
         type=_pose,
@@ -179,7 +181,33 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--record-size", default="640x480", metavar="WxH")
     g.add_argument("--stats-json", type=Path, default=None, help="write run statistics here")
     g.add_argument("-v", "--verbose", action="count", default=0)
+    cli_variant.add_arguments(p)
     return p
+
+
+def _scenario_and_variant(args: argparse.Namespace) -> tuple[Any, Any]:
+    """(ScenarioPlay or None, the Variant in force) from the options; raises ValueError."""
+    from sim_bridge.play import ScenarioPlay
+    from sim_bridge.scenario import CommandRanges, find_scenario, load_battery
+
+    if args.scenario is None:
+        if args.scenario_name is not None:
+            raise ValueError("--scenario-name needs --scenario BATTERY.yaml")
+        return None, cli_variant.variant_from_args(args)
+    if args.scenario_name is None:
+        raise ValueError("--scenario needs --scenario-name NAME")
+    if args.policy is None:
+        raise ValueError("--scenario needs --policy: the command ranges are the contract's")
+    if args.variant is not None:
+        raise ValueError("--scenario brings its own variant; --variant cannot be combined")
+    model = None
+    if args.model is not None:  # validate the variants against the MJCF that will play them
+        import mujoco
+
+        model = mujoco.MjModel.from_xml_path(str(args.model))
+    scenario = find_scenario(load_battery(args.scenario, model), args.scenario_name)
+    play = ScenarioPlay(scenario, CommandRanges.from_contract(args.policy))
+    return play, cli_variant.variant_from_args(args, base=scenario.variant)
 
 
 def contract_period(path: Path, joint_names: tuple[str, ...]) -> float:
@@ -251,6 +279,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from sim_bridge import dds
     from sim_bridge.bridge import Bridge, BridgeIO, BridgeOptions, Topics
+    from sim_bridge.play import scenario_sim_config
     from sim_bridge.sim import FaultConfig, NoiseConfig, Push, Sim, SimConfig
 
     try:
@@ -259,6 +288,16 @@ def main(argv: list[str] | None = None) -> int:
     except dds.DdsConfigError as e:
         print(f"sim_bridge: {e}", file=sys.stderr)
         return 2
+
+    try:
+        play, variant = _scenario_and_variant(args)
+    except (ValueError, OSError) as e:  # VariantError, ScenarioError, a missing file
+        print(f"sim_bridge: {e}", file=sys.stderr)
+        return 2
+    if play is not None:
+        args.lockstep = True
+        if args.duration is None and args.ticks is None:
+            args.duration = play.scenario.duration_s
 
     base = SimConfig() if args.model is None else SimConfig(model_path=args.model)
     cfg = SimConfig(
@@ -274,14 +313,20 @@ def main(argv: list[str] | None = None) -> int:
         ),
         faults=FaultConfig(args.command_latency, args.drop_commands),
         pushes=tuple(Push.parse(x) for x in args.push),
-        floor_friction=args.friction,
-        joint_offsets=tuple((args.joint_offset or {}).items()),
+        # --friction and --joint-offset are folded into the variant (cli_variant)
+        variant=variant,
     )
-    sim = Sim(cfg)
+    if play is not None:
+        cfg = scenario_sim_config(play.scenario, cfg)
+    try:
+        sim = Sim(cfg)
+    except ValueError as e:  # a variant naming what this MJCF lacks
+        print(f"sim_bridge: {e}", file=sys.stderr)
+        return 2
     if args.policy is not None and args.control_period is None:
         period = contract_period(args.policy, sim.joint_names)
         cfg = dataclasses.replace(cfg, control_period_s=period)
-        sim = Sim(cfg, model=sim.model)
+        sim = Sim(cfg, model=sim.base_model)
 
     topics = Topics().remap(args.remap)
     io = BridgeIO(
@@ -291,6 +336,7 @@ def main(argv: list[str] | None = None) -> int:
         namespace=args.namespace,
         sensor_reliable=args.sensor_reliable,
         rosout=not args.no_rosout,
+        cmd_vel=play is not None,
     )
     opts = BridgeOptions(
         lockstep=args.lockstep,
@@ -301,8 +347,14 @@ def main(argv: list[str] | None = None) -> int:
         publish_clock=not args.no_clock,
         publish_ground_truth=not args.no_ground_truth,
     )
-    bridge = Bridge(sim, io, opts)
-    bridge.reset(seed=args.seed, pose=args.init_pose)
+    bridge = Bridge(sim, io, opts, play=play)
+    seed = play.scenario.seed if play is not None and args.seed is None else args.seed or 0
+    bridge.reset(seed=seed, pose=args.init_pose)
+    bridge.publish_variant()
+    if play is not None:
+        log.info("scenario %r (%.1f s)", play.scenario.name, play.scenario.duration_s)
+    if not sim.variant.is_nominal():
+        log.info("robot variant %r: %s", sim.variant.name, sim.variant.to_json())
     log.info(
         "%s: %s, domain %d, DDS %s; %d joints, control period %.4f s (%d x %.4f s physics)",
         args.node_name,

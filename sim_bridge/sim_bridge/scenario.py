@@ -36,6 +36,13 @@ class ScenarioError(ValueError):
     """A scenario that cannot be played; the message names the scenario and the field."""
 
 
+def tick_time(k: int, control_period_s: float) -> float:
+    """Sim time of tick k as every player computes it: integer nanoseconds / 1e9, the double
+    nearest the true time (k * 0.02 is not always: a fault or a step at 6.0 s must start on the
+    same tick in the bridge and in the plain-MuJoCo evaluator)."""
+    return k * round(control_period_s * 1e9) / 1e9
+
+
 # --------------------------------------------------------------------------------------------
 # commands
 

@@ -29,10 +29,21 @@ class FakeIO:
         self.script = script or (lambda t_ns, n: [])
         self.resets: list[msgs.String] = []
         self.calls = 0
+        self.events: list[tuple] = []
 
-    def publish(self, m, clock=True, ground_truth=True) -> None:
-        self.published.append(msgs.ns_from_time(m.joint_states.header.stamp))
+    def publish(self, m, clock=True, ground_truth=True, sensors=True) -> None:
+        t = msgs.ns_from_time(m.joint_states.header.stamp)
+        self.events.append(("sensors" if sensors else "clock", t))
+        if not sensors:
+            return
+        self.published.append(t)
         self.messages.append(m)
+
+    def publish_cmd_vel(self, cmd) -> None:
+        self.events.append(("cmd_vel", cmd))
+
+    def publish_variant(self, text) -> None:
+        self.events.append(("variant", text))
 
     def take_commands(self, timeout_s=0.0):
         self.calls += 1
@@ -227,3 +238,140 @@ def test_republishing_a_tick_keeps_lockstep_deterministic():
     for i in range(1, len(delayed)):
         if io.published[i] == io.published[i - 1]:
             assert delayed[i] == delayed[i - 1]  # identical sample, not new noise
+
+
+# --------------------------------------------------------------------------------------------
+# playing a scenario (sim_bridge --scenario)
+
+
+def _play(**kw):
+    from sim_bridge.play import ScenarioPlay, scenario_sim_config
+    from sim_bridge.scenario import CommandRanges, CommandScript, CommandStep, Scenario
+    from sim_bridge.sim import SimConfig
+    from sim_bridge.variant import Variant
+
+    scenario = Scenario(
+        name="t",
+        variant=kw.pop("variant", Variant(name="t", payload_kg=5.0)),
+        commands=CommandScript(
+            steps=(CommandStep(0.0, (0.2, 0.0, 0.0)), CommandStep(0.06, (0.5, 0.1, -0.2)))
+        ),
+        duration_s=0.2,
+        **kw,
+    )
+    play = ScenarioPlay(scenario, CommandRanges((-0.3, -0.3, -0.5), (1.0, 0.3, 0.5)))
+    return play, Sim(scenario_sim_config(scenario, SimConfig()))
+
+
+def test_scenario_command_for_tick_k_is_published_after_answer_k_minus_1_before_sensors_k():
+    play, sim = _play()
+    io = FakeIO(lambda t_ns, n: [js(t_ns, ["leg_left_1_joint"], [0.01])])
+    b = Bridge(sim, io, BridgeOptions(lockstep=True, lockstep_timeout_s=0.2), play=play)
+    stats = b.run_lockstep(duration_s=0.1)
+    seq = [e for e in io.events if e[0] in ("cmd_vel", "sensors")]
+    # cmd(t0) sensors(t0) cmd(t1) sensors(t1) ...: each tick's command just before its sensors
+    for k in range(5):
+        cmd, sens = seq[2 * k], seq[2 * k + 1]
+        assert sens == ("sensors", k * T)
+        assert cmd == ("cmd_vel", play.command(k * T / 1e9))
+    assert seq[2][1] == (0.2, 0.0, 0.0)
+    assert seq[6][1] == (0.5, 0.1, -0.2)  # tick 3 (t = 0.06 s): the step at 0.06 s
+    assert stats.scenario == "t"
+    assert stats.variant["payload_kg"] == 5.0
+    assert json.loads(stats.to_json())["variant"]["name"] == "t"
+
+
+def test_scenario_sensor_dropout_publishes_no_sensors_and_does_not_wait():
+    from sim_bridge.scenario import Fault
+
+    play, sim = _play(faults=(Fault("sensor_dropout", 0.04, 0.06),))
+    io = FakeIO(lambda t_ns, n: [js(t_ns, ["leg_left_1_joint"], [0.01])])
+    b = Bridge(sim, io, BridgeOptions(lockstep=True, lockstep_timeout_s=2.0), play=play)
+    stats = b.run_lockstep(duration_s=0.2)
+    assert io.published == [k * T for k in range(10) if k not in (2, 3, 4)]
+    assert [t for kind, t in io.events if kind == "clock"] == [2 * T, 3 * T, 4 * T]
+    assert stats.sensor_dropout_ticks == 3
+    assert stats.lockstep_timeouts == 0
+    assert stats.ticks == 10
+
+
+def test_scenario_command_drop_ignores_the_answers_of_those_ticks():
+    from sim_bridge.scenario import Fault
+
+    play, sim = _play(faults=(Fault("command_drop", 0.04, 0.04),))
+    i = sim.joint_index["leg_left_1_joint"]
+    seen = []
+
+    def script(t_ns, n):
+        seen.append(sim.targets[i])
+        return [js(t_ns, ["leg_left_1_joint"], [0.01 * (t_ns // T + 1)])]
+
+    b = Bridge(sim, FakeIO(script), BridgeOptions(lockstep=True, lockstep_timeout_s=0.2), play=play)
+    stats = b.run_lockstep(duration_s=0.12)
+    assert stats.command_drop_ticks == 2
+    assert stats.commands_accepted == 4
+    # ticks 2 and 3 answered 0.03 and 0.04, ignored: tick 4 still holds tick 1's 0.02
+    assert seen[4] == pytest.approx(0.02)
+    assert sim.targets[i] == pytest.approx(0.06)
+
+
+def test_scenario_needs_lockstep():
+    play, sim = _play()
+    with pytest.raises(ValueError, match="lockstep"):
+        Bridge(sim, FakeIO(), BridgeOptions(lockstep=False), play=play)
+
+
+def test_cli_variant_options_build_the_variant():
+    from sim_bridge.cli import build_parser
+    from sim_bridge.cli_variant import variant_from_args
+    from sim_bridge.variant import Variant
+
+    args = build_parser().parse_args(
+        [
+            "--payload-kg",
+            "10",
+            "--kp-scale",
+            "0.6",
+            "--effort-limits",
+            "urdf",
+            "--imu-rpy-deg",
+            "3,0,0",
+            "--latency-periods",
+            "2",
+            "--gains",
+            "3000,10",
+            "--joint-gain-scale",
+            "leg_left_4_joint=0.5:1.2",
+            "--friction",
+            "0.3",
+            "--joint-offset",
+            "leg_left_1_joint=0.01",
+        ]
+    )
+    v = variant_from_args(args)
+    assert v == Variant(
+        name="custom",
+        payload_kg=10.0,
+        kp_scale=0.6,
+        effort_limits="urdf",
+        imu_rpy_deg=(3.0, 0.0, 0.0),
+        latency_periods=2.0,
+        gains=(3000.0, 10.0),
+        joint_gain_scale=(("leg_left_4_joint", 0.5, 1.2),),
+        friction=0.3,
+        encoder_offsets=(("leg_left_1_joint", 0.01),),
+    )
+    assert variant_from_args(build_parser().parse_args([])) == Variant()
+
+
+def test_cli_refuses_a_broken_variant_or_scenario(tmp_path, capsys):
+    f = tmp_path / "v.yaml"
+    f.write_text("payload_body: torso\n")
+    assert main(["--variant", str(f), "--ticks", "1"]) == 2
+    assert "unknown body 'torso'" in capsys.readouterr().err
+    b = tmp_path / "b.yaml"
+    b.write_text("scenarios:\n  - {name: s1, duration_s: 1, variant: {kp_scale: -1}}\n")
+    assert main(["--scenario", str(b), "--scenario-name", "s1", "--policy", "x"]) == 2
+    assert "'s1'" in capsys.readouterr().err
+    assert main(["--scenario", str(b), "--scenario-name", "s1"]) == 2
+    assert "--policy" in capsys.readouterr().err
