@@ -19,6 +19,7 @@ pub mod command;
 pub mod config;
 pub mod contract;
 pub mod gait_clock;
+pub mod imu_mount;
 pub mod inbox;
 pub mod logger;
 pub mod mlp;
@@ -26,6 +27,9 @@ pub mod node;
 pub mod observation;
 pub mod payload;
 pub mod ports;
+pub mod ros_args;
+pub mod ros_names;
+pub mod ros_params;
 pub mod safety;
 pub mod schedule;
 #[doc(hidden)]

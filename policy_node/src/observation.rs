@@ -6,9 +6,12 @@
 //! * projected gravity `R(q)ᵀ · (0, 0, −1)` with `q` the IMU orientation in ROS order
 //!   `(x, y, z, w)` (base orientation in the world frame);
 //! * yaw rate = gyro z in the base frame;
+//! * both from the IMU reading turned into `base_link` first ([`imu_sample_in_base`], the
+//!   mount in [`crate::imu_mount`]);
 //! * the clamped command, the previous action, the gait clock inputs.
 
 use crate::contract::{Contract, SegmentKind};
+use crate::imu_mount::ImuMount;
 use msgs::builtin_interfaces::Time;
 use msgs::sensor_msgs::{Imu, JointState};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
@@ -195,6 +198,12 @@ pub fn imu_sample(imu: &Imu) -> Result<ImuSample, SensorError> {
     })
 }
 
+/// Validate an IMU message and turn it into the base frame ([`ImuMount`]): what projected
+/// gravity and yaw rate are computed from.
+pub fn imu_sample_in_base(imu: &Imu, mount: &ImuMount) -> Result<ImuSample, SensorError> {
+    imu_sample(imu).map(|s| mount.to_base(s))
+}
+
 /// Builds the observation vector from the contract's segment table.
 #[derive(Debug, Clone)]
 pub struct ObservationBuilder {
@@ -367,6 +376,28 @@ mod tests {
         let mut m = imu(0.0, 0.0, 0.0, 1.0);
         m.linear_acceleration.x = f64::NAN;
         assert!(imu_sample(&m).is_ok());
+    }
+
+    /// A flipped IMU (REEM-C's `imu_link`, rpy (π, 0, 0)) on an upright base reports
+    /// (x, y, z, w) = (1, 0, 0, 0) and a negated yaw rate; in the base frame it is upright.
+    #[test]
+    fn imu_in_base_frame() {
+        let mut m = imu(1.0, 0.0, 0.0, 0.0);
+        m.angular_velocity.z = -0.5;
+        let flipped = ImuMount::from_param(&[std::f64::consts::PI, 0.0, 0.0]).unwrap();
+        let s = imu_sample_in_base(&m, &flipped).unwrap();
+        let g = s.projected_gravity();
+        assert!(g[0].abs() < 1e-12 && g[1].abs() < 1e-12 && (g[2] + 1.0).abs() < 1e-12);
+        assert!((s.gyro[2] - 0.5).abs() < 1e-12);
+        // Invalid input is refused before the transform, as before.
+        m.orientation.w = f64::NAN;
+        assert_eq!(
+            imu_sample_in_base(&m, &flipped),
+            Err(SensorError::NonFiniteImu("orientation"))
+        );
+        // The identity mount changes nothing.
+        let m = imu(0.1, -0.2, 0.3, (1.0f64 - 0.14).sqrt());
+        assert_eq!(imu_sample_in_base(&m, &ImuMount::IDENTITY), imu_sample(&m));
     }
 
     #[test]
