@@ -37,6 +37,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from reemc_tools import proctree
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import REPO, LoadProbe, cpu_ns, rss_kib, stats_us, write_json  # noqa: E402
@@ -65,10 +66,8 @@ def run_in_netns(args: list[str], domain: int, timeout_s: float) -> None:
         f"set -e; ip link set lo up; export ROS_DOMAIN_ID={domain}; unset CYCLONEDDS_URI; "
         f"export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST; exec {cmd}"
     )
-    try:
-        r = subprocess.run(
-            ["unshare", "-n", "bash", "-c", script], timeout=timeout_s, check=False, cwd=REPO
-        )
+    try:  # a timeout ends the whole tree, not only `unshare` (issue 15.2)
+        r = proctree.run(["unshare", "-n", "bash", "-c", script], timeout=timeout_s, cwd=REPO)
     except subprocess.TimeoutExpired as e:
         raise SystemExit(f"dds_bench {args[0]}: no result within {timeout_s:.0f} s") from e
     if r.returncode != 0:
@@ -86,21 +85,13 @@ class Child:
         self.log_path = logdir / f"{name}.log"
         self.log = self.log_path.open("w")
         env = dict(os.environ, RUST_LOG=os.environ.get("RUST_LOG", "error"))
-        self.p = subprocess.Popen(
-            argv, stdout=self.log, stderr=subprocess.STDOUT, cwd=REPO, env=env
-        )
+        self.p = proctree.popen(argv, stdout=self.log, stderr=subprocess.STDOUT, cwd=REPO, env=env)
 
     def alive(self) -> bool:
         return self.p.poll() is None
 
     def stop(self) -> int | None:
-        if self.p.poll() is None:
-            self.p.terminate()
-            try:
-                self.p.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                self.p.kill()
-                self.p.wait(timeout=5)
+        proctree.stop(self.p, timeout_s=5.0)
         self.log.close()
         return self.p.returncode
 

@@ -8,10 +8,11 @@ from __future__ import annotations
 
 import argparse
 import re
-import subprocess
 import sys
 from pathlib import Path
 from typing import Any
+
+from reemc_tools import proctree
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import REPO, write_json  # noqa: E402
@@ -32,7 +33,7 @@ def latency_example(n: int, timeout: float) -> dict[str, Any]:
     exe = REPO / "target" / "release" / "examples" / "latency"
     if not exe.exists():
         raise SystemExit(f"{exe} missing: cargo build --release -p policy_node --example latency")
-    r = subprocess.run(
+    r = proctree.run(  # a timeout ends cargo and what it started
         [str(exe), str(n)], capture_output=True, text=True, timeout=timeout, check=True, cwd=REPO
     )
     out: dict[str, Any] = {"command": f"target/release/examples/latency {n}", "rows": {}}
@@ -49,7 +50,7 @@ def latency_example(n: int, timeout: float) -> dict[str, Any]:
 
 
 def criterion(timeout: float) -> dict[str, Any]:
-    r = subprocess.run(
+    r = proctree.run(  # a timeout ends cargo and what it started
         [
             "cargo",
             "bench",

@@ -16,6 +16,7 @@ code: `git archive HEAD~1 sim_bridge/sim_bridge | tar -x -C /tmp/old`, DIR=/tmp/
 from __future__ import annotations
 
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -33,6 +34,8 @@ DT_NS = 20_000_000
 
 
 def _backtrace(pid: int) -> str:
+    if shutil.which("gdb") is None:
+        return "(gdb is not installed: no backtrace)"
     r = subprocess.run(
         ["gdb", "-p", str(pid), "-batch", "-ex", "thread apply all bt 25"],
         capture_output=True,

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from reemc_tools import netns
+from reemc_tools import netns, proctree
 from reemc_tools.topics import (
     DEFAULT_RECORD,
     KNOWN_TOPICS,
@@ -427,7 +427,8 @@ def run(a: argparse.Namespace) -> int:
     bridge_log = (out / "sim_bridge.log").open("w")
     # The bridge waits (lockstep) for the node's command writer before tick 0; starting the node
     # only once the recorder has matched the bridge's writers keeps tick 0 in the bag.
-    bridge = subprocess.Popen(bridge_cmd, stdout=bridge_log, stderr=subprocess.STDOUT, env=env)
+    # own sessions, tied to this process, ended whole (proctree; issue 15.2)
+    bridge = proctree.popen(bridge_cmd, stdout=bridge_log, stderr=subprocess.STDOUT, env=env)
     if not rec.wait_matched(["/sim/ground_truth"], 30.0):
         print("warning: the recorder saw no bridge writers within 30 s", flush=True)
     from sim_bridge import msgs
@@ -440,7 +441,7 @@ def run(a: argparse.Namespace) -> int:
         else None
     )
     cmd_w.write(_twist(script[0].command))
-    node = subprocess.Popen(node_cmd, stdout=node_log, stderr=subprocess.STDOUT, env=env)
+    node = proctree.popen(node_cmd, stdout=node_log, stderr=subprocess.STDOUT, env=env)
     relay_w = None
     relay_matched = False
     if raw is not None:
@@ -527,13 +528,7 @@ def run(a: argparse.Namespace) -> int:
         time.sleep(0.3)
     finally:
         for p in (node, bridge):
-            if p.poll() is None:
-                p.send_signal(signal.SIGINT)
-                try:
-                    p.wait(timeout=5)
-                except subprocess.TimeoutExpired:
-                    p.kill()
-                    p.wait()
+            proctree.stop(p, timeout_s=5.0, sig=signal.SIGINT)
         rec.wait_idle()
         rec.close()
         node_log.close()

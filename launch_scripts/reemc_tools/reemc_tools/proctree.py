@@ -147,7 +147,11 @@ def stop(p: subprocess.Popen, timeout_s: float = 10.0, sig: int = signal.SIGTERM
 
 
 def run(
-    argv: Sequence[str], timeout: float | None = None, capture_output: bool = False, **kw: Any
+    argv: Sequence[str],
+    timeout: float | None = None,
+    capture_output: bool = False,
+    check: bool = False,
+    **kw: Any,
 ) -> subprocess.CompletedProcess:
     """`subprocess.run` whose timeout ends the whole tree before raising TimeoutExpired."""
     if capture_output:
@@ -163,4 +167,6 @@ def run(
         kill_tree(p.pid)
         p.wait()
         raise
+    if check and p.returncode:
+        raise subprocess.CalledProcessError(p.returncode, p.args, out, err)
     return subprocess.CompletedProcess(p.args, p.returncode, out, err)
