@@ -378,3 +378,16 @@ def test_variant_file_errors_name_the_file_and_field(tmp_path, model):
     # apply_to_model validates too: a Sim never plays a variant its model lacks names for
     with pytest.raises(VariantError, match="unknown body"):
         Sim(SimConfig(variant=Variant(payload_body="head_link")), model=model)
+
+
+def test_shipped_variant_files_load_and_validate(model):
+    files = sorted((MODEL_PATH.parent.parent / "variants").glob("*.yaml"))
+    assert [f.stem for f in files] == ["lab_example", "pal_gains", "urdf_robot"]
+    for f in files:
+        v = Variant.load(f)
+        v.validate(model)
+        assert not v.is_nominal(), f
+    urdf = Variant.load(files[2])
+    assert Sim(SimConfig(variant=urdf), model=model).total_mass == pytest.approx(
+        box.URDF_TOTAL_MASS_KG, abs=0.01
+    )
