@@ -27,7 +27,7 @@ import numpy as np
 import numpy.typing as npt
 
 from sim_bridge.model import MODEL_PATH, STAND_KEY
-from sim_bridge.variant import Variant
+from sim_bridge.variant import Variant, set_floor_friction
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -380,11 +380,9 @@ class Sim:
             self._joint_offset[self.joint_index[name]] += off
         v = self.variant
         self.noise = self.config.noise.combined(NoiseConfig.from_variant(v))
-        # IMU mount: the sensor frame in base_link, and the biases in that frame
-        self._imu_mount = v.imu_quat()
-        self._imu_mounted = bool(np.any(self._imu_mount[1:] != 0.0))
-        self._gyro_bias = np.asarray(v.gyro_bias, dtype=np.float64)
-        self._accel_bias = np.asarray(v.accel_bias, dtype=np.float64)
+        # IMU mount and biases (the variant's imu_reading); skipped when there are none, so the
+        # nominal readings stay bit-identical
+        self._imu_variant = any(v.imu_rpy_deg) or any(v.gyro_bias) or any(v.accel_bias)
         # sensor -> target latency in physics steps: the fault's seconds (rounded up) plus the
         # variant's whole control periods
         f = self.config.faults
@@ -426,13 +424,9 @@ class Sim:
         """Sliding friction of the floor and of every explicit contact pair with the floor."""
         if not (math.isfinite(mu) and mu > 0.0):
             raise ValueError(f"floor friction must be > 0, got {mu}")
-        m = self.model
         if self._floor < 0:
             raise ModelError("MJCF has no geom named 'floor'")
-        m.geom_friction[self._floor, 0] = mu
-        for p in range(m.npair):
-            if self._floor in (m.pair_geom1[p], m.pair_geom2[p]):
-                m.pair_friction[p, 0:2] = mu
+        set_floor_friction(self.model, mu)
 
     def reset(
         self,
@@ -644,13 +638,8 @@ class Sim:
         quat /= np.linalg.norm(quat)
         gyro = sd[self._sens["imu_gyro"]].copy()
         acc = sd[self._sens["imu_acc"]].copy()
-        if self._imu_mounted:  # what an IMU mounted rotated in base_link reports, in its frame
-            mount = self._imu_mount
-            quat = quat_mul(quat, mount)
-            gyro = quat_rotate_inverse(mount, gyro)
-            acc = quat_rotate_inverse(mount, acc)
-        gyro += self._gyro_bias
-        acc += self._accel_bias
+        if self._imu_variant:  # what an IMU mounted rotated in base_link reports, in its frame
+            quat, gyro, acc = self.variant.imu_reading(quat, gyro, acc)
         # MuJoCo's force/torque sensors report what the parent exerts on the sensor body;
         # the ground's wrench on the foot is the opposite (+z up when standing).
         lf = -sd[self._sens["left_foot_force"]]

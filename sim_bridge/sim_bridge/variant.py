@@ -271,6 +271,22 @@ class Variant:
             ]
         )
 
+    def imu_reading(
+        self, quat_wxyz: FloatArray, gyro: FloatArray, acc: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """What this variant's IMU reports, from the base_link frame's orientation in the world
+        and gyro / accelerometer in base_link: orientation q_base ⊗ q_mount, the vectors in the
+        IMU frame (R_mount^T v) plus the biases. (policy_node's `imu_mount` undoes exactly this
+        mount.) Noise is the caller's, on top."""
+        mount = self.imu_quat()
+        q = np.empty(4)
+        mujoco.mju_mulQuat(q, np.asarray(quat_wxyz, dtype=np.float64), mount)
+        inv = np.array([mount[0], -mount[1], -mount[2], -mount[3]])
+        g, a = np.empty(3), np.empty(3)
+        mujoco.mju_rotVecQuat(g, np.asarray(gyro, dtype=np.float64), inv)
+        mujoco.mju_rotVecQuat(a, np.asarray(acc, dtype=np.float64), inv)
+        return q, g + np.asarray(self.gyro_bias), a + np.asarray(self.accel_bias)
+
     def latency_substeps(self, timestep_s: float, control_period_s: float) -> int:
         """The latency in physics steps: round(latency_periods * period / timestep)."""
         return round(self.latency_periods * control_period_s / timestep_s)
