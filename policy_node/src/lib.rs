@@ -32,6 +32,8 @@ pub mod ros_names;
 pub mod ros_params;
 pub mod safety;
 pub mod schedule;
+pub mod target_rate;
 #[doc(hidden)]
 pub mod test_support;
 pub mod tick;
+pub mod trajectory;
