@@ -233,7 +233,9 @@ class SensorSnapshot:
 
     @property
     def time_s(self) -> float:
-        return self.time_ns * 1e-9
+        # integer ns / 1e9 is the double nearest the true time (ns * 1e-9 is not, 40 % of
+        # the time): pushes and scenario windows switch on the same step in every player
+        return self.time_ns / 1e9
 
 
 @dataclass(frozen=True)
@@ -418,7 +420,9 @@ class Sim:
 
     @property
     def time_s(self) -> float:
-        return self.time_ns * 1e-9
+        # integer ns / 1e9 is the double nearest the true time (ns * 1e-9 is not, 40 % of
+        # the time): pushes and scenario windows switch on the same step in every player
+        return self.time_ns / 1e9
 
     def set_floor_friction(self, mu: float) -> None:
         """Sliding friction of the floor and of every explicit contact pair with the floor."""
