@@ -1,4 +1,5 @@
-//! Safety: the mode state machine (DESIGN §6) and the guards every published target passes.
+//! Safety: the mode state machine (DESIGN §6, [`ModeMachine`]) and the guards every published
+//! target passes.
 //!
 //! ```text
 //!  WAITING ──fresh valid joints+IMU──▶ STANDING ──ramp done (+settle, auto_walk) or "walk"──▶ WALKING
@@ -15,10 +16,11 @@ use crate::contract::Contract;
 use serde::Serialize;
 
 /// The controller's mode.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "SCREAMING_SNAKE_CASE")]
 pub enum Mode {
     /// No fresh, valid sensor data yet; nothing is commanded.
+    #[default]
     Waiting,
     /// Ramping from the measured pose to the contract's default pose.
     Standing,
@@ -137,6 +139,120 @@ impl std::fmt::Display for Transition {
             "{} → {} at t={:.3} s: {}",
             self.from, self.to, self.at, self.reason
         )
+    }
+}
+
+/// The mode state machine: the mode, since when, and every rule that changes it. The
+/// controller supplies the facts (faults, fall checks, the targets' guard) in tick order.
+#[derive(Debug, Clone, Default)]
+pub struct ModeMachine {
+    mode: Mode,
+    since: f64,
+    walk_requested: bool,
+    last: Option<Transition>,
+    count: u64,
+}
+
+impl ModeMachine {
+    pub fn new() -> ModeMachine {
+        ModeMachine::default()
+    }
+
+    pub fn mode(&self) -> Mode {
+        self.mode
+    }
+
+    /// Controller time of the last transition (s).
+    pub fn since(&self) -> f64 {
+        self.since
+    }
+
+    pub fn last_transition(&self) -> Option<&Transition> {
+        self.last.as_ref()
+    }
+
+    /// Transitions so far.
+    pub fn count(&self) -> u64 {
+        self.count
+    }
+
+    fn go(&mut self, to: Mode, reason: Reason, now: f64, out: &mut Vec<Transition>) {
+        let t = Transition {
+            from: self.mode,
+            to,
+            reason,
+            at: now,
+        };
+        self.mode = to;
+        self.since = now;
+        self.count += 1;
+        self.last = Some(t.clone());
+        out.push(t);
+    }
+
+    /// An operator request, first in a tick (requests are deliberate): `stop` damps, `reset`
+    /// leaves DAMPING, `walk` is remembered until STANDING can use it.
+    pub fn operator(&mut self, op: Option<Operator>, now: f64, out: &mut Vec<Transition>) {
+        match op {
+            Some(Operator::Stop) if self.mode != Mode::Damping => {
+                self.go(Mode::Damping, Reason::OperatorStop, now, out)
+            }
+            Some(Operator::Reset) if self.mode == Mode::Damping => {
+                self.go(Mode::Waiting, Reason::OperatorReset, now, out)
+            }
+            Some(Operator::Walk) => self.walk_requested = true,
+            _ => {}
+        }
+    }
+
+    /// The sensors' verdict: WAITING → STANDING when there is no `fault` (true: the ramp
+    /// starts from the measured pose now); STANDING or WALKING → DAMPING on a `fault` or a
+    /// `fall`, in the same tick.
+    pub fn sensors(
+        &mut self,
+        fault: Option<Reason>,
+        fall: Option<Reason>,
+        now: f64,
+        out: &mut Vec<Transition>,
+    ) -> bool {
+        let stand = self.mode == Mode::Waiting && fault.is_none();
+        if stand {
+            self.go(Mode::Standing, Reason::SensorsReady, now, out);
+        }
+        if matches!(self.mode, Mode::Standing | Mode::Walking) {
+            if let Some(r) = fault.or(fall) {
+                self.go(Mode::Damping, r, now, out);
+            }
+        }
+        stand
+    }
+
+    /// STANDING → WALKING once the ramp is done: at an operator `walk`, or by itself after the
+    /// settle time with `auto_walk`. True when walking begins (gait tick 0, last action 0).
+    pub fn stand(&mut self, p: &SafetyParams, now: f64, out: &mut Vec<Transition>) -> bool {
+        if self.mode != Mode::Standing {
+            return false;
+        }
+        // The epsilon absorbs float time accumulated by the caller.
+        let elapsed = now - self.since + 1e-9;
+        let ramp_done = elapsed >= p.stand_ramp_s;
+        let reason = if ramp_done && self.walk_requested {
+            Reason::OperatorWalk
+        } else if ramp_done && p.auto_walk && elapsed >= p.stand_ramp_s + p.stand_settle_s {
+            Reason::StandComplete
+        } else {
+            return false;
+        };
+        self.walk_requested = false;
+        self.go(Mode::Walking, reason, now, out);
+        true
+    }
+
+    /// A computed target was not finite: DAMPING, unless already there.
+    pub fn non_finite_target(&mut self, now: f64, out: &mut Vec<Transition>) {
+        if self.mode != Mode::Damping {
+            self.go(Mode::Damping, Reason::NonFiniteTarget, now, out);
+        }
     }
 }
 
@@ -307,5 +423,106 @@ mod tests {
         let j = serde_json::to_value(&t).unwrap();
         assert_eq!(j["to"], "DAMPING");
         assert_eq!(j["reason"]["kind"], "fall");
+    }
+
+    fn machine_in(mode: Mode) -> (ModeMachine, Vec<Transition>) {
+        let mut m = ModeMachine::new();
+        let mut out = Vec::new();
+        let p = params();
+        if mode != Mode::Waiting {
+            assert!(m.sensors(None, None, 0.0, &mut out));
+        }
+        if mode == Mode::Walking {
+            assert!(m.stand(&p, 1.0, &mut out));
+        }
+        if mode == Mode::Damping {
+            m.operator(Some(Operator::Stop), 0.5, &mut out);
+        }
+        assert_eq!(m.mode(), mode);
+        (m, Vec::new())
+    }
+
+    fn params() -> SafetyParams {
+        SafetyParams {
+            stand_ramp_s: 0.5,
+            stand_settle_s: 0.25,
+            ..SafetyParams::from_contract(&synthetic_contract())
+        }
+    }
+
+    #[test]
+    fn machine_stands_when_sensors_are_ready_and_damps_on_a_fault_or_fall() {
+        let (mut m, mut out) = machine_in(Mode::Waiting);
+        let stale = Reason::StaleImu { age_s: 1.0 };
+        assert!(!m.sensors(Some(stale.clone()), None, 0.1, &mut out));
+        assert_eq!(
+            (m.mode(), out.len()),
+            (Mode::Waiting, 0),
+            "a fault keeps WAITING"
+        );
+        let fall = Reason::Fall {
+            tilt_rad: 1.0,
+            max_tilt_rad: 0.8,
+        };
+        // no fault but a fall: STANDING and DAMPING in the same tick
+        assert!(m.sensors(None, Some(fall.clone()), 0.2, &mut out));
+        assert_eq!(m.mode(), Mode::Damping);
+        assert_eq!(out.len(), 2);
+        assert_eq!(out[1].reason, fall);
+        assert_eq!((m.since(), m.count()), (0.2, 2));
+        let (mut m, mut out) = machine_in(Mode::Walking);
+        assert!(!m.sensors(Some(stale.clone()), None, 2.0, &mut out));
+        assert_eq!(m.last_transition().unwrap().reason, stale);
+        assert_eq!(m.mode(), Mode::Damping);
+    }
+
+    #[test]
+    fn machine_walks_after_the_ramp_and_settle_or_on_request() {
+        let p = params();
+        let (mut m, mut out) = machine_in(Mode::Standing);
+        assert!(!m.stand(&p, 0.7, &mut out), "ramp done, settling");
+        assert!(m.stand(&p, 0.75, &mut out));
+        assert_eq!(out[0].reason, Reason::StandComplete);
+        let manual = SafetyParams {
+            auto_walk: false,
+            ..p
+        };
+        let (mut m, mut out) = machine_in(Mode::Standing);
+        assert!(!m.stand(&manual, 5.0, &mut out), "waits for the operator");
+        m.operator(Some(Operator::Walk), 5.0, &mut out);
+        assert!(out.is_empty(), "a walk request is no transition");
+        assert!(m.stand(&manual, 5.0, &mut out));
+        assert_eq!(out[0].reason, Reason::OperatorWalk);
+        // a request is used once
+        let (mut m, mut out) = machine_in(Mode::Standing);
+        m.operator(Some(Operator::Walk), 0.1, &mut out);
+        assert!(
+            !m.stand(&manual, 0.2, &mut out),
+            "not before the ramp is done"
+        );
+        assert!(m.stand(&manual, 0.5, &mut out));
+        m.operator(Some(Operator::Stop), 0.6, &mut out);
+        m.operator(Some(Operator::Reset), 0.7, &mut out);
+        assert!(m.sensors(None, None, 0.8, &mut out));
+        assert!(!m.stand(&manual, 9.0, &mut out), "the old request was used");
+    }
+
+    #[test]
+    fn machine_stop_latches_until_reset() {
+        let (mut m, mut out) = machine_in(Mode::Walking);
+        m.operator(Some(Operator::Reset), 1.0, &mut out);
+        assert!(out.is_empty(), "reset only leaves DAMPING");
+        m.operator(Some(Operator::Stop), 1.0, &mut out);
+        m.operator(Some(Operator::Stop), 1.1, &mut out);
+        assert_eq!(out.len(), 1, "stop in DAMPING does nothing");
+        assert!(!m.sensors(None, None, 1.2, &mut out), "DAMPING latches");
+        m.non_finite_target(1.3, &mut out);
+        assert_eq!(out.len(), 1);
+        m.operator(Some(Operator::Reset), 1.4, &mut out);
+        assert_eq!(m.mode(), Mode::Waiting);
+        let (mut m, mut out) = machine_in(Mode::Standing);
+        m.non_finite_target(0.1, &mut out);
+        assert_eq!(out[0].reason, Reason::NonFiniteTarget);
+        assert_eq!(m.mode(), Mode::Damping);
     }
 }

@@ -15,7 +15,7 @@ use crate::observation::{
 };
 use crate::safety::{
     action_to_targets_into, clamp_targets, interpolate, ramp_fraction, DampingBehavior, Mode,
-    Operator, Reason, SafetyParams, Transition,
+    ModeMachine, Operator, Reason, SafetyParams, Transition,
 };
 use msgs::builtin_interfaces::Time;
 use msgs::sensor_msgs::{Imu, JointState};
@@ -71,8 +71,7 @@ pub struct Controller {
     cmd: CommandFilter,
     defaults: Vec<f64>,
 
-    mode: Mode,
-    mode_since: f64,
+    machine: ModeMachine,
     joints: Option<Stamped<JointSample>>,
     imu: Option<Stamped<ImuSample>>,
     base_height: Option<Stamped<f64>>,
@@ -80,7 +79,6 @@ pub struct Controller {
     joint_error: Option<SensorError>,
     imu_error: Option<SensorError>,
     operator: Option<Operator>,
-    walk_requested: bool,
 
     stand_from: Vec<f64>,
     k: u64,
@@ -90,7 +88,6 @@ pub struct Controller {
     targets: Vec<f64>,
     scratch: Vec<f64>,
     have_targets: bool,
-    last_transition: Option<Transition>,
     counters: Counters,
 }
 
@@ -113,18 +110,15 @@ impl Controller {
             stand_from: vec![0.0; n],
             params,
             policy,
-            mode: Mode::Waiting,
-            mode_since: 0.0,
+            machine: ModeMachine::new(),
             joints: None,
             imu: None,
             base_height: None,
             joint_error: None,
             imu_error: None,
             operator: None,
-            walk_requested: false,
             k: 0,
             have_targets: false,
-            last_transition: None,
             counters: Counters::default(),
         }
     }
@@ -212,7 +206,7 @@ impl Controller {
     // ---- outputs --------------------------------------------------------------------------
 
     pub fn mode(&self) -> Mode {
-        self.mode
+        self.machine.mode()
     }
 
     pub fn policy(&self) -> &Policy {
@@ -244,11 +238,14 @@ impl Controller {
     }
 
     pub fn counters(&self) -> Counters {
-        self.counters
+        Counters {
+            transitions: self.machine.count(),
+            ..self.counters
+        }
     }
 
     pub fn last_transition(&self) -> Option<&Transition> {
-        self.last_transition.as_ref()
+        self.machine.last_transition()
     }
 
     /// Stamp of the newest valid joint sample.
@@ -263,39 +260,26 @@ impl Controller {
 
     /// A JSON-friendly snapshot for `/policy/state`.
     pub fn status(&self, now: f64) -> Status<'_> {
-        let phase = (self.mode == Mode::Walking && self.k > 0).then(|| self.gait.phase(self.k - 1));
+        let mode = self.mode();
+        let phase = (mode == Mode::Walking && self.k > 0).then(|| self.gait.phase(self.k - 1));
         Status {
             policy: &self.policy.contract.name,
-            mode: self.mode,
-            mode_since_s: self.mode_since,
+            mode,
+            mode_since_s: self.machine.since(),
             time_s: now,
-            k: (self.mode == Mode::Walking).then_some(self.k),
+            k: (mode == Mode::Walking).then_some(self.k),
             phase,
             support: phase.map(|p| self.gait.support(p)),
             command: self.cmd.current(),
             command_stale: self.cmd.is_stale(now),
             joint_error: self.joint_error.as_ref().map(|e| e.to_string()),
             imu_error: self.imu_error.as_ref().map(|e| e.to_string()),
-            last_transition: self.last_transition.as_ref(),
-            counters: self.counters,
+            last_transition: self.machine.last_transition(),
+            counters: self.counters(),
         }
     }
 
     // ---- the step -------------------------------------------------------------------------
-
-    fn transition(&mut self, to: Mode, reason: Reason, now: f64, out: &mut Vec<Transition>) {
-        let t = Transition {
-            from: self.mode,
-            to,
-            reason,
-            at: now,
-        };
-        self.mode = to;
-        self.mode_since = now;
-        self.counters.transitions += 1;
-        self.last_transition = Some(t.clone());
-        out.push(t);
-    }
 
     /// The first fault that forbids STANDING/WALKING, if any.
     fn fault(&self, now: f64) -> Option<Reason> {
@@ -358,7 +342,6 @@ impl Controller {
         self.k = 0;
         self.last_action.fill(0.0);
         self.cmd.reset();
-        self.walk_requested = false;
     }
 
     /// Run one control step at controller time `now` (s).
@@ -367,84 +350,31 @@ impl Controller {
         let mut transitions = Vec::new();
         let dt = self.policy.contract.control_period_s;
 
-        // Operator requests first: they are deliberate.
-        match self.operator.take() {
-            Some(Operator::Stop) if self.mode != Mode::Damping => {
-                self.transition(Mode::Damping, Reason::OperatorStop, now, &mut transitions)
-            }
-            Some(Operator::Reset) if self.mode == Mode::Damping => {
-                self.transition(Mode::Waiting, Reason::OperatorReset, now, &mut transitions)
-            }
-            Some(Operator::Walk) => self.walk_requested = true,
-            _ => {}
+        // The mode first (safety.rs has the rules), from the facts of this tick.
+        self.machine
+            .operator(self.operator.take(), now, &mut transitions);
+        let (fault, fall) = (self.fault(now), self.fall(now));
+        if self.machine.sensors(fault, fall, now, &mut transitions) {
+            let pos = &self.joints.as_ref().expect("no fault ⇒ joints").value;
+            self.stand_from.copy_from_slice(&pos.position);
         }
-
-        // Faults.
-        let fault = self.fault(now);
-        if self.mode == Mode::Waiting && fault.is_none() {
-            let pos = &self
-                .joints
-                .as_ref()
-                .expect("no fault ⇒ joints")
-                .value
-                .position;
-            self.stand_from.copy_from_slice(pos);
-            self.transition(Mode::Standing, Reason::SensorsReady, now, &mut transitions);
-        }
-        if matches!(self.mode, Mode::Standing | Mode::Walking) {
-            if let Some(r) = fault.or_else(|| self.fall(now)) {
-                self.transition(Mode::Damping, r, now, &mut transitions);
-            }
-        }
-
-        // Standing → Walking. (The epsilon absorbs float time accumulated by the caller.)
-        if self.mode == Mode::Standing {
-            let elapsed = now - self.mode_since + 1e-9;
-            let ramp_done = elapsed >= self.params.stand_ramp_s;
-            if ramp_done && self.walk_requested {
-                self.start_walking();
-                self.transition(Mode::Walking, Reason::OperatorWalk, now, &mut transitions);
-            } else if ramp_done
-                && self.params.auto_walk
-                && elapsed >= self.params.stand_ramp_s + self.params.stand_settle_s
-            {
-                self.start_walking();
-                self.transition(Mode::Walking, Reason::StandComplete, now, &mut transitions);
-            }
+        if self.machine.stand(&self.params, now, &mut transitions) {
+            self.start_walking();
         }
 
         // Targets of the mode.
         let mut policy_ran = false;
         let mut k = None;
-        let proposed = match self.mode {
+        let mode_since = self.machine.since();
+        let proposed = match self.machine.mode() {
             Mode::Waiting => false,
             Mode::Standing => {
-                let s = ramp_fraction(now - self.mode_since, self.params.stand_ramp_s);
+                let s = ramp_fraction(now - mode_since, self.params.stand_ramp_s);
                 interpolate(&self.stand_from, &self.defaults, s, &mut self.scratch);
                 true
             }
             Mode::Walking => {
-                let command = self.cmd.update(now, dt);
-                let joints = &self.joints.as_ref().expect("walking ⇒ joints").value;
-                let imu = &self.imu.as_ref().expect("walking ⇒ imu").value;
-                let inputs = ObservationInputs {
-                    joints,
-                    imu,
-                    command,
-                    last_action: &self.last_action,
-                    clock: self.gait.inputs(self.k),
-                };
-                self.obs_builder.build(&inputs, &mut self.obs);
-                self.mlp.act(&self.obs, &mut self.action);
-                action_to_targets_into(
-                    &self.policy.contract,
-                    self.action.iter().map(|a| f64::from(*a)),
-                    &mut self.scratch,
-                );
-                self.last_action.copy_from_slice(&self.action);
-                k = Some(self.k);
-                self.k += 1;
-                self.counters.policy_ticks += 1;
+                k = Some(self.policy_step(now, dt));
                 policy_ran = true;
                 true
             }
@@ -457,30 +387,48 @@ impl Controller {
                 std::mem::swap(&mut self.targets, &mut self.scratch);
                 self.have_targets = true;
             } else {
-                if self.mode != Mode::Damping {
-                    self.transition(
-                        Mode::Damping,
-                        Reason::NonFiniteTarget,
-                        now,
-                        &mut transitions,
-                    );
-                }
+                self.machine.non_finite_target(now, &mut transitions);
                 // keep the previous (finite) targets if there are any
                 policy_ran = false;
             }
         }
-        if self.mode == Mode::Waiting {
+        if self.mode() == Mode::Waiting {
             self.have_targets = false;
         }
 
         TickReport {
-            mode: self.mode,
+            mode: self.mode(),
             transitions,
             has_targets: self.have_targets,
             policy_ran,
             k,
             sensor_stamp: self.joints.as_ref().map(|j| j.value.stamp),
         }
+    }
+
+    /// WALKING: observation, network, action → targets (in `scratch`); returns the gait tick.
+    fn policy_step(&mut self, now: f64, dt: f64) -> u64 {
+        let command = self.cmd.update(now, dt);
+        let joints = &self.joints.as_ref().expect("walking ⇒ joints").value;
+        let imu = &self.imu.as_ref().expect("walking ⇒ imu").value;
+        let inputs = ObservationInputs {
+            joints,
+            imu,
+            command,
+            last_action: &self.last_action,
+            clock: self.gait.inputs(self.k),
+        };
+        self.obs_builder.build(&inputs, &mut self.obs);
+        self.mlp.act(&self.obs, &mut self.action);
+        action_to_targets_into(
+            &self.policy.contract,
+            self.action.iter().map(|a| f64::from(*a)),
+            &mut self.scratch,
+        );
+        self.last_action.copy_from_slice(&self.action);
+        self.k += 1;
+        self.counters.policy_ticks += 1;
+        self.k - 1
     }
 
     /// DAMPING: follow the measured pose while joint data is fresh and valid (soften), else hold.
