@@ -285,6 +285,7 @@ impl Contract {
         Self::from_json(&text, path)
     }
 
+    /// Every section in turn; the first problem found is the error.
     fn validate(raw: RawContract) -> Result<Contract, ContractError> {
         if raw.format != FORMAT {
             return Err(invalid(
@@ -302,280 +303,17 @@ impl Contract {
             ));
         }
         finite_pos("control_period_s", raw.control_period_s)?;
-
-        // Joints.
-        if raw.joints.is_empty() {
-            return Err(invalid("joints", "no joints"));
-        }
-        let mut seen = HashSet::new();
-        for (i, j) in raw.joints.iter().enumerate() {
-            let f = |k: &str| format!("joints[{i}] ({}).{k}", j.name);
-            if j.name.is_empty() {
-                return Err(invalid(format!("joints[{i}].name"), "empty joint name"));
-            }
-            if !seen.insert(j.name.as_str()) {
-                return Err(invalid(
-                    format!("joints[{i}].name"),
-                    format!("duplicate joint name {:?}", j.name),
-                ));
-            }
-            for (k, v) in [
-                ("default", j.default),
-                ("lower", j.lower),
-                ("upper", j.upper),
-                ("action_scale", j.action_scale),
-                ("kp", j.kp),
-                ("kd", j.kd),
-                ("effort_limit", j.effort_limit),
-                ("velocity_limit", j.velocity_limit.unwrap_or(1.0)),
-            ] {
-                if !v.is_finite() {
-                    return Err(invalid(f(k), format!("not finite: {v}")));
-                }
-            }
-            if j.lower >= j.upper {
-                return Err(invalid(
-                    f("lower"),
-                    format!("lower {} is not below upper {}", j.lower, j.upper),
-                ));
-            }
-            if !(j.lower..=j.upper).contains(&j.default) {
-                return Err(invalid(
-                    f("default"),
-                    format!("default {} outside [{}, {}]", j.default, j.lower, j.upper),
-                ));
-            }
-            for (k, v) in [
-                ("action_scale", j.action_scale),
-                ("velocity_limit", j.velocity_limit.unwrap_or(1.0)),
-            ] {
-                if v <= 0.0 {
-                    return Err(invalid(f(k), format!("must be > 0, found {v}")));
-                }
-            }
-            for (k, v) in [("kp", j.kp), ("kd", j.kd), ("effort_limit", j.effort_limit)] {
-                if v < 0.0 {
-                    return Err(invalid(f(k), format!("must be ≥ 0, found {v}")));
-                }
-            }
-        }
+        check_joints(&raw.joints)?;
         let n = raw.joints.len();
-
-        // Action.
-        if raw.action.transform != "tanh_mean" {
-            return Err(invalid(
-                "action.transform",
-                format!(
-                    "only \"tanh_mean\" is supported, found {:?}",
-                    raw.action.transform
-                ),
-            ));
-        }
-        if raw.action.size != n {
-            return Err(invalid(
-                "action.size",
-                format!("{} but the contract has {n} joints", raw.action.size),
-            ));
-        }
-
-        // Gait clock.
-        let g = &raw.gait_clock;
-        if !(g.double_support_s.is_finite() && g.double_support_s >= 0.0) {
-            return Err(invalid(
-                "gait_clock.double_support_s",
-                format!("must be finite and ≥ 0, found {}", g.double_support_s),
-            ));
-        }
-        finite_pos("gait_clock.single_support_s", g.single_support_s)?;
-        finite_pos("gait_clock.cycle_s", g.cycle_s)?;
-        let expect_cycle = 2.0 * (g.double_support_s + g.single_support_s);
-        if (g.cycle_s - expect_cycle).abs() > 1e-9 * expect_cycle.max(1.0) {
-            return Err(invalid(
-                "gait_clock.cycle_s",
-                format!(
-                    "{} ≠ 2 × (double_support_s {} + single_support_s {}) = {expect_cycle}",
-                    g.cycle_s, g.double_support_s, g.single_support_s
-                ),
-            ));
-        }
-
-        // Commands.
-        let c = &raw.commands;
-        let want_names = ["vx", "vy", "yaw_rate"];
-        if c.names != want_names {
-            return Err(invalid(
-                "commands.names",
-                format!("expected {want_names:?}, found {:?}", c.names),
-            ));
-        }
-        let arr3 = |field: &str, v: &[f64]| -> Result<[f64; 3], ContractError> {
-            let a: [f64; 3] = v
-                .try_into()
-                .map_err(|_| invalid(field, format!("expected 3 values, found {}", v.len())))?;
-            if let Some(x) = a.iter().find(|x| !x.is_finite()) {
-                return Err(invalid(field, format!("not finite: {x}")));
-            }
-            Ok(a)
-        };
-        let commands = CommandSpec {
-            lower: arr3("commands.lower", &c.lower)?,
-            upper: arr3("commands.upper", &c.upper)?,
-            scale: arr3("commands.scale", &c.scale)?,
-        };
-        for i in 0..3 {
-            if !(commands.lower[i] <= 0.0 && 0.0 <= commands.upper[i]) {
-                return Err(invalid(
-                    format!("commands.lower/upper[{i}] ({})", want_names[i]),
-                    format!(
-                        "range [{}, {}] must contain 0",
-                        commands.lower[i], commands.upper[i]
-                    ),
-                ));
-            }
-        }
-
-        // Observation.
+        check_action(&raw.action, n)?;
+        let gait = gait_spec(&raw.gait_clock)?;
+        let commands = command_spec(&raw.commands)?;
         let o = &raw.observation;
-        let mut segments = Vec::with_capacity(o.segments.len());
-        let mut kinds = HashSet::new();
-        let mut start = 0;
-        for (i, s) in o.segments.iter().enumerate() {
-            let field = format!("observation.segments[{i}] ({})", s.name);
-            let kind = SegmentKind::from_name(&s.name)
-                .ok_or_else(|| invalid(&field, format!("unknown segment name {:?}", s.name)))?;
-            if !kinds.insert(kind) {
-                return Err(invalid(&field, "segment appears twice"));
-            }
-            let want = kind.expected_size(n);
-            if s.size != want {
-                return Err(invalid(
-                    format!("{field}.size"),
-                    format!("expected {want}, found {}", s.size),
-                ));
-            }
-            let scale = match s.scale.len() {
-                1 => vec![s.scale[0]; s.size],
-                l if l == s.size => s.scale.clone(),
-                l => {
-                    return Err(invalid(
-                        format!("{field}.scale"),
-                        format!("length {l}, expected 1 or {}", s.size),
-                    ))
-                }
-            };
-            if let Some(x) = scale.iter().find(|x| !x.is_finite()) {
-                return Err(invalid(
-                    format!("{field}.scale"),
-                    format!("not finite: {x}"),
-                ));
-            }
-            let offset_default = match s.offset.as_deref() {
-                None => false,
-                Some("default") if kind == SegmentKind::JointPos => true,
-                Some(other) => {
-                    return Err(invalid(
-                        format!("{field}.offset"),
-                        format!("unsupported offset {other:?}"),
-                    ))
-                }
-            };
-            if kind == SegmentKind::Command && scale != commands.scale {
-                return Err(invalid(
-                    format!("{field}.scale"),
-                    format!(
-                        "{scale:?} disagrees with commands.scale {:?}",
-                        commands.scale
-                    ),
-                ));
-            }
-            segments.push(Segment {
-                kind,
-                name: s.name.clone(),
-                start,
-                size: s.size,
-                scale,
-                offset_default,
-            });
-            start += s.size;
-        }
-        for k in [
-            SegmentKind::YawRate,
-            SegmentKind::ProjectedGravity,
-            SegmentKind::Command,
-            SegmentKind::JointPos,
-            SegmentKind::JointVel,
-            SegmentKind::LastAction,
-            SegmentKind::Clock,
-        ] {
-            if !kinds.contains(&k) {
-                return Err(invalid(
-                    "observation.segments",
-                    format!("missing segment {k:?}"),
-                ));
-            }
-        }
-        if start != o.size {
-            return Err(invalid(
-                "observation.size",
-                format!("{} but the segments sum to {start}", o.size),
-            ));
-        }
-
-        // Network.
+        let segments = segments(o, n, &commands)?;
         let net = &raw.network;
-        if net.input_size != o.size {
-            return Err(invalid(
-                "network.input_size",
-                format!("{} ≠ observation.size {}", net.input_size, o.size),
-            ));
-        }
-        if net.output_size != n {
-            return Err(invalid(
-                "network.output_size",
-                format!("{} ≠ {n} joints", net.output_size),
-            ));
-        }
-        if net.activation != "silu" {
-            return Err(invalid(
-                "network.activation",
-                format!("only \"silu\" is supported, found {:?}", net.activation),
-            ));
-        }
-        if net.hidden_sizes.contains(&0) {
-            return Err(invalid(
-                "network.hidden_sizes",
-                format!("zero-width layer in {:?}", net.hidden_sizes),
-            ));
-        }
-        if net.layers.len() != net.hidden_sizes.len() + 1 {
-            return Err(invalid(
-                "network.layers",
-                format!(
-                    "{} layer names for {} hidden layers + output (expected {})",
-                    net.layers.len(),
-                    net.hidden_sizes.len(),
-                    net.hidden_sizes.len() + 1
-                ),
-            ));
-        }
-        if net.layers.iter().collect::<HashSet<_>>().len() != net.layers.len() {
-            return Err(invalid(
-                "network.layers",
-                format!("duplicate layer name in {:?}", net.layers),
-            ));
-        }
-        if let Some(h) = &raw.safety_hints {
-            finite_pos("safety_hints.max_tilt_rad", h.max_tilt_rad)?;
-            if !h.min_base_height_m.is_finite() {
-                return Err(invalid("safety_hints.min_base_height_m", "not finite"));
-            }
-        }
-        if raw.mjcf.sha256.len() != 64 || !raw.mjcf.sha256.bytes().all(|b| b.is_ascii_hexdigit()) {
-            return Err(invalid(
-                "mjcf.sha256",
-                format!("not a 64-digit hex digest: {:?}", raw.mjcf.sha256),
-            ));
-        }
+        check_network(net, o.size, n)?;
+        check_safety_hints(raw.safety_hints.as_ref())?;
+        check_mjcf_digest(&raw.mjcf.sha256)?;
 
         Ok(Contract {
             name: raw.name,
@@ -583,11 +321,7 @@ impl Contract {
             mjcf_sha256: raw.mjcf.sha256.to_ascii_lowercase(),
             control_period_s: raw.control_period_s,
             joints: raw.joints,
-            gait: GaitSpec {
-                double_support_s: g.double_support_s,
-                single_support_s: g.single_support_s,
-                cycle_s: g.cycle_s,
-            },
+            gait,
             commands,
             observation_size: o.size,
             segments,
@@ -646,6 +380,331 @@ impl Contract {
         }
         Ok(())
     }
+}
+
+// ---------------------------------------------------------------------------------------------
+// One check per section of policy.json.
+
+/// Joints: named, unique, finite, limits ordered around the default, positive scales.
+fn check_joints(joints: &[JointSpec]) -> Result<(), ContractError> {
+    if joints.is_empty() {
+        return Err(invalid("joints", "no joints"));
+    }
+    let mut seen = HashSet::new();
+    for (i, j) in joints.iter().enumerate() {
+        let f = |k: &str| format!("joints[{i}] ({}).{k}", j.name);
+        if j.name.is_empty() {
+            return Err(invalid(format!("joints[{i}].name"), "empty joint name"));
+        }
+        if !seen.insert(j.name.as_str()) {
+            return Err(invalid(
+                format!("joints[{i}].name"),
+                format!("duplicate joint name {:?}", j.name),
+            ));
+        }
+        for (k, v) in [
+            ("default", j.default),
+            ("lower", j.lower),
+            ("upper", j.upper),
+            ("action_scale", j.action_scale),
+            ("kp", j.kp),
+            ("kd", j.kd),
+            ("effort_limit", j.effort_limit),
+            ("velocity_limit", j.velocity_limit.unwrap_or(1.0)),
+        ] {
+            if !v.is_finite() {
+                return Err(invalid(f(k), format!("not finite: {v}")));
+            }
+        }
+        if j.lower >= j.upper {
+            return Err(invalid(
+                f("lower"),
+                format!("lower {} is not below upper {}", j.lower, j.upper),
+            ));
+        }
+        if !(j.lower..=j.upper).contains(&j.default) {
+            return Err(invalid(
+                f("default"),
+                format!("default {} outside [{}, {}]", j.default, j.lower, j.upper),
+            ));
+        }
+        for (k, v) in [
+            ("action_scale", j.action_scale),
+            ("velocity_limit", j.velocity_limit.unwrap_or(1.0)),
+        ] {
+            if v <= 0.0 {
+                return Err(invalid(f(k), format!("must be > 0, found {v}")));
+            }
+        }
+        for (k, v) in [("kp", j.kp), ("kd", j.kd), ("effort_limit", j.effort_limit)] {
+            if v < 0.0 {
+                return Err(invalid(f(k), format!("must be ≥ 0, found {v}")));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The action: `tanh_mean`, one per joint.
+fn check_action(action: &RawAction, n: usize) -> Result<(), ContractError> {
+    // Action.
+    if action.transform != "tanh_mean" {
+        return Err(invalid(
+            "action.transform",
+            format!(
+                "only \"tanh_mean\" is supported, found {:?}",
+                action.transform
+            ),
+        ));
+    }
+    if action.size != n {
+        return Err(invalid(
+            "action.size",
+            format!("{} but the contract has {n} joints", action.size),
+        ));
+    }
+
+    Ok(())
+}
+
+/// The gait clock: `cycle_s = 2 × (double + single support)`.
+fn gait_spec(g: &RawGait) -> Result<GaitSpec, ContractError> {
+    if !(g.double_support_s.is_finite() && g.double_support_s >= 0.0) {
+        return Err(invalid(
+            "gait_clock.double_support_s",
+            format!("must be finite and ≥ 0, found {}", g.double_support_s),
+        ));
+    }
+    finite_pos("gait_clock.single_support_s", g.single_support_s)?;
+    finite_pos("gait_clock.cycle_s", g.cycle_s)?;
+    let expect_cycle = 2.0 * (g.double_support_s + g.single_support_s);
+    if (g.cycle_s - expect_cycle).abs() > 1e-9 * expect_cycle.max(1.0) {
+        return Err(invalid(
+            "gait_clock.cycle_s",
+            format!(
+                "{} ≠ 2 × (double_support_s {} + single_support_s {}) = {expect_cycle}",
+                g.cycle_s, g.double_support_s, g.single_support_s
+            ),
+        ));
+    }
+
+    Ok(GaitSpec {
+        double_support_s: g.double_support_s,
+        single_support_s: g.single_support_s,
+        cycle_s: g.cycle_s,
+    })
+}
+
+/// Commands: `vx, vy, yaw_rate`, finite, each range containing 0.
+fn command_spec(c: &RawCommands) -> Result<CommandSpec, ContractError> {
+    let want_names = ["vx", "vy", "yaw_rate"];
+    if c.names != want_names {
+        return Err(invalid(
+            "commands.names",
+            format!("expected {want_names:?}, found {:?}", c.names),
+        ));
+    }
+    let arr3 = |field: &str, v: &[f64]| -> Result<[f64; 3], ContractError> {
+        let a: [f64; 3] = v
+            .try_into()
+            .map_err(|_| invalid(field, format!("expected 3 values, found {}", v.len())))?;
+        if let Some(x) = a.iter().find(|x| !x.is_finite()) {
+            return Err(invalid(field, format!("not finite: {x}")));
+        }
+        Ok(a)
+    };
+    let commands = CommandSpec {
+        lower: arr3("commands.lower", &c.lower)?,
+        upper: arr3("commands.upper", &c.upper)?,
+        scale: arr3("commands.scale", &c.scale)?,
+    };
+    for i in 0..3 {
+        if !(commands.lower[i] <= 0.0 && 0.0 <= commands.upper[i]) {
+            return Err(invalid(
+                format!("commands.lower/upper[{i}] ({})", want_names[i]),
+                format!(
+                    "range [{}, {}] must contain 0",
+                    commands.lower[i], commands.upper[i]
+                ),
+            ));
+        }
+    }
+
+    Ok(commands)
+}
+
+/// The observation: every segment once, each of its kind's size, scales and offsets valid,
+/// the command's scale the commands' own, the sizes summing to `size`.
+fn segments(
+    o: &RawObservation,
+    n: usize,
+    commands: &CommandSpec,
+) -> Result<Vec<Segment>, ContractError> {
+    let mut segments = Vec::with_capacity(o.segments.len());
+    let mut kinds = HashSet::new();
+    let mut start = 0;
+    for (i, s) in o.segments.iter().enumerate() {
+        let seg = segment(i, s, start, n, commands, &mut kinds)?;
+        start += seg.size;
+        segments.push(seg);
+    }
+    for k in [
+        SegmentKind::YawRate,
+        SegmentKind::ProjectedGravity,
+        SegmentKind::Command,
+        SegmentKind::JointPos,
+        SegmentKind::JointVel,
+        SegmentKind::LastAction,
+        SegmentKind::Clock,
+    ] {
+        if !kinds.contains(&k) {
+            return Err(invalid(
+                "observation.segments",
+                format!("missing segment {k:?}"),
+            ));
+        }
+    }
+    if start != o.size {
+        return Err(invalid(
+            "observation.size",
+            format!("{} but the segments sum to {start}", o.size),
+        ));
+    }
+
+    Ok(segments)
+}
+
+/// Segment `i`, starting at `start`; `kinds` are those seen before it.
+fn segment(
+    i: usize,
+    s: &RawSegment,
+    start: usize,
+    n: usize,
+    commands: &CommandSpec,
+    kinds: &mut HashSet<SegmentKind>,
+) -> Result<Segment, ContractError> {
+    let field = format!("observation.segments[{i}] ({})", s.name);
+    let kind = SegmentKind::from_name(&s.name)
+        .ok_or_else(|| invalid(&field, format!("unknown segment name {:?}", s.name)))?;
+    if !kinds.insert(kind) {
+        return Err(invalid(&field, "segment appears twice"));
+    }
+    let want = kind.expected_size(n);
+    if s.size != want {
+        return Err(invalid(
+            format!("{field}.size"),
+            format!("expected {want}, found {}", s.size),
+        ));
+    }
+    let scale = match s.scale.len() {
+        1 => vec![s.scale[0]; s.size],
+        l if l == s.size => s.scale.clone(),
+        l => {
+            return Err(invalid(
+                format!("{field}.scale"),
+                format!("length {l}, expected 1 or {}", s.size),
+            ))
+        }
+    };
+    if let Some(x) = scale.iter().find(|x| !x.is_finite()) {
+        return Err(invalid(
+            format!("{field}.scale"),
+            format!("not finite: {x}"),
+        ));
+    }
+    let offset_default = match s.offset.as_deref() {
+        None => false,
+        Some("default") if kind == SegmentKind::JointPos => true,
+        Some(other) => {
+            return Err(invalid(
+                format!("{field}.offset"),
+                format!("unsupported offset {other:?}"),
+            ))
+        }
+    };
+    if kind == SegmentKind::Command && scale != commands.scale {
+        return Err(invalid(
+            format!("{field}.scale"),
+            format!(
+                "{scale:?} disagrees with commands.scale {:?}",
+                commands.scale
+            ),
+        ));
+    }
+    Ok(Segment {
+        kind,
+        name: s.name.clone(),
+        start,
+        size: s.size,
+        scale,
+        offset_default,
+    })
+}
+
+/// The network: its input the observation, its output the joints, SiLU, named layers.
+fn check_network(net: &RawNetwork, observation_size: usize, n: usize) -> Result<(), ContractError> {
+    if net.input_size != observation_size {
+        return Err(invalid(
+            "network.input_size",
+            format!("{} ≠ observation.size {}", net.input_size, observation_size),
+        ));
+    }
+    if net.output_size != n {
+        return Err(invalid(
+            "network.output_size",
+            format!("{} ≠ {n} joints", net.output_size),
+        ));
+    }
+    if net.activation != "silu" {
+        return Err(invalid(
+            "network.activation",
+            format!("only \"silu\" is supported, found {:?}", net.activation),
+        ));
+    }
+    if net.hidden_sizes.contains(&0) {
+        return Err(invalid(
+            "network.hidden_sizes",
+            format!("zero-width layer in {:?}", net.hidden_sizes),
+        ));
+    }
+    if net.layers.len() != net.hidden_sizes.len() + 1 {
+        return Err(invalid(
+            "network.layers",
+            format!(
+                "{} layer names for {} hidden layers + output (expected {})",
+                net.layers.len(),
+                net.hidden_sizes.len(),
+                net.hidden_sizes.len() + 1
+            ),
+        ));
+    }
+    if net.layers.iter().collect::<HashSet<_>>().len() != net.layers.len() {
+        return Err(invalid(
+            "network.layers",
+            format!("duplicate layer name in {:?}", net.layers),
+        ));
+    }
+    Ok(())
+}
+
+fn check_safety_hints(hints: Option<&SafetyHints>) -> Result<(), ContractError> {
+    if let Some(h) = hints {
+        finite_pos("safety_hints.max_tilt_rad", h.max_tilt_rad)?;
+        if !h.min_base_height_m.is_finite() {
+            return Err(invalid("safety_hints.min_base_height_m", "not finite"));
+        }
+    }
+    Ok(())
+}
+
+fn check_mjcf_digest(sha256: &str) -> Result<(), ContractError> {
+    if sha256.len() != 64 || !sha256.bytes().all(|b| b.is_ascii_hexdigit()) {
+        return Err(invalid(
+            "mjcf.sha256",
+            format!("not a 64-digit hex digest: {sha256:?}"),
+        ));
+    }
+    Ok(())
 }
 
 fn hex(bytes: &[u8]) -> String {
