@@ -51,6 +51,8 @@ KNOWN_TOPICS: dict[str, TopicSpec] = {
         TopicSpec("/policy/action", "std_msgs/msg/Float32MultiArray", False),
         TopicSpec("/policy/operator", "std_msgs/msg/String", False),
         TopicSpec("/sim/reset", "std_msgs/msg/String", False),
+        # latched by the bridge: the robot variant a run played (sim_bridge/variant.py), JSON
+        TopicSpec("/sim/variant", "std_msgs/msg/String", False, transient_local=True),
         TopicSpec("/rosout", "rcl_interfaces/msg/Log", False, transient_local=True),
     )
 }
