@@ -11,14 +11,16 @@ import logging
 import math
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
 
 from sim_bridge import msgs
+from sim_bridge import profile as profiles
 from sim_bridge.play import ScenarioPlay
+from sim_bridge.profile import Profile
 from sim_bridge.sim import CommandRejected, SensorSnapshot, Sim
 from sim_bridge.timing import Pacer
 
@@ -214,13 +216,19 @@ class BridgeIO:
         sensor_reliable: bool = False,
         rosout: bool = True,
         cmd_vel: bool = False,
+        profile: Profile | None = None,
+        joint_names: Sequence[str] = (),
     ) -> None:
+        """`profile`: the robot interface spoken (profile.py; default: ours); `joint_names`
+        (the model's) tell which joints each of its trajectory controllers owns."""
+        from cyclonedds.core import WaitSet
         from cyclonedds.pub import DataWriter
         from cyclonedds.topic import Topic
 
         from sim_bridge import dds
 
         self.description = dds.configure_cyclone()
+        self.profile = profile or profiles.get("default")
         self.domain_id = domain_id
         self.topics = topics
         self.namespace = namespace
@@ -253,6 +261,20 @@ class BridgeIO:
             Topic(self.dp, dds.dds_topic_name(topics.reset, namespace), msgs.String),
             dds.reliable_qos(depth=4),
         )
+        # PAL: one JointTrajectory reader per leg controller (reliable like /joint_commands),
+        # waited on together with /joint_commands
+        self.trajectory_joints = self.profile.controller_joints(joint_names)
+        self.r_trajectories = {
+            t: dds.Reader(
+                self.dp,
+                Topic(self.dp, dds.dds_topic_name(t, namespace), msgs.JointTrajectory),
+                dds.reliable_qos(depth=16),
+            )
+            for t in self.trajectory_joints
+        }
+        self._cmd_ws = WaitSet(self.dp)
+        for r in (self.r_commands, *self.r_trajectories.values()):
+            self._cmd_ws.attach(r._cond)
         self.rosout: dds.RosoutHandler | None = None
         writers = [
             self.w_joint_states,
@@ -271,8 +293,15 @@ class BridgeIO:
             logging.getLogger("sim_bridge").addHandler(self.rosout)
             writers.append(self.rosout.writer)
         self.graph = dds.GraphAnnouncer(self.dp, node_name, namespace)
-        self.graph.announce(readers=[self.r_commands.reader, self.r_reset.reader], writers=writers)
-        self._readers = [self.r_commands, self.r_reset]
+        self.graph.announce(
+            readers=[
+                self.r_commands.reader,
+                self.r_reset.reader,
+                *(r.reader for r in self.r_trajectories.values()),
+            ],
+            writers=writers,
+        )
+        self._readers = [self.r_commands, self.r_reset, *self.r_trajectories.values()]
         self._writers = [*writers, self.graph.writer]
         self.closed = False
 
@@ -283,7 +312,7 @@ class BridgeIO:
             self.w_clock.write(m.clock)
         if sensors:
             self.w_joint_states.write(m.joint_states)
-            self.w_imu.write(m.imu)
+            self.w_imu.write(profiles.imu_in_frame(m.imu, self.profile))
             self.w_left_ft.write(m.left_ft)
             self.w_right_ft.write(m.right_ft)
         if ground_truth:
@@ -305,11 +334,29 @@ class BridgeIO:
     def take_commands(self, timeout_s: float = 0.0) -> list[msgs.JointState]:
         return self.r_commands.take(timeout_s)
 
+    def take_all_commands(self, timeout_s: float = 0.0) -> list[tuple[str, Any]]:
+        """(source, message): /joint_commands as ("", JointState), each trajectory controller
+        as (its topic, JointTrajectory); waits up to timeout_s for the first."""
+        if not self.r_trajectories:
+            return [("", c) for c in self.r_commands.take(timeout_s)]
+        if timeout_s > 0.0:
+            from cyclonedds.util import duration
+
+            self._cmd_ws.wait(duration(microseconds=max(1, int(timeout_s * 1e6))))
+        out: list[tuple[str, Any]] = [("", c) for c in self.r_commands.take(0.0)]
+        for topic, r in self.r_trajectories.items():
+            out += [(topic, t) for t in r.take(0.0)]
+        return out
+
     def take_resets(self) -> list[msgs.String]:
         return self.r_reset.take(0.0)
 
     def matched_command_writers(self) -> int:
-        return self.r_commands.matched_writers()
+        """Writers on /joint_commands, plus one if every trajectory controller has one."""
+        n = self.r_commands.matched_writers()
+        if self.r_trajectories:
+            n += min(r.matched_writers() for r in self.r_trajectories.values())
+        return n
 
     def matched_sensor_readers(self) -> int:
         return int(self.w_joint_states.get_publication_matched_status().current_count)
@@ -341,7 +388,7 @@ class BridgeIO:
             return True
         self.closed = True
         return dds.close_entities(
-            dds.shutdown_order(self.dp, self._readers, self._writers), timeout_s
+            [self._cmd_ws, *dds.shutdown_order(self.dp, self._readers, self._writers)], timeout_s
         )
 
 
@@ -394,15 +441,12 @@ class Bridge:
 
     # -- commands ------------------------------------------------------------------------------
 
-    def handle_command(self, cmd: msgs.JointState) -> bool:
+    def handle_command(self, cmd: msgs.JointState, source: str = "") -> bool:
         """Validate and apply one command. Returns False if rejected."""
         try:
             out = self.sim.set_targets_by_name(cmd.name, cmd.position, cmd.velocity, cmd.effort)
         except CommandRejected as e:
-            self.stats.commands_rejected[e.reason] = (
-                self.stats.commands_rejected.get(e.reason, 0) + 1
-            )
-            self._warn.warn(f"reject/{e.reason}", "rejected /joint_commands: %s", e)
+            self._reject(e, source)
             return False
         if out.dropped:
             self.stats.commands_dropped += 1
@@ -414,6 +458,36 @@ class Bridge:
                 "clamp", "targets outside the actuator range clamped for %s", list(out.clamped)
             )
         return True
+
+    def _reject(self, e: CommandRejected, source: str) -> None:
+        self.stats.commands_rejected[e.reason] = self.stats.commands_rejected.get(e.reason, 0) + 1
+        topic = source or self.io.topics.joint_commands
+        self._warn.warn(f"reject/{e.reason}/{topic}", "rejected %s: %s", topic, e)
+
+    def _as_command(self, source: str, msg: Any) -> msgs.JointState | CommandRejected:
+        """A message from `take_all_commands` as a JointState command (or why not)."""
+        if not source:
+            return msg
+        try:
+            return profiles.trajectory_command(msg, self.io.trajectory_joints[source])
+        except CommandRejected as e:
+            return e
+
+    def handle_any(self, source: str, msg: Any) -> bool:
+        """Validate and apply a /joint_commands JointState or a controller's JointTrajectory."""
+        cmd = self._as_command(source, msg)
+        if isinstance(cmd, CommandRejected):
+            self._reject(cmd, source)
+            return False
+        return self.handle_command(cmd, source)
+
+    def _answered(self, sources: set[str]) -> bool:
+        """A lockstep tick is answered by a /joint_commands message, or by every trajectory
+        controller of the profile (the legs come in one message each)."""
+        if "" in sources:
+            return True
+        ctl = self.io.trajectory_joints
+        return bool(ctl) and set(ctl) <= sources
 
     def _handle_resets(self) -> bool:
         """Apply /sim/reset requests; True if the sim was reset."""
@@ -535,18 +609,31 @@ class Bridge:
             start + opt.lockstep_republish_s if opt.lockstep_republish_s > 0 else math.inf
         )
         answered: set[tuple] = set()  # this tick's commands applied (a repeat is not re-applied)
+        sources: set[str] = set()  # who answered: "" (/joint_commands) or a controller topic
 
-        def apply(cmd: msgs.JointState) -> None:
-            key = (tuple(cmd.name), tuple(cmd.position), tuple(cmd.velocity), tuple(cmd.effort))
+        def apply(source: str, msg: Any) -> None:
+            cmd = self._as_command(source, msg)
+            if isinstance(cmd, CommandRejected):
+                key: tuple = (source, str(cmd))
+            else:
+                # values as bytes: a NaN never equals itself, so a repeated NaN answer would
+                # otherwise be applied (and rejected) twice
+                vals = (cmd.position, cmd.velocity, cmd.effort)
+                key = (source, tuple(cmd.name), *(np.asarray(v, float).tobytes() for v in vals))
+            sources.add(source)
             if key in answered:
                 self.stats.commands_repeated += 1
                 return
             answered.add(key)
             if not self._commands_on:  # scenario fault: the answer is ignored
                 return
-            self.handle_command(cmd)  # a rejected answer still answers this tick
+            # a rejected answer still answers this tick
+            if isinstance(cmd, CommandRejected):
+                self._reject(cmd, source)
+            else:
+                self.handle_command(cmd, source)
 
-        while not answered:
+        while not self._answered(sources):
             now = time.perf_counter()
             if now >= deadline:
                 self.stats.lockstep_timeouts += 1
@@ -567,7 +654,7 @@ class Bridge:
                 self.stats.lockstep_republished += 1
                 next_republish = now + opt.lockstep_republish_s
             wait = min(deadline, next_republish) - now
-            for cmd in self.io.take_commands(wait):
+            for source, cmd in self.io.take_all_commands(wait):
                 stamp = msgs.ns_from_time(cmd.header.stamp)
                 if stamp < t_ns:
                     self.stats.commands_stale += 1
@@ -581,11 +668,11 @@ class Bridge:
                         t_ns * 1e-9,
                     )
                     continue
-                apply(cmd)
+                apply(source, cmd)
         # partial commands for the same tick that are already here
-        for cmd in self.io.take_commands(0.0):
+        for source, cmd in self.io.take_all_commands(0.0):
             if msgs.ns_from_time(cmd.header.stamp) == t_ns:
-                apply(cmd)
+                apply(source, cmd)
             else:
                 self.stats.commands_stale += 1
 
@@ -618,8 +705,8 @@ class Bridge:
                 break
             pacer.wait()
             self._handle_resets()
-            for cmd in self.io.take_commands(0.0):
-                if self.handle_command(cmd):
+            for source, cmd in self.io.take_all_commands(0.0):
+                if self.handle_any(source, cmd):
                     self._ages.append((sim.time_ns - msgs.ns_from_time(cmd.header.stamp)) * 1e-6)
             sim.step(chunk)
             if sim.n_steps % sim.substeps == 0:

@@ -151,6 +151,15 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--node-name", default="sim_bridge")
     g.add_argument("--namespace", default="/")
     g.add_argument(
+        "--profile",
+        default="default",
+        metavar="NAME",
+        help="robot interface: default (ours: /imu/data in base_link, /joint_commands) or pal "
+        "(PAL REEM-C: IMU on /base_imu in the flipped imu_link frame, legs also through "
+        "/left_leg_controller/command and /right_leg_controller/command JointTrajectory); "
+        "--remap applies after it",
+    )
+    g.add_argument(
         "--remap",
         action="append",
         default=[],
@@ -278,6 +287,13 @@ def main(argv: list[str] | None = None) -> int:
         os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco creates a GL context
 
     from sim_bridge import dds
+    from sim_bridge import profile as profiles
+
+    try:
+        prof = profiles.get(args.profile)
+    except ValueError as e:
+        print(f"sim_bridge: --profile: {e}", file=sys.stderr)
+        return 2
     from sim_bridge.bridge import Bridge, BridgeIO, BridgeOptions, Topics
     from sim_bridge.play import scenario_sim_config
     from sim_bridge.sim import FaultConfig, NoiseConfig, Push, Sim, SimConfig
@@ -328,7 +344,7 @@ def main(argv: list[str] | None = None) -> int:
         cfg = dataclasses.replace(cfg, control_period_s=period)
         sim = Sim(cfg, model=sim.base_model)
 
-    topics = Topics().remap(args.remap)
+    topics = Topics().remap(prof.remap_rules() + args.remap)
     io = BridgeIO(
         domain,
         topics,
@@ -337,6 +353,8 @@ def main(argv: list[str] | None = None) -> int:
         sensor_reliable=args.sensor_reliable,
         rosout=not args.no_rosout,
         cmd_vel=play is not None,
+        profile=prof,
+        joint_names=sim.joint_names,
     )
     opts = BridgeOptions(
         lockstep=args.lockstep,

@@ -37,6 +37,13 @@ class Time(IdlStruct, typename="builtin_interfaces::msg::dds_::Time_"):
 
 @final
 @dataclass
+class Duration(IdlStruct, typename="builtin_interfaces::msg::dds_::Duration_"):
+    sec: int32 = 0
+    nanosec: uint32 = 0
+
+
+@final
+@dataclass
 class Header(IdlStruct, typename="std_msgs::msg::dds_::Header_"):
     stamp: Time = field(default_factory=Time)
     frame_id: str = ""
@@ -241,6 +248,28 @@ class Log(IdlStruct, typename="rcl_interfaces::msg::dds_::Log_"):
 
 
 # --------------------------------------------------------------------------------------------
+# trajectory_msgs (PAL's leg controllers: position_controllers/JointTrajectoryController)
+
+
+@final
+@dataclass
+class JointTrajectoryPoint(IdlStruct, typename="trajectory_msgs::msg::dds_::JointTrajectoryPoint_"):
+    positions: sequence[float64] = field(default_factory=list)
+    velocities: sequence[float64] = field(default_factory=list)
+    accelerations: sequence[float64] = field(default_factory=list)
+    effort: sequence[float64] = field(default_factory=list)
+    time_from_start: Duration = field(default_factory=Duration)
+
+
+@final
+@dataclass
+class JointTrajectory(IdlStruct, typename="trajectory_msgs::msg::dds_::JointTrajectory_"):
+    header: Header = field(default_factory=Header)
+    joint_names: sequence[str] = field(default_factory=list)
+    points: sequence[JointTrajectoryPoint] = field(default_factory=list)
+
+
+# --------------------------------------------------------------------------------------------
 # helpers
 
 LOG_DEBUG, LOG_INFO, LOG_WARN, LOG_ERROR, LOG_FATAL = 10, 20, 30, 40, 50
@@ -248,6 +277,7 @@ LOG_DEBUG, LOG_INFO, LOG_WARN, LOG_ERROR, LOG_FATAL = 10, 20, 30, 40, 50
 #: ROS interface name ("pkg/msg/Type") -> twin class, for tools and golden tests.
 ROS_TYPES: dict[str, type[IdlStruct]] = {
     "builtin_interfaces/msg/Time": Time,
+    "builtin_interfaces/msg/Duration": Duration,
     "std_msgs/msg/Header": Header,
     "std_msgs/msg/MultiArrayDimension": MultiArrayDimension,
     "std_msgs/msg/MultiArrayLayout": MultiArrayLayout,
@@ -272,6 +302,8 @@ ROS_TYPES: dict[str, type[IdlStruct]] = {
     "rmw_dds_common/msg/NodeEntitiesInfo": NodeEntitiesInfo,
     "rmw_dds_common/msg/ParticipantEntitiesInfo": ParticipantEntitiesInfo,
     "rcl_interfaces/msg/Log": Log,
+    "trajectory_msgs/msg/JointTrajectoryPoint": JointTrajectoryPoint,
+    "trajectory_msgs/msg/JointTrajectory": JointTrajectory,
 }
 
 NS_PER_S = 1_000_000_000

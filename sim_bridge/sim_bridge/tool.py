@@ -240,6 +240,24 @@ def golden_messages() -> dict[str, Any]:
                 )
             ],
         ),
+        "trajectory_msgs/msg/JointTrajectory": msgs.JointTrajectory(
+            header=h,
+            joint_names=["leg_left_1_joint", "leg_left_4_joint"],
+            points=[
+                msgs.JointTrajectoryPoint(
+                    positions=[0.1, 1.25],
+                    velocities=[0.0, -0.5],
+                    time_from_start=msgs.Duration(sec=0, nanosec=20_000_000),
+                ),
+                msgs.JointTrajectoryPoint(
+                    positions=[0.2, 1.0],
+                    accelerations=[1.0, 2.0],
+                    effort=[3.0, -4.0],
+                    time_from_start=msgs.Duration(sec=1, nanosec=5),
+                ),
+            ],
+        ),
+        "trajectory_msgs/msg/JointTrajectoryPoint": msgs.JointTrajectoryPoint(),
         "rcl_interfaces/msg/Log": msgs.Log(
             stamp=msgs.Time(sec=1, nanosec=2),
             level=30,

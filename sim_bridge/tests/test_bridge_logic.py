@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from sim_bridge import msgs
-from sim_bridge.bridge import Bridge, BridgeOptions, RateLimitedWarning
+from sim_bridge.bridge import Bridge, BridgeOptions, RateLimitedWarning, Topics
 from sim_bridge.cli import contract_period, main
 from sim_bridge.sim import Sim
 
@@ -48,6 +48,13 @@ class FakeIO:
     def take_commands(self, timeout_s=0.0):
         self.calls += 1
         return self.script(self.published[-1], self.calls)
+
+    # the default profile: /joint_commands only, no trajectory controllers
+    trajectory_joints: dict = {}  # noqa: RUF012
+    topics = Topics()
+
+    def take_all_commands(self, timeout_s=0.0):
+        return [("", c) for c in self.take_commands(timeout_s)]
 
     def take_resets(self):
         out, self.resets = self.resets, []
