@@ -113,7 +113,7 @@ impl<M: 'static + DeserializeOwned> In<M> {
     fn undecodable(&mut self, inbox: &mut Inbox<'_>, e: &ReadError) {
         inbox.undecodable();
         let detail = e.to_string();
-        let detail = payload::cut(&detail, 2 * payload::PREFIX_BYTES);
+        let detail = payload::cut(&detail, 4 * payload::PREFIX_BYTES);
         if std::mem::replace(&mut self.warn_undecodable, false) {
             warn!(
                 "undecodable message on {}: {detail} (more like it are counted in /policy/state, not logged)",

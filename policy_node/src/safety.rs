@@ -13,6 +13,7 @@
 //! Every target leaving the node is finite and inside the contract's `[lower, upper]`.
 
 use crate::contract::Contract;
+use crate::payload::Bounded;
 use serde::Serialize;
 
 /// The controller's mode.
@@ -66,14 +67,22 @@ pub enum Operator {
 
 impl std::str::FromStr for Operator {
     type Err = String;
+    /// Case-insensitive, surrounding white space ignored. The error shows the request bounded
+    /// (it comes from the network and is logged).
     fn from_str(s: &str) -> Result<Self, String> {
-        match s.trim().to_ascii_lowercase().as_str() {
-            "walk" | "start" => Ok(Operator::Walk),
-            "stop" | "damp" => Ok(Operator::Stop),
-            "reset" => Ok(Operator::Reset),
-            other => Err(format!(
-                "unknown operator request {other:?} (walk, stop, reset)"
-            )),
+        let req = s.trim();
+        let is = |name: &str| req.eq_ignore_ascii_case(name);
+        if is("walk") || is("start") {
+            Ok(Operator::Walk)
+        } else if is("stop") || is("damp") {
+            Ok(Operator::Stop)
+        } else if is("reset") {
+            Ok(Operator::Reset)
+        } else {
+            Err(format!(
+                "unknown operator request {}; expected walk, stop or reset",
+                Bounded(req)
+            ))
         }
     }
 }
@@ -93,6 +102,7 @@ pub enum Reason {
     Fall { tilt_rad: f64, max_tilt_rad: f64 },
     BaseTooLow { height_m: f64, min_height_m: f64 },
     NonFiniteTarget,
+    EmergencyStop,
 }
 
 impl std::fmt::Display for Reason {
@@ -119,6 +129,7 @@ impl std::fmt::Display for Reason {
                 write!(f, "fall: base height {height_m:.3} m < {min_height_m:.3} m")
             }
             Reason::NonFiniteTarget => write!(f, "non-finite target computed"),
+            Reason::EmergencyStop => write!(f, "emergency stop engaged"),
         }
     }
 }
@@ -188,6 +199,14 @@ impl ModeMachine {
         self.count += 1;
         self.last = Some(t.clone());
         out.push(t);
+    }
+
+    /// The emergency stop, before anything else in a tick: engaged damps from any mode and
+    /// latches like an operator `stop` (the caller refuses `reset` while it stays engaged).
+    pub fn emergency_stop(&mut self, engaged: bool, now: f64, out: &mut Vec<Transition>) {
+        if engaged && self.mode != Mode::Damping {
+            self.go(Mode::Damping, Reason::EmergencyStop, now, out);
+        }
     }
 
     /// An operator request, first in a tick (requests are deliberate): `stop` damps, `reset`
@@ -403,6 +422,21 @@ mod tests {
         assert_eq!(" STOP\n".parse::<Operator>(), Ok(Operator::Stop));
         assert_eq!("reset".parse::<Operator>(), Ok(Operator::Reset));
         assert!("jump".parse::<Operator>().is_err());
+        assert_eq!("Reset".parse::<Operator>(), Ok(Operator::Reset));
+    }
+
+    #[test]
+    fn unknown_operator_requests_are_shown_bounded() {
+        let e = "jump".parse::<Operator>().unwrap_err();
+        assert_eq!(
+            e,
+            "unknown operator request \"jump\"; expected walk, stop or reset"
+        );
+        let big = "abc".repeat(1 << 20);
+        let e = format!(" {big}\n").parse::<Operator>().unwrap_err();
+        assert!(e.starts_with("unknown operator request \"abcabc"), "{e}");
+        assert!(e.contains("…\" (3145728 bytes)"), "{e}");
+        assert!(e.len() < 200, "{} bytes", e.len());
     }
 
     #[test]
