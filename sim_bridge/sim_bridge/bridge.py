@@ -30,6 +30,8 @@ TickHook = Callable[[Sim], None]
 
 #: scenario: wall time between all peers matched and tick 0 (see Bridge.wait_for_peer)
 SCENARIO_SETTLE_S = 0.2
+#: scenario: after a sensor dropout, wall time the IMU waits behind /joint_states (run_lockstep)
+RESUME_HOLD_S = 0.05
 
 
 # --------------------------------------------------------------------------------------------
@@ -306,13 +308,19 @@ class BridgeIO:
         self.closed = False
 
     def publish(
-        self, m: Messages, clock: bool = True, ground_truth: bool = True, sensors: bool = True
+        self,
+        m: Messages,
+        clock: bool = True,
+        ground_truth: bool = True,
+        sensors: bool = True,
+        imu: bool = True,
     ) -> None:
         if clock:
             self.w_clock.write(m.clock)
         if sensors:
             self.w_joint_states.write(m.joint_states)
-            self.w_imu.write(profiles.imu_in_frame(m.imu, self.profile))
+            if imu:
+                self.w_imu.write(profiles.imu_in_frame(m.imu, self.profile))
             self.w_left_ft.write(m.left_ft)
             self.w_right_ft.write(m.right_ft)
         if ground_truth:
@@ -514,16 +522,18 @@ class Bridge:
 
     # -- publishing ----------------------------------------------------------------------------
 
-    def publish(self, snap: SensorSnapshot, sensors: bool = True) -> None:
+    def publish(self, snap: SensorSnapshot, sensors: bool = True, imu: bool = True) -> None:
         n = self.sim.noise
         m = snapshot_to_messages(
             snap, n.gyro_std, n.acc_std, n.orientation_std, self.opt.world_frame
         )
+        kw = {} if imu else {"imu": False}  # (test doubles of BridgeIO need not know `imu`)
         self.io.publish(
             m,
             clock=self.opt.publish_clock,
             ground_truth=self.opt.publish_ground_truth,
             sensors=sensors,
+            **kw,
         )
 
     def publish_variant(self) -> None:
@@ -573,6 +583,7 @@ class Bridge:
         ticks = 0
         dt_ns = sim.substeps * sim.timestep_ns
         self._publish_cmd_vel(sim.time_ns)
+        dropped_last = False
         while not self.stop_event.is_set():
             if max_ticks is not None and ticks >= max_ticks:
                 break
@@ -586,12 +597,18 @@ class Bridge:
                 self._commands_on = play is None or play.commands_on(t_s)
                 if not self._commands_on:
                     self.stats.command_drop_ticks += 1
-                self.publish(snap)
-                self._await_command(snap)
+                # first tick after a dropout: /joint_states first, the IMU only when the node
+                # has not answered within RESUME_HOLD_S. Sent together, whether the node saw
+                # one stream alone (and judged the other stale) would depend on DDS timing; so
+                # the node judges the gap the same way every run
+                self.publish(snap, imu=not dropped_last)
+                self._await_command(snap, imu_held=dropped_last)
+                dropped_last = False
             else:
                 # sensor dropout: nothing for the node to answer; the targets are held
                 self.stats.sensor_dropout_ticks += 1
                 self.publish(snap, sensors=False)
+                dropped_last = True
             # after this tick's answer, before the next tick's sensors (play.py)
             self._publish_cmd_vel(snap.time_ns + dt_ns)
             sim.step_control_period()
@@ -600,7 +617,9 @@ class Bridge:
         self._finish(wall0, ticks * sim.control_period_s)
         return self.stats
 
-    def _await_command(self, snap: SensorSnapshot) -> None:
+    def _await_command(self, snap: SensorSnapshot, imu_held: bool = False) -> None:
+        """`imu_held`: the tick's IMU sample is not out yet; it goes with the first re-send,
+        after RESUME_HOLD_S (not counted as a republish)."""
         opt = self.opt
         t_ns = snap.time_ns
         start = time.perf_counter()
@@ -608,6 +627,8 @@ class Bridge:
         next_republish = (
             start + opt.lockstep_republish_s if opt.lockstep_republish_s > 0 else math.inf
         )
+        if imu_held:
+            next_republish = start + RESUME_HOLD_S
         answered: set[tuple] = set()  # this tick's commands applied (a repeat is not re-applied)
         sources: set[str] = set()  # who answered: "" (/joint_commands) or a controller topic
 
@@ -651,8 +672,13 @@ class Bridge:
                 if self._cmd_vel is not None:  # this tick's command, in case it was lost too
                     self.io.publish_cmd_vel(self._cmd_vel)
                 self.publish(snap)
-                self.stats.lockstep_republished += 1
-                next_republish = now + opt.lockstep_republish_s
+                if imu_held:
+                    imu_held = False
+                else:
+                    self.stats.lockstep_republished += 1
+                next_republish = (
+                    now + opt.lockstep_republish_s if opt.lockstep_republish_s > 0 else math.inf
+                )
             wait = min(deadline, next_republish) - now
             for source, cmd in self.io.take_all_commands(wait):
                 stamp = msgs.ns_from_time(cmd.header.stamp)

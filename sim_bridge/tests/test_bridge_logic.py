@@ -31,9 +31,11 @@ class FakeIO:
         self.calls = 0
         self.events: list[tuple] = []
 
-    def publish(self, m, clock=True, ground_truth=True, sensors=True) -> None:
+    def publish(self, m, clock=True, ground_truth=True, sensors=True, imu=True) -> None:
         t = msgs.ns_from_time(m.joint_states.header.stamp)
         self.events.append(("sensors" if sensors else "clock", t))
+        if sensors and not imu:
+            self.events.append(("no_imu", t))
         if not sensors:
             return
         self.published.append(t)
@@ -300,6 +302,26 @@ def test_scenario_sensor_dropout_publishes_no_sensors_and_does_not_wait():
     assert stats.sensor_dropout_ticks == 3
     assert stats.lockstep_timeouts == 0
     assert stats.ticks == 10
+    # the first tick after it: /joint_states alone (answered at once: its IMU never went out)
+    assert [t for kind, t in io.events if kind == "no_imu"] == [5 * T]
+    assert stats.lockstep_republished == 0
+
+
+def test_after_a_dropout_the_imu_follows_when_the_node_waits_for_it():
+    from sim_bridge.scenario import Fault
+
+    play, sim = _play(faults=(Fault("sensor_dropout", 0.02, 0.02),))
+    io = FakeIO()
+    # a node that answers only once it has the IMU too: the tick after the dropout is re-sent
+    # whole after the hold, and answered then
+    io.script = lambda t_ns, n: (
+        [] if io.events[-1] == ("no_imu", t_ns) else [js(t_ns, ["leg_left_1_joint"], [0.0])]
+    )
+    b = Bridge(sim, io, BridgeOptions(lockstep=True, lockstep_timeout_s=2.0), play=play)
+    stats = b.run_lockstep(duration_s=0.08)
+    assert io.published == [0, 2 * T, 2 * T, 3 * T]
+    assert stats.lockstep_timeouts == 0
+    assert stats.lockstep_republished == 0
 
 
 def test_scenario_command_drop_ignores_the_answers_of_those_ticks():
