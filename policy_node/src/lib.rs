@@ -27,6 +27,7 @@ pub mod node;
 pub mod observation;
 pub mod payload;
 pub mod ports;
+pub mod realtime;
 pub mod ros_args;
 pub mod ros_names;
 pub mod ros_params;
