@@ -36,3 +36,9 @@ policy_node:
     # robot checks
     expected_joints: []                       # the robot's joint names; [] = not checked
     mjcf_path: ""                             # e.g. sim_bridge/sim_bridge/model/reemc.xml; "" = not checked
+    # a real robot (see config/reemc_pal.yaml)
+    imu_mount: []                             # IMU frame in base_link: [] | [roll, pitch, yaw] | [x, y, z, w]
+    estop_topic: ""                           # std_msgs/Bool, true = emergency stop; "" = not subscribed
+    target_rate_limit: true                   # limit how fast targets move
+    target_max_rate: []                       # rad/s; [] = URDF limits (profiles/reemc_velocity_limits.yaml)
+    controller_joints: {}                     # {controller: [joints]} -> JointTrajectory on /<controller>/command

@@ -10,8 +10,16 @@
 
 use crate::command::CommandParams;
 use crate::contract::Contract;
+use crate::imu_mount::ImuMount;
+use crate::ros_args::Remap;
+use crate::ros_names::{NameError, NodeIdentity};
+use crate::ros_params::ParamTable;
 use crate::safety::{DampingBehavior, SafetyParams};
+use crate::target_rate::{limits_for, profile_limits, RateLimiter, DEFAULT_PROFILE};
+use crate::tick::Controller;
+use crate::trajectory::{ControllerMap, TrajectoryError};
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 use std::path::Path;
 
 /// Control loop timing.
@@ -68,8 +76,30 @@ pub struct NodeConfig {
 
     /// The robot's joint names; when non-empty the contract's joint set must equal it.
     pub expected_joints: Vec<String>,
-    /// The robot's MJCF; when set its sha256 must equal the contract's `mjcf.sha256`.
+    /// The robot's MJCF; when set its sha256 must equal the contract's `mjcf.sha256` and its
+    /// actuated joints the contract's joint set.
     pub mjcf_path: String,
+
+    /// The IMU frame's rotation in `base_link`: `[]` (it reports in `base_link`), `[roll,
+    /// pitch, yaw]` (rad, URDF rpy) or `[x, y, z, w]`.
+    pub imu_mount: Vec<f64>,
+    /// std_msgs/Bool; `true` = emergency stop: DAMPING at once, latched (an operator `reset`
+    /// is refused while it stays true). Empty = not subscribed.
+    pub estop_topic: String,
+    /// Limit how fast targets move (per joint, `target_max_rate`).
+    pub target_rate_limit: bool,
+    /// rad/s: `[]` = the URDF velocity limits (`profiles/reemc_velocity_limits.yaml`), one
+    /// value for every joint, or one per joint in policy order.
+    pub target_max_rate: Vec<f64>,
+    /// Position JointTrajectoryControllers and their joints: each gets
+    /// trajectory_msgs/JointTrajectory on `/<controller>/command`. As ROS parameters:
+    /// `controller_joints.<controller>`. Empty = none.
+    pub controller_joints: BTreeMap<String, Vec<String>>,
+
+    /// `--ros-args -r` rules and the node they resolve names for; not parameters. Set by
+    /// [`NodeConfig::resolve_topics`], kept by [`NodeConfig::set`].
+    #[serde(skip)]
+    pub names: Option<(NodeIdentity, Vec<Remap>)>,
 }
 
 impl Default for NodeConfig {
@@ -105,6 +135,12 @@ impl Default for NodeConfig {
             cmd_max_rate: vec![1.0, 1.0, 2.0],
             expected_joints: Vec::new(),
             mjcf_path: String::new(),
+            imu_mount: Vec::new(),
+            estop_topic: String::new(),
+            target_rate_limit: true,
+            target_max_rate: Vec::new(),
+            controller_joints: BTreeMap::new(),
+            names: None,
         }
     }
 }
@@ -181,6 +217,16 @@ impl NodeConfig {
 
     /// Set one parameter by name, type-checked.
     pub fn set(&mut self, name: &str, value: serde_yaml::Value) -> Result<(), ConfigError> {
+        // A map parameter arrives flattened from ROS (`controller_joints.left_leg_controller`).
+        if let Some(controller) = name.strip_prefix("controller_joints.") {
+            let joints: Vec<String> =
+                serde_yaml::from_value(value).map_err(|e| ConfigError::Invalid {
+                    name: name.into(),
+                    detail: format!("expected a list of joint names: {e}"),
+                })?;
+            self.controller_joints.insert(controller.to_owned(), joints);
+            return Ok(());
+        }
         let mut map = match serde_yaml::to_value(&*self) {
             Ok(serde_yaml::Value::Mapping(m)) => m,
             _ => unreachable!("config serialises to a mapping"),
@@ -194,12 +240,14 @@ impl NodeConfig {
         }
         // Integers where floats are expected are fine (`stand_ramp_s: 2`).
         map.insert(key, value);
+        let names = self.names.take();
         *self = serde_yaml::from_value(serde_yaml::Value::Mapping(map)).map_err(|e| {
             ConfigError::Invalid {
                 name: name.into(),
                 detail: e.to_string(),
             }
         })?;
+        self.names = names;
         Ok(())
     }
 
@@ -246,6 +294,23 @@ impl NodeConfig {
                 format!("need 3 finite values > 0, found {:?}", self.cmd_max_rate),
             );
         }
+        ImuMount::from_param(&self.imu_mount).map_err(|e| ConfigError::Invalid {
+            name: "imu_mount".into(),
+            detail: e.to_string(),
+        })?;
+        if self
+            .target_max_rate
+            .iter()
+            .any(|v| !(v.is_finite() && *v > 0.0))
+        {
+            return bad(
+                "target_max_rate",
+                format!(
+                    "need finite rates > 0 (rad/s), found {:?}",
+                    self.target_max_rate
+                ),
+            );
+        }
         for (n, t) in [
             ("joint_states_topic", &self.joint_states_topic),
             ("imu_topic", &self.imu_topic),
@@ -285,6 +350,46 @@ impl NodeConfig {
         }
     }
 
+    /// The controller with this configuration's IMU mount and target rate limit.
+    pub fn equip(&self, ctl: Controller) -> Result<Controller, ConfigError> {
+        let invalid = |name: &str, detail: String| ConfigError::Invalid {
+            name: name.into(),
+            detail,
+        };
+        let mount = ImuMount::from_param(&self.imu_mount)
+            .map_err(|e| invalid("imu_mount", e.to_string()))?;
+        let rate = if self.target_rate_limit {
+            let names: Vec<String> = ctl
+                .policy()
+                .contract
+                .joint_names()
+                .map(String::from)
+                .collect();
+            let profile = profile_limits(DEFAULT_PROFILE)
+                .map_err(|e| invalid("target_max_rate", e.to_string()))?;
+            let limits = limits_for(&names, &self.target_max_rate, &profile)
+                .map_err(|e| invalid("target_max_rate", e.to_string()))?;
+            Some(RateLimiter::new(limits))
+        } else {
+            None
+        };
+        Ok(ctl.with_imu_mount(mount).with_rate_limit(rate))
+    }
+
+    /// The JointTrajectoryControllers of `controller_joints`, checked against the policy.
+    pub fn controllers(
+        &self,
+        policy_joints: &[String],
+        control_period_s: f64,
+    ) -> Result<ControllerMap, TrajectoryError> {
+        let entries: Vec<(String, Vec<String>)> = self
+            .controller_joints
+            .iter()
+            .map(|(c, j)| (c.clone(), j.clone()))
+            .collect();
+        ControllerMap::new(&entries, policy_joints, control_period_s)
+    }
+
     pub fn command(&self) -> CommandParams {
         CommandParams {
             timeout_s: self.cmd_timeout_s,
@@ -313,16 +418,162 @@ impl NodeConfig {
         }
     }
 
-    /// All parameters as (name, YAML value), for declaring them as ROS parameters.
+    /// All parameters as (name, YAML value), for declaring them as ROS parameters; the map
+    /// `controller_joints` as one `controller_joints.<controller>` each, as ROS flattens it.
     pub fn entries(&self) -> Vec<(String, serde_yaml::Value)> {
-        match serde_yaml::to_value(self) {
+        let mut out: Vec<(String, serde_yaml::Value)> = match serde_yaml::to_value(self) {
             Ok(serde_yaml::Value::Mapping(m)) => m
                 .into_iter()
                 .filter_map(|(k, v)| Some((k.as_str()?.to_owned(), v)))
+                .filter(|(k, _)| k != "controller_joints")
                 .collect(),
             _ => Vec::new(),
+        };
+        for (c, joints) in &self.controller_joints {
+            out.push((
+                format!("controller_joints.{c}"),
+                serde_yaml::to_value(joints).unwrap_or_default(),
+            ));
+        }
+        out
+    }
+
+    /// The values `--ros-args` gives this node (`--params-file`, `-p`), resolved for its fully
+    /// qualified name as rclcpp does; returns how many sections matched.
+    pub fn apply_ros_params(
+        &mut self,
+        table: &ParamTable,
+        fqn: &str,
+    ) -> Result<usize, ConfigError> {
+        let (values, matched) = table.for_node(fqn);
+        for (name, value) in values {
+            // rclcpp's own parameters, which this node leaves to ROS.
+            if name.starts_with("qos_overrides.") {
+                continue;
+            }
+            self.set(&name, value)?;
+        }
+        Ok(matched)
+    }
+
+    /// Every topic parameter with its direction and type, in a fixed order.
+    pub fn topics(&self) -> Vec<TopicUse> {
+        let t =
+            |param: &'static str, dir: &'static str, ty: &'static str, topic: &String| TopicUse {
+                param,
+                dir,
+                ty,
+                topic: topic.clone(),
+            };
+        let mut out = vec![
+            t(
+                "joint_states_topic",
+                "in",
+                "sensor_msgs/JointState",
+                &self.joint_states_topic,
+            ),
+            t("imu_topic", "in", "sensor_msgs/Imu", &self.imu_topic),
+            t(
+                "cmd_vel_topic",
+                "in",
+                "geometry_msgs/Twist",
+                &self.cmd_vel_topic,
+            ),
+            t(
+                "cmd_vel_stamped_topic",
+                "in",
+                "geometry_msgs/TwistStamped",
+                &self.cmd_vel_stamped_topic,
+            ),
+            t(
+                "operator_topic",
+                "in",
+                "std_msgs/String",
+                &self.operator_topic,
+            ),
+            t("estop_topic", "in", "std_msgs/Bool", &self.estop_topic),
+            t(
+                "base_height_topic",
+                "in",
+                "nav_msgs/Odometry",
+                &self.base_height_topic,
+            ),
+            t(
+                "joint_commands_topic",
+                "out",
+                "sensor_msgs/JointState",
+                &self.joint_commands_topic,
+            ),
+            t(
+                "forward_commands_topic",
+                "out",
+                "std_msgs/Float64MultiArray",
+                &self.forward_commands_topic,
+            ),
+            t("state_topic", "out", "std_msgs/String", &self.state_topic),
+            t(
+                "observation_topic",
+                "out",
+                "std_msgs/Float32MultiArray",
+                &self.observation_topic,
+            ),
+            t(
+                "action_topic",
+                "out",
+                "std_msgs/Float32MultiArray",
+                &self.action_topic,
+            ),
+        ];
+        if !self.publish_forward_commands {
+            out.retain(|u| u.param != "forward_commands_topic");
+        }
+        out.retain(|u| !u.topic.is_empty());
+        out
+    }
+
+    /// Resolve every topic parameter as the node will use it: expanded against the node's
+    /// name and namespace and remapped by `-r` rules. Optional topics left empty stay off.
+    pub fn resolve_topics(&mut self, id: &NodeIdentity, remaps: &[Remap]) -> Result<(), NameError> {
+        self.names = Some((id.clone(), remaps.to_vec()));
+        for t in [
+            &mut self.joint_states_topic,
+            &mut self.imu_topic,
+            &mut self.cmd_vel_topic,
+            &mut self.cmd_vel_stamped_topic,
+            &mut self.operator_topic,
+            &mut self.estop_topic,
+            &mut self.base_height_topic,
+            &mut self.joint_commands_topic,
+            &mut self.forward_commands_topic,
+            &mut self.state_topic,
+            &mut self.observation_topic,
+            &mut self.action_topic,
+        ] {
+            if !t.is_empty() {
+                *t = id.resolve_topic(t, remaps)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// A topic name the parameters do not hold (a controller's `/<controller>/command`),
+    /// resolved like the others; as given before [`NodeConfig::resolve_topics`].
+    pub fn resolve_topic(&self, topic: &str) -> Result<String, NameError> {
+        match &self.names {
+            Some((id, remaps)) => id.resolve_topic(topic, remaps),
+            None => Ok(topic.to_owned()),
         }
     }
+}
+
+/// One topic the node uses, for `--check` and the logs.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct TopicUse {
+    pub param: &'static str,
+    /// `in` or `out`.
+    pub dir: &'static str,
+    pub ty: &'static str,
+    pub topic: String,
 }
 
 /// Which networks DDS may use (`ROS_AUTOMATIC_DISCOVERY_RANGE`).
@@ -453,6 +704,38 @@ mod tests {
         }
     }
 
+    /// The PAL profile loads both ways (our --params-file and ROS's), names PAL's topics,
+    /// the flipped imu_link mount and the two leg controllers covering the policy's joints.
+    #[test]
+    fn pal_profile() {
+        let text = include_str!("../config/reemc_pal.yaml");
+        let mut a = NodeConfig::default();
+        a.merge_yaml(text, "reemc_pal.yaml").unwrap();
+        let mut b = NodeConfig::default();
+        let mut table = ParamTable::default();
+        table.add_yaml(text, "reemc_pal.yaml").unwrap();
+        assert_eq!(b.apply_ros_params(&table, "/reemc/policy_node").unwrap(), 1);
+        assert_eq!(a, b);
+        a.validate().unwrap();
+        assert_eq!(a.imu_topic, "/base_imu");
+        assert_eq!(a.joint_states_topic, "/joint_states");
+        let m = ImuMount::from_param(&a.imu_mount).unwrap();
+        let q = m.quaternion_xyzw();
+        assert!((q[0].abs() - 1.0).abs() < 1e-12, "rpy (pi, 0, 0): {q:?}");
+        let names = crate::test_support::leg_joint_names();
+        let map = a.controllers(&names, 0.02).unwrap();
+        assert_eq!(
+            map.topics(),
+            [
+                "/left_leg_controller/command",
+                "/right_leg_controller/command"
+            ]
+        );
+        assert_eq!(a.expected_joints, names);
+        assert_eq!(a.estop_topic, "/policy/estop");
+        assert!(a.target_rate_limit && a.target_max_rate.is_empty());
+    }
+
     #[test]
     fn env_vars() {
         assert_eq!(domain_id(None), Ok(0));
@@ -475,6 +758,74 @@ mod tests {
         assert!(e.iter().any(|(k, _)| k == "policy_dir"));
         assert!(e.iter().any(|(k, _)| k == "cmd_max_rate"));
         assert!(e.iter().any(|(k, _)| k == "cmd_stamp_tolerance_s"));
-        assert_eq!(e.len(), 30);
+        assert_eq!(e.len(), 34, "controller_joints is empty: no entry");
+        let mut c = NodeConfig::default();
+        c.set(
+            "controller_joints.left_leg_controller",
+            serde_yaml::from_str("[a, b]").unwrap(),
+        )
+        .unwrap();
+        assert!(c.entries().contains(&(
+            "controller_joints.left_leg_controller".into(),
+            serde_yaml::from_str("[a, b]").unwrap()
+        )));
+    }
+
+    /// `--ros-args` parameters and remaps on top of the node's own: the issue's command line.
+    #[test]
+    fn ros_args_parameters_and_remapped_topics() {
+        use crate::ros_args::parse;
+        let ros = parse([
+            "policy_node",
+            "--ros-args",
+            "-p",
+            "policy_dir:=weights/reemc_walk_v1",
+            "-p",
+            "controller_joints.left_leg_controller:=[leg_left_1_joint]",
+            "-p",
+            "imu_mount:=[3.141592653589793, 0.0, 0.0]",
+            "-r",
+            "/imu/data:=/base_imu",
+            "-r",
+            "__ns:=/reemc",
+            "-r",
+            "policy/state:=state",
+        ])
+        .unwrap();
+        let mut c = NodeConfig::default();
+        let id = NodeIdentity::resolve(&c.node_name, &c.namespace, &ros.remaps).unwrap();
+        assert_eq!(id.fully_qualified(), "/reemc/policy_node");
+        let table = ParamTable::from_sources(&ros.params, |_| unreachable!()).unwrap();
+        assert_eq!(
+            c.apply_ros_params(&table, &id.fully_qualified()).unwrap(),
+            1
+        );
+        assert_eq!(c.policy_dir, "weights/reemc_walk_v1");
+        assert_eq!(c.imu_mount.len(), 3);
+        assert_eq!(
+            c.controller_joints["left_leg_controller"],
+            ["leg_left_1_joint"]
+        );
+        c.state_topic = "policy/state".into();
+        c.resolve_topics(&id, &ros.remaps).unwrap();
+        assert_eq!(c.imu_topic, "/base_imu");
+        assert_eq!(c.joint_states_topic, "/joint_states", "absolute names stay");
+        assert_eq!(
+            c.state_topic, "/reemc/state",
+            "relative names go into the namespace"
+        );
+        assert_eq!(c.estop_topic, "", "off stays off");
+        let listed: Vec<String> = c.topics().into_iter().map(|t| t.topic).collect();
+        assert!(listed.contains(&"/base_imu".to_string()));
+        assert!(!listed.contains(&String::new()));
+        c.imu_mount = vec![1.0, 2.0];
+        assert!(c.validate().unwrap_err().to_string().contains("imu_mount"));
+        c.imu_mount.clear();
+        c.target_max_rate = vec![0.0];
+        assert!(c
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("target_max_rate"));
     }
 }

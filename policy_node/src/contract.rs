@@ -24,10 +24,11 @@ pub const FORMAT_VERSION: u64 = 1;
 /// Why a contract was refused.
 #[derive(Debug, thiserror::Error)]
 pub enum ContractError {
-    #[error("cannot read {path}: {source}")]
+    // Not a `source`: the OS error is in the message, so a printed chain shows it once.
+    #[error("cannot read {path}: {error}")]
     Io {
         path: PathBuf,
-        source: std::io::Error,
+        error: std::io::Error,
     },
     #[error("{path} is {size} bytes, over the contract's limit of {limit} bytes")]
     TooLarge {
@@ -721,9 +722,9 @@ fn finite_pos(field: &str, v: f64) -> Result<(), ContractError> {
 
 /// Read a whole file, refusing it (without reading it all) when it is over `limit` bytes.
 pub fn read_bounded(path: &Path, limit: u64) -> Result<Vec<u8>, ContractError> {
-    let io = |source| ContractError::Io {
+    let io = |error| ContractError::Io {
         path: path.to_owned(),
-        source,
+        error,
     };
     let file = std::fs::File::open(path).map_err(io)?;
     let size = file.metadata().map_err(io)?.len();

@@ -49,9 +49,20 @@ impl ImuMount {
     };
 
     /// URDF `rpy`: `R = Rz(yaw) · Ry(pitch) · Rx(roll)` (fixed axes, roll first).
+    ///
+    /// Components below 1e-15 are made 0: mounts are quarter turns, and `cos(π/2)` is 6e-17 in
+    /// floating point; with exact zeros, (π, 0, 0) only permutes and negates components, so the
+    /// transform is exact and a flipped IMU gives the very numbers of an unflipped one.
     pub fn from_rpy(roll: f64, pitch: f64, yaw: f64) -> ImuMount {
+        let q = UnitQuaternion::from_euler_angles(roll, pitch, yaw).into_inner();
+        let snap = |v: f64| if v.abs() < 1e-15 { 0.0 } else { v };
         ImuMount {
-            q: UnitQuaternion::from_euler_angles(roll, pitch, yaw),
+            q: UnitQuaternion::from_quaternion(Quaternion::new(
+                snap(q.w),
+                snap(q.i),
+                snap(q.j),
+                snap(q.k),
+            )),
         }
     }
 
@@ -208,6 +219,11 @@ mod tests {
         let back = m.to_base(reported);
         assert!(close(&back.projected_gravity(), &[0.0, 0.0, -1.0], 1e-12));
         assert!(close(&back.gyro, &[0.0, 0.0, 0.5], 1e-12));
+        // Exact, not only close: a quarter-turn mount only permutes and negates.
+        let b = base();
+        let back = m.to_base(m.from_base(b));
+        assert_eq!(back.gyro, b.gyro);
+        assert!(back.orientation == b.orientation || back.orientation == b.orientation.map(|v| -v));
         // Any base state survives the round trip, and gravity and yaw rate are the base's.
         let b = base();
         let back = m.to_base(m.from_base(b));
@@ -270,6 +286,6 @@ mod tests {
         let q = ImuMount::from_param(&[PI, 0.0, 0.0])
             .unwrap()
             .quaternion_xyzw();
-        assert!(same_rotation(q, [1.0, 0.0, 0.0, 0.0]));
+        assert_eq!(q, [1.0, 0.0, 0.0, 0.0], "exact: cos(pi/2) snapped to 0");
     }
 }

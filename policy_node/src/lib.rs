@@ -22,6 +22,7 @@ pub mod gait_clock;
 pub mod imu_mount;
 pub mod inbox;
 pub mod logger;
+pub mod mjcf;
 pub mod mlp;
 pub mod node;
 pub mod observation;

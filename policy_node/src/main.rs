@@ -4,16 +4,21 @@
 //! policy_node --policy-dir weights/random_init --mode lockstep --use-sim-time
 //! policy_node --params-file config.yaml -p stand_ramp_s=3.0 -p auto_walk=false
 //! policy_node --policy-dir weights/x --check     # validate and exit, no DDS
+//! # as `ros2 run` / `ros2 launch` pass it (rcl's syntax):
+//! policy_node --check --ros-args -p policy_dir:=weights/x -r /imu/data:=/base_imu -r __ns:=/reemc
 //! ```
 //! DDS stays on loopback unless `ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET`; the domain is
 //! `ROS_DOMAIN_ID`.
 
 use anyhow::{anyhow, Context as _, Result};
 use clap::Parser;
-use log::{error, info};
+use log::{error, info, warn};
 use policy_node::config::{discovery_range, domain_id, LoopMode, NodeConfig};
 use policy_node::contract::Policy;
 use policy_node::node::{run, Logger};
+use policy_node::ros_args::{self, RosArgs};
+use policy_node::ros_names::NodeIdentity;
+use policy_node::ros_params::ParamTable;
 use policy_node::tick::Controller;
 use std::path::PathBuf;
 use std::sync::atomic::AtomicBool;
@@ -22,7 +27,8 @@ use std::sync::Arc;
 #[derive(Parser, Debug)]
 #[command(
     version,
-    about = "Runs an exported REEM-C walking policy as a ROS 2 node"
+    about = "Runs an exported REEM-C walking policy as a ROS 2 node",
+    after_help = ROS_ARGS_HELP
 )]
 struct Cli {
     /// ROS 2 parameters YAML (`<node>: ros__parameters: {...}` or `/**:`).
@@ -45,12 +51,37 @@ struct Cli {
     check: bool,
 }
 
-fn config(cli: &Cli) -> Result<NodeConfig> {
+const ROS_ARGS_HELP: &str = "\
+ROS arguments (rcl's syntax, as `ros2 run` and `ros2 launch` pass them), after --ros-args up to
+`--` or the end; they apply after --params-file and before the flags above:
+  -p, --param [node:]NAME:=VALUE   a parameter (YAML value); node-specific with node:
+  --params-file FILE               ROS 2 parameters YAML (`/**:` or `[/ns/]node:`, ros__parameters)
+  -r, --remap [node:]FROM:=TO      a topic remap (relative, absolute or ~/ names)
+  -r __node:=NAME, -r __ns:=/NS    the node's name and namespace
+  --log-level [LOGGER:=]LEVEL, --log-config-file, --log-file-name, -e/--enclave,
+  --enable-/--disable-{stdout,rosout,external-lib}-logs   accepted (logging is RUST_LOG's)
+With --check the resolved node name and topics are printed.
+Example: policy_node --check --ros-args -p policy_dir:=weights/reemc_walk_v1 \\
+           -r /imu/data:=/base_imu -r __ns:=/reemc
+A real REEM-C (PAL's topics, IMU mount, leg controllers): --params-file config/reemc_pal.yaml";
+
+fn config(cli: &Cli, ros: &RosArgs) -> Result<NodeConfig> {
     let mut cfg = NodeConfig::default();
     if let Some(f) = &cli.params_file {
         let text =
             std::fs::read_to_string(f).with_context(|| format!("reading {}", f.display()))?;
         cfg.merge_yaml(&text, &f.display().to_string())?;
+    }
+    // --ros-args: parameters for this node's name as remapped, then its topics remapped.
+    let table = ParamTable::from_sources(&ros.params, |p| std::fs::read_to_string(p))?;
+    let id = NodeIdentity::resolve(&cfg.node_name, &cfg.namespace, &ros.remaps)?;
+    let matched = cfg.apply_ros_params(&table, &id.fully_qualified())?;
+    if matched == 0 && !ros.params.is_empty() {
+        warn!(
+            "--ros-args: no parameter section names node {} (sections: {:?})",
+            id.fully_qualified(),
+            table.node_keys()
+        );
     }
     if let Some(d) = &cli.policy_dir {
         cfg.set("policy_dir", serde_yaml::Value::String(d.clone()))?;
@@ -64,6 +95,11 @@ fn config(cli: &Cli) -> Result<NodeConfig> {
     for p in &cli.params {
         cfg.apply_override(p)?;
     }
+    // The identity again: the parameters may have named the node; `__node`/`__ns` still win.
+    let id = NodeIdentity::resolve(&cfg.node_name, &cfg.namespace, &ros.remaps)?;
+    cfg.node_name.clone_from(&id.name);
+    cfg.namespace.clone_from(&id.namespace);
+    cfg.resolve_topics(&id, &ros.remaps)?;
     cfg.validate()?;
     Ok(cfg)
 }
@@ -77,8 +113,14 @@ fn main() {
 }
 
 fn real_main(logger: &'static Logger) -> Result<()> {
-    let cli = Cli::parse();
-    let cfg = config(&cli)?;
+    // Our switches are taken even inside the ROS section (a common slip); anything else there
+    // that rcl does not know is an error naming it.
+    let ros = ros_args::parse_with(std::env::args(), &["--check", "--use-sim-time"])?;
+    let cli = Cli::parse_from(&ros.other);
+    for a in &ros.own_in_ros_section {
+        warn!("{a} inside --ros-args: taken as policy_node's own (end the ROS section with `--`)");
+    }
+    let cfg = config(&cli, &ros)?;
     let range = discovery_range(
         std::env::var("ROS_AUTOMATIC_DISCOVERY_RANGE")
             .ok()
@@ -99,8 +141,13 @@ fn real_main(logger: &'static Logger) -> Result<()> {
             .context("refusing policy: parameter expected_joints")?;
     }
     if !cfg.mjcf_path.is_empty() {
-        c.check_mjcf(&cfg.resolve(&cfg.mjcf_path, &cwd))
+        let mjcf = cfg.resolve(&cfg.mjcf_path, &cwd);
+        c.check_mjcf(&mjcf)
             .context("refusing policy: parameter mjcf_path")?;
+        // The hash says which file; the joints say whether the policy drives this robot.
+        let actuated = policy_node::mjcf::actuated_joints_of(&mjcf)?;
+        c.check_joint_set(actuated.iter().map(String::as_str))
+            .context("refusing policy: the MJCF's actuated joints (parameter mjcf_path)")?;
     } else {
         info!(
             "mjcf_path not set: the contract's MJCF hash {} is not checked",
@@ -121,15 +168,32 @@ fn real_main(logger: &'static Logger) -> Result<()> {
     if cfg.mode == LoopMode::Lockstep && !cfg.use_sim_time {
         info!("lockstep mode: ticks follow sensor stamps (use_sim_time is off)");
     }
-    let safety = cfg.safety(c);
-    let cmd = cfg.command();
+    let names: Vec<String> = c.joint_names().map(String::from).collect();
+    let controllers = cfg.controllers(&names, c.control_period_s)?;
+    let (safety, cmd) = (cfg.safety(c), cfg.command());
     let ctl = Controller::new(policy, safety, cmd);
+    let ctl = cfg.equip(ctl)?;
     if cli.check {
         println!(
             "policy ok: {} ({} joints); parameters ok",
             ctl.policy().contract.name,
             ctl.policy().contract.joints.len()
         );
+        println!(
+            "node: {}/{}",
+            cfg.namespace.trim_end_matches('/'),
+            cfg.node_name
+        );
+        for t in cfg.topics() {
+            println!("{:<3} {:<36} {:<28} ({})", t.dir, t.topic, t.ty, t.param);
+        }
+        for (name, topic) in controllers.names().zip(controllers.topics()) {
+            let topic = cfg.resolve_topic(&topic)?;
+            println!(
+                "out {topic:<36} {:<28} (controller_joints.{name})",
+                "trajectory_msgs/JointTrajectory"
+            );
+        }
         return Ok(());
     }
     let stop = Arc::new(AtomicBool::new(false));

@@ -56,7 +56,8 @@ pub fn run(
         cfg.cmd_vel_stamped_topic,
         cfg.joint_commands_topic
     );
-    let mut ports = Ports::create(&mut node, &cfg, names)?;
+    let controllers = cfg.controllers(&names, contract.control_period_s)?;
+    let mut ports = Ports::create(&mut node, &cfg, names, controllers)?;
     let poll = Poll::new()?;
     ports.register(poll.registry())?;
 

@@ -3,12 +3,13 @@
 //! what they mean is decided in the library.
 
 use crate::command::{CommandError, RefusalLog};
-use crate::config::NodeConfig;
+use crate::config::{LoopMode, NodeConfig};
 use crate::inbox::Inbox;
 use crate::payload;
 use crate::safety::Operator;
 use crate::schedule::LoopStats;
 use crate::tick::{Controller, Status, TickReport};
+use crate::trajectory::ControllerMap;
 use anyhow::{anyhow, Result};
 use log::{debug, error, info, warn};
 use msgs::builtin_interfaces::Time;
@@ -16,7 +17,8 @@ use msgs::geometry_msgs::{Twist, TwistStamped};
 use msgs::nav_msgs::Odometry;
 use msgs::rosgraph_msgs::Clock;
 use msgs::sensor_msgs::{Imu, JointState};
-use msgs::std_msgs::{Float32MultiArray, Float64MultiArray, Header, MultiArrayLayout};
+use msgs::std_msgs::{Bool, Float32MultiArray, Float64MultiArray, Header, MultiArrayLayout};
+use msgs::trajectory_msgs::JointTrajectory;
 use ros2_client::dds::rustdds::mio1::{Interest, Registry, Token};
 use ros2_client::qos::{History, WhenFull};
 use ros2_client::{MessageTypeName, Name, Node, Publisher, QosProfile, ReadError, Subscription};
@@ -161,7 +163,13 @@ pub struct Ports {
     operator: In<msgs::std_msgs::String>,
     height: Option<In<Odometry>>,
     clock: Option<In<Clock>>,
+    estop: Option<In<Bool>>,
     joint_commands: Publisher<JointState>,
+    /// One per JointTrajectoryController, in the map's order.
+    trajectories: Vec<Publisher<JointTrajectory>>,
+    controllers: ControllerMap,
+    /// Trajectories stamped zero ("start now", real time) or with the sensor stamp (lockstep).
+    trajectory_stamp_zero: bool,
     forward: Option<Publisher<Float64MultiArray>>,
     state: Publisher<msgs::std_msgs::String>,
     observation: Publisher<Float32MultiArray>,
@@ -172,9 +180,25 @@ pub struct Ports {
 }
 
 impl Ports {
-    /// Create the topics of `cfg` on `node`.
-    pub fn create(node: &mut Node, cfg: &NodeConfig, joint_names: Vec<String>) -> Result<Ports> {
+    /// Create the topics of `cfg` on `node`; `controllers` get a JointTrajectory publisher each.
+    pub fn create(
+        node: &mut Node,
+        cfg: &NodeConfig,
+        joint_names: Vec<String>,
+        controllers: ControllerMap,
+    ) -> Result<Ports> {
         let c = cfg;
+        let mut trajectories = Vec::new();
+        for topic in controllers.topics() {
+            let topic = c.resolve_topic(&topic)?;
+            trajectories.push(publisher(
+                node,
+                c,
+                &topic,
+                ("trajectory_msgs", "JointTrajectory"),
+                COMMAND_OUT_QOS,
+            )?);
+        }
         Ok(Ports {
             joint_states: In::new(
                 node,
@@ -221,6 +245,19 @@ impl Ports {
             clock: optional(c.use_sim_time, || {
                 In::new(node, c, "/clock", ("rosgraph_msgs", "Clock"), SENSOR_QOS)
             })?,
+            // Reliable: an emergency stop must not be a best-effort sample.
+            estop: optional(!c.estop_topic.is_empty(), || {
+                In::new(
+                    node,
+                    c,
+                    &c.estop_topic,
+                    ("std_msgs", "Bool"),
+                    RELIABLE_IN_QOS,
+                )
+            })?,
+            trajectories,
+            controllers,
+            trajectory_stamp_zero: c.mode == LoopMode::Realtime,
             joint_commands: publisher(
                 node,
                 c,
@@ -278,14 +315,28 @@ impl Ports {
         if let Some(s) = self.clock.as_mut() {
             s.register(registry, Token(6))?;
         }
+        if let Some(s) = self.estop.as_mut() {
+            s.register(registry, Token(7))?;
+        }
         Ok(())
     }
 
     /// Feed everything that has arrived into the controller: `/clock` first (it times the
-    /// rest), then sensors, commands, operator requests, base height.
+    /// rest), the emergency stop, then sensors, commands, operator requests, base height.
     pub fn drain(&mut self, inbox: &mut Inbox<'_>) {
         if let Some(s) = self.clock.as_mut() {
             s.drain(inbox, |i, m| i.clock(m.clock, Instant::now()));
+        }
+        if let Some(s) = self.estop.as_mut() {
+            s.drain(inbox, |i, m| {
+                if m.data != i.ctl.estop() {
+                    warn!(
+                        "emergency stop {}",
+                        if m.data { "ENGAGED" } else { "released" }
+                    );
+                }
+                i.ctl.on_estop(m.data);
+            });
         }
         self.joint_states.drain(inbox, |i, m| {
             if let Err(err) = i.joint_state(&m, Instant::now()) {
@@ -379,6 +430,24 @@ impl Ports {
         };
         if self.joint_commands.publish(js).is_err() {
             stats.publish_errors += 1;
+        }
+        if !self.trajectories.is_empty() {
+            let t_stamp = if self.trajectory_stamp_zero {
+                Time::ZERO
+            } else {
+                stamp
+            };
+            // `targets()` are finite by the controller's guard; the builder checks again.
+            match self.controllers.build(targets, t_stamp) {
+                Ok(msgs) => {
+                    for (p, m) in self.trajectories.iter().zip(msgs) {
+                        if p.publish(m).is_err() {
+                            stats.publish_errors += 1;
+                        }
+                    }
+                }
+                Err(e) => error!("no trajectory sent: {e}"),
+            }
         }
         true
     }

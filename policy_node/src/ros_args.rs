@@ -87,6 +87,8 @@ pub struct RosArgs {
     pub stdout_logs: Option<bool>,
     pub rosout_logs: Option<bool>,
     pub external_lib_logs: Option<bool>,
+    /// The program's own flags found inside a ROS section ([`parse_with`]); also in `other`.
+    pub own_in_ros_section: Vec<String>,
 }
 
 impl RosArgs {
@@ -122,6 +124,18 @@ pub enum RosArgsError {
 
 /// Parse a whole argv (pass `std::env::args()`), as `rcl_parse_arguments` does.
 pub fn parse<I, S>(argv: I) -> Result<RosArgs, RosArgsError>
+where
+    I: IntoIterator<Item = S>,
+    S: Into<String>,
+{
+    parse_with(argv, &[])
+}
+
+/// [`parse`], except that the program's own switches in `own` (flags without a value, such as
+/// `--check`) are taken as the program's even inside a ROS section, where rcl would call them
+/// unknown: `node --ros-args -r a:=b --check` is a common slip. Listed in `own_in_ros_section`
+/// so the caller can say so.
+pub fn parse_with<I, S>(argv: I, own: &[&str]) -> Result<RosArgs, RosArgsError>
 where
     I: IntoIterator<Item = S>,
     S: Into<String>,
@@ -191,6 +205,9 @@ where
                     out.rosout_logs = Some(v);
                 } else if let Some(v) = flag("external-lib-logs") {
                     out.external_lib_logs = Some(v);
+                } else if own.contains(&arg) {
+                    out.other.push(arg.to_owned());
+                    out.own_in_ros_section.push(arg.to_owned());
                 } else {
                     unknown.push(arg.to_owned());
                 }
@@ -807,6 +824,29 @@ mod tests {
         assert_eq!(
             e,
             RosArgsError::Unknown(vec!["--nope".into(), "stray".into()])
+        );
+    }
+
+    /// The issue's line puts `--check` after the ROS arguments without `--`: taken as the
+    /// program's switch when the program says it is one, still unknown otherwise.
+    #[test]
+    fn own_switches_inside_a_ros_section() {
+        let argv = ["policy_node", "--ros-args", "-r", "__ns:=/reemc", "--check"];
+        let a = parse_with(argv, &["--check"]).unwrap();
+        assert_eq!(a.other, ["policy_node", "--check"]);
+        assert_eq!(a.own_in_ros_section, ["--check"]);
+        assert_eq!(
+            parse(argv).unwrap_err(),
+            RosArgsError::Unknown(vec!["--check".into()])
+        );
+        let e = parse_with(
+            ["p", "--ros-args", "--check", "--mode", "lockstep"],
+            &["--check"],
+        )
+        .unwrap_err();
+        assert_eq!(
+            e,
+            RosArgsError::Unknown(vec!["--mode".into(), "lockstep".into()])
         );
     }
 

@@ -17,11 +17,9 @@ use std::path::Path;
 /// Why parameter sources cannot be used.
 #[derive(Debug, thiserror::Error)]
 pub enum ParamsError {
-    #[error("--params-file {file}: {source}")]
-    Read {
-        file: String,
-        source: std::io::Error,
-    },
+    // Not a `source`: the OS error is in the message, so a printed chain shows it once.
+    #[error("--params-file {file}: {error}")]
+    Read { file: String, error: std::io::Error },
     #[error("--params-file {file}: {detail}")]
     Yaml { file: String, detail: String },
     #[error("-p {name}:={value}: the value is not YAML: {detail}")]
@@ -50,9 +48,9 @@ impl ParamTable {
             match s {
                 ParamSource::File(f) => {
                     let file = f.display().to_string();
-                    let text = read(f).map_err(|source| ParamsError::Read {
+                    let text = read(f).map_err(|error| ParamsError::Read {
                         file: file.clone(),
-                        source,
+                        error,
                     })?;
                     t.add_yaml(&text, &file)?;
                 }

@@ -21,7 +21,10 @@ pub enum RateError {
     Param(String),
     #[error("velocity limits profile: {0}")]
     Profile(String),
-    #[error("velocity limits profile has no limit for policy joints {0:?}")]
+    #[error(
+        "velocity limits profile has no limit for policy joints {0:?} (give target_max_rate, \
+         or target_rate_limit:=false)"
+    )]
     Missing(Vec<String>),
 }
 

@@ -8,15 +8,17 @@
 use crate::command::{CommandError, CommandFilter, CommandParams};
 use crate::contract::Policy;
 use crate::gait_clock::{GaitClock, Support};
+use crate::imu_mount::ImuMount;
 use crate::mlp::Mlp;
 use crate::observation::{
-    imu_sample, tilt_rad, ImuSample, JointMapper, JointSample, ObservationBuilder,
+    imu_sample_in_base, tilt_rad, ImuSample, JointMapper, JointSample, ObservationBuilder,
     ObservationInputs, SensorError,
 };
 use crate::safety::{
     action_to_targets_into, clamp_targets, interpolate, ramp_fraction, DampingBehavior, Mode,
     ModeMachine, Operator, Reason, SafetyParams, Transition,
 };
+use crate::target_rate::{RateCounters, RateLimiter};
 use msgs::builtin_interfaces::Time;
 use msgs::sensor_msgs::{Imu, JointState};
 use serde::Serialize;
@@ -79,6 +81,12 @@ pub struct Controller {
     joint_error: Option<SensorError>,
     imu_error: Option<SensorError>,
     operator: Option<Operator>,
+    /// The IMU frame in `base_link` (identity: it reports in `base_link`).
+    imu_mount: ImuMount,
+    /// The latest emergency-stop state (true = engaged).
+    estop: bool,
+    /// How fast STANDING and WALKING targets may move; `None` = not limited.
+    rate: Option<RateLimiter>,
 
     stand_from: Vec<f64>,
     k: u64,
@@ -117,10 +125,25 @@ impl Controller {
             joint_error: None,
             imu_error: None,
             operator: None,
+            imu_mount: ImuMount::IDENTITY,
+            estop: false,
+            rate: None,
             k: 0,
             have_targets: false,
             counters: Counters::default(),
         }
+    }
+
+    /// The IMU's mounting in `base_link`; readings are turned into the base frame with it.
+    pub fn with_imu_mount(mut self, mount: ImuMount) -> Controller {
+        self.imu_mount = mount;
+        self
+    }
+
+    /// Limit how fast STANDING and WALKING targets move (per joint, policy order).
+    pub fn with_rate_limit(mut self, limiter: Option<RateLimiter>) -> Controller {
+        self.rate = limiter;
+        self
     }
 
     // ---- inputs ---------------------------------------------------------------------------
@@ -146,7 +169,7 @@ impl Controller {
     /// An `Imu` arrived at `now`.
     pub fn on_imu(&mut self, imu: &Imu, now: f64) -> Result<(), SensorError> {
         self.counters.imu_msgs += 1;
-        match imu_sample(imu) {
+        match imu_sample_in_base(imu, &self.imu_mount) {
             Ok(s) => {
                 self.imu = Some(Stamped { value: s, at: now });
                 self.imu_error = None;
@@ -203,10 +226,21 @@ impl Controller {
         self.operator = Some(op);
     }
 
+    /// The emergency-stop state (std_msgs/Bool): engaged damps on the next tick and refuses an
+    /// operator `reset` until it is released.
+    pub fn on_estop(&mut self, engaged: bool) {
+        self.estop = engaged;
+    }
+
     // ---- outputs --------------------------------------------------------------------------
 
     pub fn mode(&self) -> Mode {
         self.machine.mode()
+    }
+
+    /// The latest emergency-stop state.
+    pub fn estop(&self) -> bool {
+        self.estop
     }
 
     pub fn policy(&self) -> &Policy {
@@ -276,6 +310,8 @@ impl Controller {
             imu_error: self.imu_error.as_ref().map(|e| e.to_string()),
             last_transition: self.machine.last_transition(),
             counters: self.counters(),
+            estop: self.estop,
+            target_rate: self.rate.as_ref().map(RateLimiter::counters),
         }
     }
 
@@ -352,7 +388,10 @@ impl Controller {
 
         // The mode first (safety.rs has the rules), from the facts of this tick.
         self.machine
-            .operator(self.operator.take(), now, &mut transitions);
+            .emergency_stop(self.estop, now, &mut transitions);
+        let op = self.operator.take();
+        let op = op.filter(|o| !(self.estop && *o == Operator::Reset));
+        self.machine.operator(op, now, &mut transitions);
         let (fault, fall) = (self.fault(now), self.fall(now));
         if self.machine.sensors(fault, fall, now, &mut transitions) {
             let pos = &self.joints.as_ref().expect("no fault ⇒ joints").value;
@@ -381,11 +420,26 @@ impl Controller {
             Mode::Damping => self.damping_targets(now),
         };
 
+        // STANDING and WALKING targets move at most at the joints' rates; DAMPING's follow the
+        // measured pose as they are (lagging behind a fall would push against it).
+        if let Some(r) = self.rate.as_mut() {
+            match self.machine.mode() {
+                Mode::Standing | Mode::Walking if proposed => {
+                    r.limit(&mut self.scratch, dt);
+                }
+                Mode::Waiting => r.reset(),
+                _ => {}
+            }
+        }
+
         // Guard: only finite, clamped targets leave.
         if proposed {
             if clamp_targets(&self.policy.contract, &mut self.scratch) {
                 std::mem::swap(&mut self.targets, &mut self.scratch);
                 self.have_targets = true;
+                if let Some(r) = self.rate.as_mut() {
+                    r.follow(&self.targets);
+                }
             } else {
                 self.machine.non_finite_target(now, &mut transitions);
                 // keep the previous (finite) targets if there are any
@@ -468,4 +522,8 @@ pub struct Status<'a> {
     pub imu_error: Option<String>,
     pub last_transition: Option<&'a Transition>,
     pub counters: Counters,
+    /// The emergency stop is engaged.
+    pub estop: bool,
+    /// Target rate limit clips, when the limit is on.
+    pub target_rate: Option<&'a RateCounters>,
 }

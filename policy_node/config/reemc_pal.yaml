@@ -1,0 +1,43 @@
+# policy_node on PAL's REEM-C interfaces (docs/DEPLOYING.md): the topics, IMU mount, leg
+# controllers and e-stop of a REEM-C (its ROS 1 stack through ros1_bridge, or a ROS 2 port),
+# and of `sim_bridge --profile pal`, which speaks the same. Only what differs from
+# config/policy_node.yaml is set here.
+#
+#   policy_node --params-file policy_node/config/reemc_pal.yaml
+#   ros2 run … --ros-args --params-file policy_node/config/reemc_pal.yaml   (same file)
+#
+# Sensors the node does not read but a bag should keep: /left_ankle_ft, /right_ankle_ft
+# (geometry_msgs/WrenchStamped in left_sole_link / right_sole_link).
+/**:
+  ros__parameters:
+    policy_dir: weights/reemc_walk_v1
+    mode: realtime
+    # PAL's topics
+    joint_states_topic: /joint_states     # all joints; ours are matched by name
+    imu_topic: /base_imu                  # sensor_msgs/Imu from imu_sensor_controller
+    # The IMU's frame in base_link. PAL's URDF mounts imu_link on base_link at rpy (pi, 0, 0)
+    # and PAL's simulation (and sim_bridge --profile pal) reports in imu_link: this value.
+    # PAL's hardware driver declares base_link: use [] there. Check the frame_id first:
+    #   ros2 topic echo /base_imu --field header.frame_id --once
+    # A wrong mount reads as upside down (tilt ~pi): the node damps at once, it cannot walk.
+    imu_mount: [3.141592653589793, 0.0, 0.0]
+    # The legs' position JointTrajectoryControllers (/<controller>/command), six joints each.
+    # PAL's default walking_controller must be stopped first (docs/DEPLOYING.md).
+    controller_joints:
+      left_leg_controller: [leg_left_1_joint, leg_left_2_joint, leg_left_3_joint,
+                            leg_left_4_joint, leg_left_5_joint, leg_left_6_joint]
+      right_leg_controller: [leg_right_1_joint, leg_right_2_joint, leg_right_3_joint,
+                             leg_right_4_joint, leg_right_5_joint, leg_right_6_joint]
+    # std_msgs/Bool, true = engaged: DAMPING at once, latched; `reset` is refused while true.
+    # Relay the robot's emergency_stop_state here (docs/DEPLOYING.md).
+    estop_topic: /policy/estop
+    # Targets move at most at the URDF's joint velocity limits (leg_version v1).
+    target_rate_limit: true
+    target_max_rate: []
+    # The robot's joints: the policy must command exactly these.
+    expected_joints: [leg_left_1_joint, leg_left_2_joint, leg_left_3_joint, leg_left_4_joint,
+                      leg_left_5_joint, leg_left_6_joint, leg_right_1_joint, leg_right_2_joint,
+                      leg_right_3_joint, leg_right_4_joint, leg_right_5_joint, leg_right_6_joint]
+    # A stand up slower than the simulation's default, then wait for the operator's `walk`.
+    stand_ramp_s: 4.0
+    auto_walk: false
