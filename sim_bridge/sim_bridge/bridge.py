@@ -415,6 +415,13 @@ class BridgeOptions:
     publish_clock: bool = True
     publish_ground_truth: bool = True
     world_frame: str = "world"
+    #: real time: (start, duration) sim-second windows whose sensors are not published (soak)
+    sensor_dropouts: tuple[tuple[float, float], ...] = ()
+
+
+def in_windows(t_s: float, windows: Sequence[tuple[float, float]]) -> bool:
+    """t_s lies in one of the [start, start + duration) windows."""
+    return any(t0 <= t_s < t0 + d for t0, d in windows)
 
 
 class Bridge:
@@ -736,7 +743,10 @@ class Bridge:
                     self._ages.append((sim.time_ns - msgs.ns_from_time(cmd.header.stamp)) * 1e-6)
             sim.step(chunk)
             if sim.n_steps % sim.substeps == 0:
-                self.publish(sim.read_sensors())
+                on = not in_windows(sim.time_s, opt.sensor_dropouts)
+                if not on:
+                    self.stats.sensor_dropout_ticks += 1
+                self.publish(sim.read_sensors(), sensors=on)
                 ticks += 1
                 self._after_tick()
                 if (sim.time_ns - window_sim) * 1e-9 >= opt.report_every_s:

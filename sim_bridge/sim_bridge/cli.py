@@ -29,6 +29,13 @@ def _pose(text: str) -> dict[str, float]:
     return out
 
 
+def _window(text: str) -> tuple[float, float]:
+    t, sep, d = text.partition(":")
+    if not sep or float(d) <= 0:
+        raise SystemExit(f"--sensor-dropout {text!r}: expected T:D with D > 0 (seconds)")
+    return float(t), float(d)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="sim_bridge",
@@ -116,6 +123,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
 
     g = p.add_argument_group("sensor noise and faults")
+    g.add_argument(
+        "--sensor-dropout",
+        action="append",
+        default=[],
+        metavar="T:D",
+        help="real time: publish no sensors (clock and ground truth go on) for D seconds of "
+        "sim time from T; repeatable (lockstep: a scenario's dropouts)",
+    )
     g.add_argument("--gyro-noise", type=float, default=0.0, metavar="STD")
     g.add_argument("--acc-noise", type=float, default=0.0, metavar="STD")
     g.add_argument("--orientation-noise", type=float, default=0.0, metavar="STD")
@@ -364,6 +379,7 @@ def main(argv: list[str] | None = None) -> int:
         rt_chunk_s=args.rt_chunk,
         publish_clock=not args.no_clock,
         publish_ground_truth=not args.no_ground_truth,
+        sensor_dropouts=tuple(_window(x) for x in args.sensor_dropout),
     )
     bridge = Bridge(sim, io, opts, play=play)
     seed = play.scenario.seed if play is not None and args.seed is None else args.seed or 0
