@@ -4,6 +4,12 @@ them (without the scripted /cmd_vel: drive with teleop_twist_keyboard or `launch
     ros2 launch launch_scripts/reemc_sim.launch.py                      # real time
     ros2 launch launch_scripts/reemc_sim.launch.py lockstep:=true       # deterministic
     ros2 launch launch_scripts/reemc_sim.launch.py policy:=weights/random_init viewer:=true
+    ros2 launch launch_scripts/reemc_sim.launch.py profile:=pal     # PAL REEM-C's interfaces
+
+`profile:=pal` runs both sides on a PAL REEM-C's interfaces: the bridge with `--profile pal`
+(IMU on /base_imu in the flipped imu_link frame, legs through /left_leg_controller/command and
+/right_leg_controller/command) and the node with policy_node/config/reemc_pal.yaml (passed as
+`--ros-args --params-file`, as a ROS launch would), the setup docs/DEPLOYING.md describes.
 
 Needs the repository set up (`launch_scripts/demo` does it once: .venv + cargo build). Both
 processes are plain executables, not ament packages, hence ExecuteProcess. They keep DDS on
@@ -32,11 +38,13 @@ def _processes(context, *args, **kwargs):
     lockstep = LaunchConfiguration("lockstep").perform(context).lower() == "true"
     viewer = LaunchConfiguration("viewer").perform(context).lower() == "true"
     seed = LaunchConfiguration("seed").perform(context)
+    profile = LaunchConfiguration("profile").perform(context)
     python = os.path.join(REPO, ".venv", "bin", "python")
     node_bin = os.path.join(REPO, "target", "release", "policy_node")
     mjcf = os.path.join(REPO, "sim_bridge", "sim_bridge", "model", "reemc.xml")
 
     bridge_cmd = [python, "-m", "sim_bridge.cli", "--policy", policy, "--seed", seed]
+    bridge_cmd += ["--profile", profile]
     if lockstep:
         bridge_cmd += ["--lockstep", "--wait-for-peer", "30"]
     if viewer:
@@ -52,6 +60,10 @@ def _processes(context, *args, **kwargs):
         "-p",
         f"mjcf_path={mjcf}",
     ]
+    if profile == "pal":
+        pal = os.path.join(REPO, "policy_node", "config", "reemc_pal.yaml")
+        # the file's own start (slow ramp, wait for the operator's `walk`) is kept
+        node_cmd += ["--ros-args", "--params-file", pal]
     env = {"ROS_DISTRO": os.environ.get("ROS_DISTRO", "jazzy")}
     return [
         ExecuteProcess(cmd=bridge_cmd, name="sim_bridge", output="screen", additional_env=env),
@@ -74,6 +86,11 @@ def generate_launch_description() -> LaunchDescription:
                 "viewer", default_value="false", description="MuJoCo viewer (needs a display)"
             ),
             DeclareLaunchArgument("seed", default_value="0"),
+            DeclareLaunchArgument(
+                "profile",
+                default_value="default",
+                description="robot interfaces: default (our stand-in's topics) or pal (REEM-C's)",
+            ),
             OpaqueFunction(function=_processes),
         ]
     )

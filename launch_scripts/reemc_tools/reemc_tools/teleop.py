@@ -64,6 +64,14 @@ SPEED_BINDINGS: dict[str, tuple[float, float]] = {
 }
 
 
+def key_map_help() -> str:
+    """The keyboard part of this module's docstring: its heading and the key map under it (the
+    map is its own paragraph, so the heading alone says nothing a user can drive with)."""
+    paras = (__doc__ or "").split("\n\n")
+    i = next((k for k, p in enumerate(paras) if p.startswith("Keyboard")), None)
+    return "" if i is None else "\n\n".join(paras[i : i + 2])
+
+
 def clamp(cmd: Sequence[float], lower: Sequence[float], upper: Sequence[float]) -> list[float]:
     return [min(max(float(c), lo), hi) for c, lo, hi in zip(cmd, lower, upper, strict=True)]
 
@@ -231,7 +239,8 @@ def run_keyboard(
     out = out or sys.stderr
     period = 1.0 / rate_hz
     end = time.monotonic() + duration_s if duration_s else None
-    out.write(__doc__.split("\n\n")[1] + "\r\n" if __doc__ else "")
+    # the terminal is raw: every line needs its carriage return
+    out.write(key_map_help().replace("\n", "\r\n") + "\r\n")
     try:
         next_t = time.monotonic()
         while not teleop.quit and (end is None or time.monotonic() < end):
@@ -285,7 +294,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="teleop",
         description="Teleop on /cmd_vel (keyboard, or gamepad where /dev/input/js* exists)",
-        epilog=__doc__.split("\n\n")[1] if __doc__ else None,
+        epilog=key_map_help() or None,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--policy", help="contract for the command ranges (default: the demo's)")
