@@ -52,7 +52,8 @@ fn main() -> anyhow::Result<()> {
     }
     let policy = Policy::load(std::path::Path::new(&inp.policy_dir))?;
     let safety = cfg.safety(&policy.contract);
-    let mut ctl = Controller::new(policy, safety, cfg.command());
+    // as the node builds it (IMU mount, target rate limit)
+    let mut ctl = cfg.equip(Controller::new(policy, safety, cfg.command()))?;
     // Lockstep time is the sensor stamps': the instants passed below do not matter.
     let at = Instant::now();
     let mut clock = ControllerClock::new(Source::SensorStamps, cfg.sensor_timeout_s, at);
