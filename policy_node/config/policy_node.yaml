@@ -36,6 +36,10 @@ policy_node:
     # robot checks
     expected_joints: []                       # the robot's joint names; [] = not checked
     mjcf_path: ""                             # e.g. sim_bridge/sim_bridge/model/reemc.xml; "" = not checked
+    # real time (the control loop's thread; each logged, warned and skipped where the OS refuses)
+    sched_fifo_priority: 0                    # SCHED_FIFO priority 1..99; 0 = off
+    cpu_affinity: []                          # CPUs for the loop, e.g. [1]; [] = any
+    lock_memory: false                        # mlockall (current and future pages)
     # a real robot (see config/reemc_pal.yaml)
     imu_mount: []                             # IMU frame in base_link: [] | [roll, pitch, yaw] | [x, y, z, w]
     estop_topic: ""                           # std_msgs/Bool, true = emergency stop; "" = not subscribed

@@ -11,6 +11,7 @@
 use crate::command::CommandParams;
 use crate::contract::Contract;
 use crate::imu_mount::ImuMount;
+use crate::realtime::RealtimeSettings;
 use crate::ros_args::Remap;
 use crate::ros_names::{NameError, NodeIdentity};
 use crate::ros_params::ParamTable;
@@ -80,6 +81,14 @@ pub struct NodeConfig {
     /// actuated joints the contract's joint set.
     pub mjcf_path: String,
 
+    /// Real time (`realtime.rs`): SCHED_FIFO priority 1..=99 of the control loop's
+    /// thread; 0 = off.
+    pub sched_fifo_priority: i64,
+    /// CPUs the control loop's thread runs on; empty = any.
+    pub cpu_affinity: Vec<i64>,
+    /// Lock the node's memory (mlockall), so a page fault never stalls a tick.
+    pub lock_memory: bool,
+
     /// The IMU frame's rotation in `base_link`: `[]` (it reports in `base_link`), `[roll,
     /// pitch, yaw]` (rad, URDF rpy) or `[x, y, z, w]`.
     pub imu_mount: Vec<f64>,
@@ -135,6 +144,9 @@ impl Default for NodeConfig {
             cmd_max_rate: vec![1.0, 1.0, 2.0],
             expected_joints: Vec::new(),
             mjcf_path: String::new(),
+            sched_fifo_priority: 0,
+            cpu_affinity: Vec::new(),
+            lock_memory: false,
             imu_mount: Vec::new(),
             estop_topic: String::new(),
             target_rate_limit: true,
@@ -311,6 +323,7 @@ impl NodeConfig {
                 ),
             );
         }
+        self.realtime()?;
         for (n, t) in [
             ("joint_states_topic", &self.joint_states_topic),
             ("imu_topic", &self.imu_topic),
@@ -388,6 +401,19 @@ impl NodeConfig {
             .map(|(c, j)| (c.clone(), j.clone()))
             .collect();
         ControllerMap::new(&entries, policy_joints, control_period_s)
+    }
+
+    /// The real-time settings asked for (checked).
+    pub fn realtime(&self) -> Result<RealtimeSettings, ConfigError> {
+        RealtimeSettings::from_params(
+            self.sched_fifo_priority,
+            &self.cpu_affinity,
+            self.lock_memory,
+        )
+        .map_err(|(name, detail)| ConfigError::Invalid {
+            name: name.into(),
+            detail,
+        })
     }
 
     pub fn command(&self) -> CommandParams {
@@ -664,6 +690,24 @@ mod tests {
             .to_string();
         assert!(e.contains("stand_ramp_s"), "{e}");
         assert!(c.apply_override("mode=sometimes").is_err());
+        let mut rt = NodeConfig {
+            policy_dir: "x".into(),
+            ..NodeConfig::default()
+        };
+        rt.apply_override("sched_fifo_priority=100").unwrap();
+        let e = rt.validate().unwrap_err().to_string();
+        assert!(e.contains("sched_fifo_priority"), "{e}");
+        rt.apply_override("sched_fifo_priority=80").unwrap();
+        rt.apply_override("cpu_affinity=[1, 1]").unwrap();
+        let e = rt.validate().unwrap_err().to_string();
+        assert!(e.contains("cpu_affinity"), "{e}");
+        rt.apply_override("cpu_affinity=[1]").unwrap();
+        rt.apply_override("lock_memory=true").unwrap();
+        let s = rt.realtime().unwrap();
+        assert_eq!(
+            (s.sched_fifo_priority, s.cpu_affinity, s.lock_memory),
+            (80, vec![1], true)
+        );
         assert!(c.apply_override("no_equals_sign").is_err());
         assert!(c.validate().unwrap_err().to_string().contains("policy_dir"));
         c.policy_dir = "x".into();
@@ -758,7 +802,7 @@ mod tests {
         assert!(e.iter().any(|(k, _)| k == "policy_dir"));
         assert!(e.iter().any(|(k, _)| k == "cmd_max_rate"));
         assert!(e.iter().any(|(k, _)| k == "cmd_stamp_tolerance_s"));
-        assert_eq!(e.len(), 34, "controller_joints is empty: no entry");
+        assert_eq!(e.len(), 37, "controller_joints is empty: no entry");
         let mut c = NodeConfig::default();
         c.set(
             "controller_joints.left_leg_controller",

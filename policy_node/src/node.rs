@@ -8,6 +8,7 @@ use crate::clock::ControllerClock;
 use crate::config::{DiscoveryRange, LoopMode, NodeConfig};
 use crate::inbox::Inbox;
 use crate::ports::{wall_time, Ports};
+use crate::realtime::{self, InForce};
 use crate::safety::Mode;
 use crate::schedule::{Arrivals, Deadlines, Decision, Due, Lockstep, SensorState};
 use crate::tick::Controller;
@@ -60,6 +61,8 @@ pub fn run(
     let mut ports = Ports::create(&mut node, &cfg, names, controllers)?;
     let poll = Poll::new()?;
     ports.register(poll.registry())?;
+    // On the loop's own thread, now that the DDS threads exist (they keep the defaults).
+    let realtime = realtime::apply(&cfg.realtime()?, &mut realtime::Linux);
 
     let start = Instant::now();
     let state_every = Duration::from_secs_f64(1.0 / cfg.state_rate_hz);
@@ -72,6 +75,7 @@ pub fn run(
         state_every,
         last_state: start - state_every,
         stop,
+        realtime,
     };
     let mut clock = ControllerClock::for_config(&cfg, start);
     let result = match cfg.mode {
@@ -150,6 +154,8 @@ struct Runtime {
     state_every: Duration,
     last_state: Instant,
     stop: Arc<AtomicBool>,
+    /// The real-time settings in force (reported on `/policy/state`).
+    realtime: InForce,
 }
 
 impl Runtime {
@@ -201,7 +207,8 @@ impl Runtime {
     }
 
     fn publish_state(&mut self, now: f64) {
-        self.ports.publish_state(&self.ctl, now, &self.stats);
+        self.ports
+            .publish_state(&self.ctl, now, &self.stats, &self.realtime);
         self.last_state = Instant::now();
     }
 }

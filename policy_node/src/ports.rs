@@ -6,6 +6,7 @@ use crate::command::{CommandError, RefusalLog};
 use crate::config::{LoopMode, NodeConfig};
 use crate::inbox::Inbox;
 use crate::payload;
+use crate::realtime::InForce;
 use crate::safety::Operator;
 use crate::schedule::LoopStats;
 use crate::tick::{Controller, Status, TickReport};
@@ -452,11 +453,13 @@ impl Ports {
         true
     }
 
-    /// `/policy/state`: the controller's status at `now` and the loop's counters.
-    pub fn publish_state(&self, ctl: &Controller, now: f64, stats: &LoopStats) {
+    /// `/policy/state`: the controller's status at `now`, the loop's counters and the
+    /// real-time settings in force.
+    pub fn publish_state(&self, ctl: &Controller, now: f64, stats: &LoopStats, realtime: &InForce) {
         let msg = StateMsg {
             status: ctl.status(now),
             loop_stats: stats,
+            realtime,
         };
         match serde_json::to_string(&msg) {
             Ok(data) => {
@@ -473,6 +476,7 @@ struct StateMsg<'a> {
     status: Status<'a>,
     #[serde(rename = "loop")]
     loop_stats: &'a LoopStats,
+    realtime: &'a InForce,
 }
 
 fn log_refusal(refusals: &mut RefusalLog, outcome: &Result<(), CommandError>) {

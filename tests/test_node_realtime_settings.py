@@ -1,0 +1,127 @@
+"""policy_node's optional real-time settings over DDS (issue 15, real time), in a private netns.
+
+The node is started with `sched_fifo_priority`, `cpu_affinity` and `lock_memory`; each is
+applied or, where this machine refuses, warned about and left out, and `/policy/state` says
+which hold (`realtime`). A CPU this machine does not have is refused without stopping the node.
+"""
+
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+POLICY = ROOT / "weights" / "random_init"
+TARGET = ROOT / "target" / "debug"
+
+
+def _build() -> None:
+    if not (TARGET / "policy_node").exists():
+        subprocess.run(["cargo", "build", "-p", "policy_node", "--bins"], cwd=ROOT, check=True)
+
+
+def test_node_applies_or_explains_its_realtime_settings() -> None:
+    assert POLICY.joinpath("policy.json").exists(), f"missing exported policy {POLICY}"
+    _build()
+    env = dict(os.environ, ROS_DOMAIN_ID="44", ROS_DISTRO="jazzy")
+    env.pop("ROS_AUTOMATIC_DISCOVERY_RANGE", None)
+    r = subprocess.run(
+        [
+            "unshare",
+            "-n",
+            "bash",
+            "-c",
+            f"ip link set lo up && exec {sys.executable} {__file__} --inner",
+        ],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+    sys.stdout.write(r.stdout[-6000:])
+    sys.stderr.write(r.stderr[-6000:])
+    assert r.returncode == 0, f"inner DDS test failed (rc {r.returncode})"
+    assert "INNER OK" in r.stdout
+
+
+def _state_and_log(params: list[str], log_path: Path) -> tuple[dict, str]:
+    """Start the node with `params`, return its first /policy/state and its log."""
+    from cyclonedds.topic import Topic
+    from sim_bridge import dds, msgs
+
+    args = [str(TARGET / "policy_node"), "--policy-dir", str(POLICY), "-p", "state_rate_hz=20"]
+    for p in params:
+        args += ["-p", p]
+    with log_path.open("w") as log:
+        node = subprocess.Popen(
+            args,
+            cwd=ROOT,
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            env=dict(os.environ, RUST_LOG="info,rustdds=error,ros2_client=warn"),
+        )
+        try:
+            dp = dds.make_participant(int(os.environ["ROS_DOMAIN_ID"]))
+            r_state = dds.Reader(
+                dp, Topic(dp, "rt/policy/state", msgs.String), dds.reliable_qos(depth=10)
+            )
+            t0 = time.monotonic()
+            while True:
+                assert time.monotonic() - t0 < 30, "no /policy/state"
+                assert node.poll() is None, f"node exited:\n{log_path.read_text()[-2000:]}"
+                got = r_state.take(0.1)
+                if got:
+                    return json.loads(got[-1].data), log_path.read_text()
+        finally:
+            node.terminate()
+            try:
+                node.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                node.kill()
+
+
+def inner() -> int:
+    sys.path.insert(0, str(ROOT / "sim_bridge"))
+    os.environ.setdefault(
+        "CYCLONEDDS_URI", (ROOT / "sim_bridge" / "sim_bridge" / "cyclone-loopback.xml").as_uri()
+    )
+    log_path = Path("/tmp/policy_node_rt_settings_test.log")
+
+    # defaults: nothing asked, nothing in force
+    state, log = _state_and_log([], log_path)
+    assert state["realtime"] == {
+        "sched_fifo_priority": None,
+        "cpu_affinity": None,
+        "memory_locked": False,
+        "refused": [],
+    }, state["realtime"]
+    assert "real-time settings in force for the control loop: none" in log
+
+    # all three: each holds or is refused with its reason (this machine decides which)
+    state, log = _state_and_log(
+        ["sched_fifo_priority=10", "cpu_affinity=[0]", "lock_memory=true"], log_path
+    )
+    rt = state["realtime"]
+    refused = {r.split(":")[0] for r in rt["refused"]}
+    assert (rt["sched_fifo_priority"] == 10) != ("sched_fifo_priority" in refused), rt
+    assert (rt["cpu_affinity"] == [0]) != ("cpu_affinity" in refused), rt
+    assert rt["memory_locked"] != ("lock_memory" in refused), rt
+    for what in refused:
+        assert f"real-time setting {what} not applied, running without it" in log, log
+    print(f"this machine: {rt}")
+
+    # a CPU that does not exist: refused, the node runs on
+    state, log = _state_and_log(["cpu_affinity=[1023]"], log_path)
+    assert state["realtime"]["cpu_affinity"] is None
+    assert state["realtime"]["refused"][0].startswith("cpu_affinity: "), state["realtime"]
+    assert "real-time setting cpu_affinity not applied" in log
+    print("INNER OK")
+    return 0
+
+
+if __name__ == "__main__" and "--inner" in sys.argv:
+    sys.exit(inner())
