@@ -40,6 +40,22 @@ const DEBUG_OUT_QOS: QosProfile = QosProfile::publisher_default()
     .reliability_reliable(WhenFull::Wait(Duration::from_millis(1)))
     .history(History::KeepLast { depth: 10 });
 
+/// ROS message type names, `(package, type)`.
+mod ty {
+    type Name = (&'static str, &'static str);
+    pub const JOINT_STATE: Name = ("sensor_msgs", "JointState");
+    pub const IMU: Name = ("sensor_msgs", "Imu");
+    pub const TWIST: Name = ("geometry_msgs", "Twist");
+    pub const TWIST_STAMPED: Name = ("geometry_msgs", "TwistStamped");
+    pub const STRING: Name = ("std_msgs", "String");
+    pub const ODOMETRY: Name = ("nav_msgs", "Odometry");
+    pub const CLOCK: Name = ("rosgraph_msgs", "Clock");
+    pub const BOOL: Name = ("std_msgs", "Bool");
+    pub const JOINT_TRAJECTORY: Name = ("trajectory_msgs", "JointTrajectory");
+    pub const FLOAT64_ARRAY: Name = ("std_msgs", "Float64MultiArray");
+    pub const FLOAT32_ARRAY: Name = ("std_msgs", "Float32MultiArray");
+}
+
 /// Most samples taken from one subscription per drain (bounds the work per wake-up).
 const MAX_DRAIN: usize = 1000;
 
@@ -196,65 +212,35 @@ impl Ports {
                 node,
                 c,
                 &topic,
-                ("trajectory_msgs", "JointTrajectory"),
+                ty::JOINT_TRAJECTORY,
                 COMMAND_OUT_QOS,
             )?);
         }
         Ok(Ports {
-            joint_states: In::new(
-                node,
-                c,
-                &c.joint_states_topic,
-                ("sensor_msgs", "JointState"),
-                SENSOR_QOS,
-            )?,
-            imu: In::new(node, c, &c.imu_topic, ("sensor_msgs", "Imu"), SENSOR_QOS)?,
-            cmd: In::new(
-                node,
-                c,
-                &c.cmd_vel_topic,
-                ("geometry_msgs", "Twist"),
-                SENSOR_QOS,
-            )?,
+            joint_states: In::new(node, c, &c.joint_states_topic, ty::JOINT_STATE, SENSOR_QOS)?,
+            imu: In::new(node, c, &c.imu_topic, ty::IMU, SENSOR_QOS)?,
+            cmd: In::new(node, c, &c.cmd_vel_topic, ty::TWIST, SENSOR_QOS)?,
             cmd_stamped: optional(!c.cmd_vel_stamped_topic.is_empty(), || {
                 In::new(
                     node,
                     c,
                     &c.cmd_vel_stamped_topic,
-                    ("geometry_msgs", "TwistStamped"),
+                    ty::TWIST_STAMPED,
                     SENSOR_QOS,
                 )
             })?,
-            operator: In::new(
-                node,
-                c,
-                &c.operator_topic,
-                ("std_msgs", "String"),
-                RELIABLE_IN_QOS,
-            )?,
+            operator: In::new(node, c, &c.operator_topic, ty::STRING, RELIABLE_IN_QOS)?,
             height: optional(!c.base_height_topic.is_empty(), || {
-                In::new(
-                    node,
-                    c,
-                    &c.base_height_topic,
-                    ("nav_msgs", "Odometry"),
-                    SENSOR_QOS,
-                )
+                In::new(node, c, &c.base_height_topic, ty::ODOMETRY, SENSOR_QOS)
             })?,
             // Our own /clock reader with the right type (ros2-client's built-in one declares
             // builtin_interfaces/Time, which a strict peer such as Cyclone does not match).
             clock: optional(c.use_sim_time, || {
-                In::new(node, c, "/clock", ("rosgraph_msgs", "Clock"), SENSOR_QOS)
+                In::new(node, c, "/clock", ty::CLOCK, SENSOR_QOS)
             })?,
             // Reliable: an emergency stop must not be a best-effort sample.
             estop: optional(!c.estop_topic.is_empty(), || {
-                In::new(
-                    node,
-                    c,
-                    &c.estop_topic,
-                    ("std_msgs", "Bool"),
-                    RELIABLE_IN_QOS,
-                )
+                In::new(node, c, &c.estop_topic, ty::BOOL, RELIABLE_IN_QOS)
             })?,
             trajectories,
             controllers,
@@ -263,7 +249,7 @@ impl Ports {
                 node,
                 c,
                 &c.joint_commands_topic,
-                ("sensor_msgs", "JointState"),
+                ty::JOINT_STATE,
                 COMMAND_OUT_QOS,
             )?,
             forward: optional(c.publish_forward_commands, || {
@@ -271,31 +257,19 @@ impl Ports {
                     node,
                     c,
                     &c.forward_commands_topic,
-                    ("std_msgs", "Float64MultiArray"),
+                    ty::FLOAT64_ARRAY,
                     COMMAND_OUT_QOS,
                 )
             })?,
-            state: publisher(
-                node,
-                c,
-                &c.state_topic,
-                ("std_msgs", "String"),
-                DEBUG_OUT_QOS,
-            )?,
+            state: publisher(node, c, &c.state_topic, ty::STRING, DEBUG_OUT_QOS)?,
             observation: publisher(
                 node,
                 c,
                 &c.observation_topic,
-                ("std_msgs", "Float32MultiArray"),
+                ty::FLOAT32_ARRAY,
                 DEBUG_OUT_QOS,
             )?,
-            action: publisher(
-                node,
-                c,
-                &c.action_topic,
-                ("std_msgs", "Float32MultiArray"),
-                DEBUG_OUT_QOS,
-            )?,
+            action: publisher(node, c, &c.action_topic, ty::FLOAT32_ARRAY, DEBUG_OUT_QOS)?,
             names: joint_names,
             refusals: RefusalLog::default(),
         })
