@@ -207,6 +207,7 @@ def inner(a: argparse.Namespace) -> None:
     damping_since: float | None = None
     cooldown_until = 0.0
     node_reset_due: float | None = None
+    gt_stamp_s = 1e9  # sim time of the newest ground truth
     try:
         while True:
             now = time.monotonic()
@@ -230,6 +231,7 @@ def inner(a: argparse.Namespace) -> None:
                 next_joy += 1.0 / JOY_HZ
             for m in gt_r.take(0.01, max_samples=1024):
                 gt_count += 1
+                gt_stamp_s = msgs.ns_from_time(m.header.stamp) * 1e-9
                 if gt_count % 5:  # 10 Hz in the trace is plenty for an hour
                     continue
                 trace.t.append(time.monotonic() - t_start)
@@ -249,11 +251,12 @@ def inner(a: argparse.Namespace) -> None:
                     transitions.append({**tr, "wall_s": round(t, 3)})
             for m in jc_r.take(0.0, max_samples=1024):
                 jc_stamps.append(msgs.ns_from_time(m.header.stamp))
-            # falls and recovery: put the robot back up (/sim/reset), and once it stands,
-            # reset the node (DAMPING latches until `reset`; its stand ramp starts from the
-            # pose it measures, so not before the robot is upright)
+            # falls and recovery: put the robot back up (/sim/reset), then at once reset the
+            # node (DAMPING latches until `reset`). Its stand ramp starts from the pose it
+            # measures, so not before the reset shows (sim time back near 0), and not later
+            # either: meanwhile the node's DAMPING targets let the robot sag.
             z = trace.z[-1] if trace.z else 1.0
-            if node_reset_due is not None and t >= node_reset_due and z > FALL_Z + 0.15:
+            if node_reset_due is not None and (gt_stamp_s < 0.2 or t >= node_reset_due):
                 op_w.write(msgs.String(data="reset"))
                 node_reset_due, cooldown_until = None, t + 5.0
             elif node_reset_due is None and t >= cooldown_until:
@@ -270,7 +273,8 @@ def inner(a: argparse.Namespace) -> None:
                 if why is not None:
                     reset_w.write(msgs.String(data=json.dumps({"seed": a.seed})))
                     recoveries.append({"wall_s": round(t, 2), "why": why})
-                    node_reset_due, down_since, damping_since = t + 0.5, None, None
+                    node_reset_due, down_since, damping_since = t + 2.0, None, None
+                    gt_stamp_s = 1e9
             if now >= next_sample:
                 row: dict[str, Any] = {"t": round(t, 2)}
                 ticks = {"node": int(last_state.get("counters", {}).get("ticks", 0))}
