@@ -459,6 +459,7 @@ def shutdown_order(
     """The participant's entities in deletion order: each reader's waitset, condition and
     reader, the writers, the topics and implicit publishers/subscribers they kept alive, then
     the participant itself."""
+    readers = list(readers)
     rds = [r.reader for r in readers]
     first: list[Any] = [e for r in readers for e in (r._ws, r._cond, r.reader)]
     wrs = list(writers)
