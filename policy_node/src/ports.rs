@@ -208,6 +208,7 @@ impl Ports {
         let mut trajectories = Vec::new();
         for topic in controllers.topics() {
             let topic = c.resolve_topic(&topic)?;
+            info!("publishing trajectory_msgs/JointTrajectory on {topic}");
             trajectories.push(publisher(
                 node,
                 c,

@@ -1,0 +1,200 @@
+"""PAL's interfaces end to end (issue 17), inside `unshare -n`.
+
+The same lockstep walk (same seed, same /cmd_vel) twice: once with our default topics, once with
+PAL's on both sides (`sim_bridge --profile pal`; the node given `config/reemc_pal.yaml` through
+`--ros-args --params-file`). In the PAL run the IMU arrives on `/base_imu` in the flipped
+`imu_link` frame and the node answers through `/left_leg_controller/command` and
+`/right_leg_controller/command` besides `/joint_commands`. The joint targets must be identical
+at every tick: the IMU mount transform, the remapping and the trajectory output are exact.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+from reemc_tools import proctree
+
+import _sil
+
+MODULE = "test_pal_profile"
+POLICY = _sil.TRAINED_POLICY
+PAL_PARAMS = _sil.ROOT / "policy_node" / "config" / "reemc_pal.yaml"
+TICKS = 200
+DT_NS = 20_000_000
+CMD = (0.4, 0.0, 0.2)
+CONTROLLERS = ("/left_leg_controller/command", "/right_leg_controller/command")
+# The PAL file stands up slowly and waits for `walk`; here both runs use the same fast start.
+SAME_START = ["stand_ramp_s:=0.3", "stand_settle_s:=0.1", "auto_walk:=true", "cmd_timeout_s:=1000"]
+
+
+def _node(pal: bool) -> tuple[subprocess.Popen, Path]:
+    log_path = Path(tempfile.mkdtemp(prefix="policy_node_pal_")) / "node.log"
+    cmd = [str(_sil.node_binary()), "--mode", "lockstep", "--policy-dir", str(POLICY)]
+    ros = ["--ros-args"]
+    if pal:
+        ros += ["--params-file", str(PAL_PARAMS)]
+    for p in SAME_START:
+        ros += ["-p", p]
+    proc = proctree.popen(
+        [*cmd, *ros],
+        stdout=log_path.open("w"),
+        stderr=subprocess.STDOUT,
+        env=dict(os.environ, ROS_DISTRO="jazzy", RUST_LOG="info,rustdds=error,ros2_client=warn"),
+    )
+    return proc, log_path
+
+
+def _run(pal: bool) -> tuple[dict[int, dict[str, float]], dict[str, dict[int, Any]], str]:
+    """One lockstep walk; returns /joint_commands by stamp (name -> target), the trajectories
+    by controller and stamp, and the node's log."""
+    from cyclonedds.topic import Topic
+    from sim_bridge import dds, msgs
+
+    obs = _sil.Observer()
+    traj = {
+        t: dds.Reader(
+            obs.dp,
+            Topic(obs.dp, dds.dds_topic_name(t), msgs.JointTrajectory),
+            dds.reliable_qos(100_000),
+        )  # fmt: skip
+        for t in CONTROLLERS
+    }
+    got_traj: dict[str, dict[int, Any]] = {t: {} for t in CONTROLLERS}
+    obs.twist(*CMD)
+    args = ["--lockstep", "--ticks", str(TICKS), "--seed", "5", "--wait-for-peer", "30"]
+    bridge = _sil.Bridge(*args, "--policy", str(POLICY), *(["--profile", "pal"] if pal else []))
+    node, log_path = _node(pal)
+
+    def take() -> None:
+        for t, r in traj.items():
+            for m in r.take(0.0, max_samples=1024):
+                got_traj[t][msgs.ns_from_time(m.header.stamp)] = m
+
+    try:
+        while bridge.proc.poll() is None:
+            obs.twist(*CMD)
+            obs.poll(0.01)
+            take()
+        stats, blog = bridge.wait()
+        obs.drain(0.5)
+        take()
+    finally:
+        proctree.stop(node, timeout_s=10.0)
+    log = log_path.read_text()
+    assert stats["ticks"] == TICKS, stats
+    assert stats["lockstep_timeouts"] == 0, (stats, log[-2000:])
+    assert stats["commands_rejected"] == {}, (stats, blog[-2000:])
+    cmds = {
+        msgs.ns_from_time(m.header.stamp): dict(zip(m.name, m.position, strict=True))
+        for m in obs.got["cmds"]
+    }
+    assert "WALKING" in obs.modes(), (obs.transitions(), log[-2000:])
+    rate = obs.got["state"][-1].get("target_rate")
+    print(f"{'pal' if pal else 'default'}: target rate limit {rate}")
+    return cmds, got_traj, log
+
+
+def inner_default_and_pal_profiles_give_identical_targets() -> None:
+    _sil.assert_netns()
+    a, traj_a, _ = _run(pal=False)
+    b, traj_b, log_b = _run(pal=True)
+    ticks = [k * DT_NS for k in range(TICKS)]
+    assert sorted(a) == ticks, "default: every tick answered once"
+    assert sorted(b) == ticks, "pal: every tick answered once"
+    assert not any(traj_a.values()), "no trajectories without controllers"
+    assert "/base_imu" in log_b and "left_leg_controller" in log_b, log_b[-3000:]
+    for t in ticks:
+        assert a[t] == b[t], f"targets differ at t={t} ns:\n{a[t]}\n{b[t]}"
+    # The trajectories carry the same targets, by name, one point one period ahead.
+    for topic, side in zip(CONTROLLERS, ("_left_", "_right_"), strict=True):
+        assert sorted(traj_b[topic]) == ticks, f"{topic}: every tick"
+        for t, m in traj_b[topic].items():
+            assert len(m.points) == 1
+            p = m.points[0]
+            assert (p.time_from_start.sec, p.time_from_start.nanosec) == (0, DT_NS)
+            assert all(side in n for n in m.joint_names) and len(m.joint_names) == 6
+            for n, v in zip(m.joint_names, p.positions, strict=True):
+                assert v == b[t][n], (topic, t, n)
+    print(f"ok pal profile: {TICKS} ticks, identical targets, trajectories on {CONTROLLERS}")
+
+
+def inner_estop_over_dds() -> None:
+    """std_msgs/Bool true on the PAL profile's e-stop topic damps the walking node, latched:
+    a reset is refused while it stays true, accepted once released."""
+    _sil.assert_netns()
+    from dataclasses import dataclass
+
+    from cyclonedds.idl import IdlStruct
+    from cyclonedds.pub import DataWriter
+    from cyclonedds.topic import Topic
+    from sim_bridge import dds
+
+    # std_msgs/Bool (not among sim_bridge's twins); the annotation is given as a type, not the
+    # string `from __future__ import annotations` would make of it in a local class
+    @dataclass
+    class Bool(IdlStruct, typename="std_msgs::msg::dds_::Bool_"):
+        __annotations__ = {"data": bool}
+        data = False
+
+    obs = _sil.Observer()
+    estop = DataWriter(
+        obs.dp, Topic(obs.dp, dds.dds_topic_name("/policy/estop"), Bool), qos=dds.reliable_qos(10)
+    )
+    obs.twist(*CMD)
+    # more ticks than the test needs: it stops the bridge itself
+    args = ["--lockstep", "--ticks", "100000", "--seed", "5", "--wait-for-peer", "30"]
+    bridge = _sil.Bridge(*args, "--policy", str(POLICY), "--profile", "pal")
+    node, log_path = _node(pal=True)
+
+    def states() -> list[dict[str, Any]]:
+        return obs.got["state"]
+
+    try:
+        obs.wait_mode("WALKING", 60.0, tick=lambda: obs.twist(*CMD))
+        estop.write(Bool(data=True))
+        obs.wait_mode("DAMPING", 10.0)
+        damp = [s for s in states() if s["mode"] == "DAMPING"][0]
+        assert damp["last_transition"]["reason"]["kind"] == "emergency_stop", damp
+        assert damp["estop"] is True
+        obs.send_operator("reset")
+        obs.drain(0.5, 3.0)
+        assert states()[-1]["mode"] == "DAMPING", "reset refused while engaged"
+        assert states()[-1]["last_transition"] == damp["last_transition"], "no transition"
+        estop.write(Bool(data=False))
+        obs.drain(0.3, 2.0)
+        assert states()[-1]["mode"] == "DAMPING", "released: still latched"
+        assert states()[-1]["estop"] is False
+        obs.send_operator("reset")
+        # Accepted: the machine leaves DAMPING (DAMPING -> WAITING -> STANDING; the robot has
+        # sat down meanwhile, so STANDING may damp again at once for the tilt).
+        end = time.monotonic() + 10.0
+        while time.monotonic() < end:
+            obs.poll(0.05)
+            t = states()[-1]["last_transition"]
+            if t["at"] > damp["last_transition"]["at"] and t["from"] != "DAMPING":
+                break
+        else:
+            raise AssertionError(f"reset after release not accepted: {obs.transitions()[-4:]}")
+    finally:
+        proctree.stop(node, timeout_s=10.0)
+        proctree.stop(bridge.proc, timeout_s=10.0)
+    log = log_path.read_text()
+    assert "emergency stop ENGAGED" in log, log[-2000:]
+    print("ok estop over DDS: damped, reset refused while engaged, accepted after release")
+
+
+def test_default_and_pal_profiles_give_identical_targets():
+    out = _sil.run_in_netns(
+        "inner_default_and_pal_profiles_give_identical_targets", 117, 400, MODULE
+    )
+    assert "ok pal profile" in out
+
+
+def test_estop_over_dds_damps_and_latches():
+    out = _sil.run_in_netns("inner_estop_over_dds", 118, 300, MODULE)
+    assert "ok estop over DDS" in out
