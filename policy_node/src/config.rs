@@ -561,22 +561,15 @@ impl NodeConfig {
     /// name and namespace and remapped by `-r` rules. Optional topics left empty stay off.
     pub fn resolve_topics(&mut self, id: &NodeIdentity, remaps: &[Remap]) -> Result<(), NameError> {
         self.names = Some((id.clone(), remaps.to_vec()));
-        for t in [
-            &mut self.joint_states_topic,
-            &mut self.imu_topic,
-            &mut self.cmd_vel_topic,
-            &mut self.cmd_vel_stamped_topic,
-            &mut self.operator_topic,
-            &mut self.estop_topic,
-            &mut self.base_height_topic,
-            &mut self.joint_commands_topic,
-            &mut self.forward_commands_topic,
-            &mut self.state_topic,
-            &mut self.observation_topic,
-            &mut self.action_topic,
-        ] {
-            if !t.is_empty() {
-                *t = id.resolve_topic(t, remaps)?;
+        // Every topic parameter is named `*_topic`.
+        for (name, value) in self.entries() {
+            let (true, serde_yaml::Value::String(topic)) = (name.ends_with("_topic"), value) else {
+                continue;
+            };
+            if !topic.is_empty() {
+                let resolved = id.resolve_topic(&topic, remaps)?;
+                self.set(&name, serde_yaml::Value::String(resolved))
+                    .expect("a topic parameter takes a string");
             }
         }
         Ok(())
