@@ -251,12 +251,12 @@ def inner(a: argparse.Namespace) -> None:
                     transitions.append({**tr, "wall_s": round(t, 3)})
             for m in jc_r.take(0.0, max_samples=1024):
                 jc_stamps.append(msgs.ns_from_time(m.header.stamp))
-            # falls and recovery: put the robot back up (/sim/reset), then at once reset the
-            # node (DAMPING latches until `reset`). Its stand ramp starts from the pose it
-            # measures, so not before the reset shows (sim time back near 0), and not later
-            # either: meanwhile the node's DAMPING targets let the robot sag.
+            # falls and recovery: put the robot back up (/sim/reset), then reset the node
+            # (DAMPING latches until `reset`). Its stand ramp starts from the newest pose it
+            # has, so only once a few post-reset samples are out (sim time 0.1-0.3 s), and
+            # not much later: meanwhile its DAMPING targets act on the robot.
             z = trace.z[-1] if trace.z else 1.0
-            if node_reset_due is not None and (gt_stamp_s < 0.2 or t >= node_reset_due):
+            if node_reset_due is not None and (0.1 <= gt_stamp_s < 0.3 or t >= node_reset_due):
                 op_w.write(msgs.String(data="reset"))
                 node_reset_due, cooldown_until = None, t + 5.0
             elif node_reset_due is None and t >= cooldown_until:
