@@ -125,11 +125,13 @@ def inner_default_and_pal_profiles_give_identical_targets() -> None:
 
 def inner_estop_over_dds() -> None:
     """std_msgs/Bool true on the PAL profile's e-stop topic damps the walking node, latched:
-    a reset is refused while it stays true, accepted once released."""
+    a reset is refused while it stays true, accepted once released; a malformed Bool is
+    refused and counted."""
     _sil.assert_netns()
     from dataclasses import dataclass
 
-    from cyclonedds.idl import IdlStruct
+    from cyclonedds.domain import DomainParticipant
+    from cyclonedds.idl import IdlStruct, types
     from cyclonedds.pub import DataWriter
     from cyclonedds.topic import Topic
     from sim_bridge import dds
@@ -154,8 +156,25 @@ def inner_estop_over_dds() -> None:
     def states() -> list[dict[str, Any]]:
         return obs.got["state"]
 
+    # A look-alike writing the byte 2, which is no CDR bool: refused and counted, like any
+    # undecodable message; the e-stop state stays as it was.
+    @dataclass
+    class BadBool(IdlStruct, typename="std_msgs::msg::dds_::Bool_"):
+        __annotations__ = {"data": types.uint8}
+        data = 0
+
+    odd = DomainParticipant(dds.domain_id_from_env())
+    bad = DataWriter(
+        odd, Topic(odd, dds.dds_topic_name("/policy/estop"), BadBool), qos=dds.reliable_qos(10)
+    )
     try:
         obs.wait_mode("WALKING", 60.0, tick=lambda: obs.twist(*CMD))
+        bad.write(BadBool(data=2))
+        end = time.monotonic() + 10.0
+        while states()[-1]["counters"]["undecodable_msgs"] == 0:
+            assert time.monotonic() < end, "a bool byte of 2 was not refused"
+            obs.poll(0.05)
+        assert states()[-1]["mode"] == "WALKING" and states()[-1]["estop"] is False
         estop.write(Bool(data=True))
         obs.wait_mode("DAMPING", 10.0)
         damp = [s for s in states() if s["mode"] == "DAMPING"][0]
@@ -185,6 +204,7 @@ def inner_estop_over_dds() -> None:
         proctree.stop(bridge.proc, timeout_s=10.0)
     log = log_path.read_text()
     assert "emergency stop ENGAGED" in log, log[-2000:]
+    assert "undecodable message on /policy/estop" in log, log[-2000:]
     print("ok estop over DDS: damped, reset refused while engaged, accepted after release")
 
 
