@@ -179,11 +179,9 @@ fn real_main(logger: &'static Logger) -> Result<()> {
             ctl.policy().contract.name,
             ctl.policy().contract.joints.len()
         );
-        println!(
-            "node: {}/{}",
-            cfg.namespace.trim_end_matches('/'),
-            cfg.node_name
-        );
+        if let Some((id, _)) = &cfg.names {
+            println!("node: {}", id.fully_qualified());
+        }
         for t in cfg.topics() {
             println!("{:<3} {:<36} {:<28} ({})", t.dir, t.topic, t.ty, t.param);
         }
