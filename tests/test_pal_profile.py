@@ -205,6 +205,7 @@ def inner_estop_over_dds() -> None:
     log = log_path.read_text()
     assert "emergency stop ENGAGED" in log, log[-2000:]
     assert "undecodable message on /policy/estop" in log, log[-2000:]
+    assert "Reset refused: the emergency stop is engaged" in log, log[-2000:]
     print("ok estop over DDS: damped, reset refused while engaged, accepted after release")
 
 

@@ -336,6 +336,10 @@ impl Ports {
         }
         self.operator
             .drain(inbox, |i, m| match m.data.parse::<Operator>() {
+                Ok(op) if op == Operator::Reset && i.ctl.estop() => {
+                    warn!("operator request: Reset refused: the emergency stop is engaged");
+                    i.operator(op); // the controller refuses it too
+                }
                 Ok(op) => {
                     info!("operator request: {op:?}");
                     i.operator(op);
