@@ -115,7 +115,14 @@ fn main() {
 fn real_main(logger: &'static Logger) -> Result<()> {
     // Our switches are taken even inside the ROS section (a common slip); anything else there
     // that rcl does not know is an error naming it.
-    let ros = ros_args::parse_with(std::env::args(), &["--check", "--use-sim-time"])?;
+    // `env::args` would panic on an argument that is not UTF-8: refuse it by name instead.
+    let argv = std::env::args_os()
+        .map(|a| {
+            a.into_string()
+                .map_err(|a| anyhow!("argument {a:?} is not valid UTF-8"))
+        })
+        .collect::<Result<Vec<String>>>()?;
+    let ros = ros_args::parse_with(argv, &["--check", "--use-sim-time"])?;
     let cli = Cli::parse_from(&ros.other);
     for a in &ros.own_in_ros_section {
         warn!("{a} inside --ros-args: taken as policy_node's own (end the ROS section with `--`)");

@@ -173,6 +173,21 @@ fn mjcf_path_checks_the_joint_set() {
     );
 }
 
+/// An argument that is not UTF-8 is refused by name, not a panic.
+#[test]
+fn non_utf8_argument_is_refused() {
+    use std::os::unix::ffi::OsStrExt;
+    let bad = std::ffi::OsStr::from_bytes(b"--policy-dir=\xff");
+    let out = Command::new(env!("CARGO_BIN_EXE_policy_node"))
+        .arg(bad)
+        .arg("--check")
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("not valid UTF-8"), "{err}");
+}
+
 /// A missing policy folder: the OS error once, not twice.
 #[test]
 fn missing_policy_folder_os_error_once() {
