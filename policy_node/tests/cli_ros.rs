@@ -173,6 +173,59 @@ fn mjcf_path_checks_the_joint_set() {
     );
 }
 
+/// What `ros2 launch` runs for a launch_ros `Node(name=..., namespace=..., parameters=[{...}],
+/// remappings=[...])`: `--ros-args -r __node:=… -r __ns:=… --params-file /tmp/launch_params_…
+/// -r from:=to`, the file written by launch_ros as `/**: {ros__parameters: …}` (yaml.dump,
+/// nested dicts kept nested).
+#[test]
+fn launch_ros_command_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let params = dir.path().join("launch_params_abc123");
+    // yaml.dump(..., default_flow_style=False) of the parameters, as launch_ros writes it
+    let yaml = r#"/**:
+  ros__parameters:
+    controller_joints:
+      left_leg_controller:
+      - leg_left_1_joint
+      - leg_left_2_joint
+      - leg_left_3_joint
+      - leg_left_4_joint
+      - leg_left_5_joint
+      - leg_left_6_joint
+      right_leg_controller:
+      - leg_right_1_joint
+      - leg_right_2_joint
+      - leg_right_3_joint
+      - leg_right_4_joint
+      - leg_right_5_joint
+      - leg_right_6_joint
+    imu_mount:
+    - 3.141592653589793
+    - 0.0
+    - 0.0
+    policy_dir: weights/reemc_walk_v1
+"#;
+    std::fs::write(&params, yaml).unwrap();
+    let p = params.to_str().unwrap();
+    let (rc, out, err) = run(&[
+        "--check",
+        "--ros-args",
+        "-r",
+        "__node:=walker",
+        "-r",
+        "__ns:=/reemc",
+        "--params-file",
+        p,
+        "-r",
+        "/imu/data:=/base_imu",
+    ]);
+    assert_eq!(rc, 0, "{err}");
+    assert!(out.contains("node: /reemc/walker"), "{out}");
+    assert!(out.contains("/base_imu"), "{out}");
+    assert!(out.contains("/left_leg_controller/command"), "{out}");
+    assert!(out.contains("/right_leg_controller/command"), "{out}");
+}
+
 /// An argument that is not UTF-8 is refused by name, not a panic.
 #[test]
 fn non_utf8_argument_is_refused() {
