@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import sys
 import threading
@@ -111,18 +112,6 @@ def test_jobs_run_in_a_private_namespace_with_their_domain(tmp_path):
 # through the real programs
 
 
-def _bridge_has_scenarios() -> bool:
-    h = subprocess.run(
-        [sys.executable, "-m", "sim_bridge.cli", "--help"], capture_output=True, text=True
-    )
-    return "--scenario" in h.stdout
-
-
-needs_scenarios = pytest.mark.skipif(
-    not _bridge_has_scenarios(), reason="sim_bridge has no --scenario mode yet"
-)
-
-
 def _env(env: dict | None = None) -> dict:
     e = dict(os.environ, REEMC_SKIP_SETUP="1", REEMC_SKIP_BUILD="1", REEMC_NICE="10")
     e.update(env or {})
@@ -139,7 +128,6 @@ def _preflight(*args: str, timeout: float = 300.0, env: dict | None = None):
 
 
 @needs_netns
-@needs_scenarios
 def test_a_scenario_the_bridge_cannot_play_stops_the_run_with_its_name(tmp_path):
     # valid as data, but the bridge refuses it at start (its variant names a joint the MJCF
     # lacks only in a fake model)
@@ -175,7 +163,6 @@ def test_a_scenario_the_bridge_cannot_play_stops_the_run_with_its_name(tmp_path)
 
 
 @needs_netns
-@needs_scenarios
 def test_quick_preflight_end_to_end(tmp_path):
     out = tmp_path / "pf"
     marker = f"pf-{uuid.uuid4().hex}"
@@ -219,7 +206,6 @@ def test_quick_preflight_end_to_end(tmp_path):
 
 
 @needs_netns
-@needs_scenarios
 def test_a_preflight_killed_outright_leaves_nothing_running(tmp_path):
     marker = f"pf-{uuid.uuid4().hex}"
     p = subprocess.Popen(
@@ -237,6 +223,32 @@ def test_a_preflight_killed_outright_leaves_nothing_running(tmp_path):
     finally:
         p.kill()  # SIGKILL: no cleanup of its own runs
         p.wait()
+    assert _wait_for(lambda: not procs_with(marker), 10.0), [_cmd(q) for q in procs_with(marker)]
+
+
+@needs_netns
+def test_ctrl_c_stops_every_scenario_and_exits_130(tmp_path):
+    marker = f"pf-{uuid.uuid4().hex}"
+    p = subprocess.Popen(
+        [sys.executable, "-m", "reemc_tools.preflight", "--quiet", "--policy", str(TRAINED)]
+        + ["--only", "nominal:0@fwd1.0", "nominal:0@side", "--out", str(tmp_path / "pf")],
+        env=_env({"PREFLIGHT_TEST_MARK": marker}),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert _wait_for(
+            lambda: sum("policy_node" in _cmd(q) for q in procs_with(marker)) >= 2, 60.0
+        )
+        p.send_signal(signal.SIGINT)
+        _, err = p.communicate(timeout=30)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    assert p.returncode == 130, err
+    assert "interrupted" in err
     assert _wait_for(lambda: not procs_with(marker), 10.0), [_cmd(q) for q in procs_with(marker)]
 
 

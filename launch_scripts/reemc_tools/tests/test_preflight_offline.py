@@ -392,6 +392,25 @@ def test_report_md_puts_the_verdict_first_and_names_the_falls():
     assert row["transitions"][1]["to"] == "WALKING"
 
 
+def test_report_md_warns_of_lockstep_timeouts():
+    res = _results(2)
+    res[1].bridge["lockstep_timeouts"] = 3
+    md = rp.report_markdown(res, {"policy": "p"})
+    assert "lockstep timeouts" in md
+    assert "`kp_scale:lo@ok1`" in md.split("## Scenarios")[0]
+    assert "lockstep timeouts" not in rp.report_markdown(_results(2), {"policy": "p"})
+
+
+def test_fall_phase_is_the_nodes_mode_when_the_robot_fell():
+    r = rp.evaluate_run(meta(), synthetic(fall_at=7.0))
+    assert r.fall_phase == "WALKING"
+    run = synthetic(fall_at=1.5)
+    run.states = run.states[:1]  # never reached WALKING
+    r = rp.evaluate_run(meta(), run)
+    assert r.fall_phase == "STANDING"
+    assert "(1.50 s, standing)" in rp.report_markdown([r], {"policy": "p"})
+
+
 def test_heatmaps_lay_out_axis_value_by_command():
     res = _results(2, n_bad_tracking=1, n_fell=1)
     maps = {h.axis: h for h in rp.heatmaps(res)}

@@ -502,11 +502,21 @@ def report_markdown(
         f"≤ {TRACKING_LIMIT} on ≥ {share:.0%} of the runs.",
         "- Tracking error: per axis the mean over ticks of |command − measured| (vx, vy m/s in "
         f"the heading frame, yaw rate rad/s), from {SETTLE_S:g} s after the node entered "
-        "WALKING to the end of the run; a run tracks when all three are within the limit.",
+        "WALKING to the end of the run; a run tracks when all three are within the limit. "
+        "Scripts whose command changes (side, turn, random) include the response to each "
+        "change (the node rate-limits commands).",
         "- Every run: `policy_node` + `sim_bridge` over DDS in lockstep, each in its own "
         "private network namespace (`unshare -n`, loopback only) with its own ROS_DOMAIN_ID.",
         "",
     ]
+    late = [r.name for r in results if int(r.bridge.get("lockstep_timeouts") or 0) > 0]
+    if late:
+        lines += [
+            f"**Warning:** {len(late)} run(s) had lockstep timeouts (the bridge stepped without "
+            "the node's answer: an overloaded machine; those runs are not reproducible): "
+            + ", ".join(f"`{n}`" for n in late),
+            "",
+        ]
     if images:
         lines += ["## Figures", ""]
         for title, rel in images:

@@ -302,7 +302,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--bag", action="store_true", help="record every topic into out/bag")
     p.add_argument("--no-cut-after-fall", dest="cut_after_fall", action="store_false")
-    p.add_argument("--lockstep-timeout", type=float, default=2.0)
+    # long: a tick the bridge steps without the node's answer breaks determinism, and the run
+    # has its own wall-clock limit (the runner's)
+    p.add_argument("--lockstep-timeout", type=float, default=10.0)
     p.add_argument("--param", "-p", action="append", default=[], help="policy_node NAME=VALUE")
     p.add_argument("--bridge-arg", action="append", default=[], help="extra sim_bridge arg")
     return p

@@ -3,14 +3,14 @@
 Every scenario run is one process tree (`unshare` → bash → `run_one` → sim_bridge, policy_node)
 started in a new session (`start_new_session=True`), so it is one process group: on a timeout,
 a failure elsewhere, Ctrl-C or the end of the preflight the whole group is ended with
-`os.killpg` (SIGTERM, then SIGKILL), and nothing is left behind. Each level is also started with
-`PR_SET_PDEATHSIG` (SIGKILL), so even a preflight killed outright leaves nothing running.
+`reemc_tools.proctree` (its tree and groups SIGTERM, then SIGKILL; then `os.killpg` of what is
+left in its group), and nothing is left behind. The tree is started with `PR_SET_PDEATHSIG`
+(SIGKILL) at each level, so even a preflight killed outright leaves nothing running.
 """
 
 from __future__ import annotations
 
 import ctypes
-import os
 import shlex
 import shutil
 import signal
@@ -22,6 +22,8 @@ from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from reemc_tools import proctree
 
 
 @dataclass(frozen=True)
@@ -75,31 +77,8 @@ def netns_argv(argv: Sequence[str], domain_id: int, nice: int = 0) -> list[str]:
     return ["unshare", "-n", "bash", "-c", script]
 
 
-def kill_group(pgid: int, grace_s: float = 3.0) -> None:
-    """SIGTERM the whole process group, then SIGKILL what is left after `grace_s`."""
-    try:
-        os.killpg(pgid, signal.SIGTERM)
-    except ProcessLookupError:
-        return
-    end = time.monotonic() + grace_s
-    while time.monotonic() < end:
-        if not group_alive(pgid):
-            return
-        time.sleep(0.05)
-    try:
-        os.killpg(pgid, signal.SIGKILL)
-    except ProcessLookupError:
-        return
-
-
 def group_alive(pgid: int) -> bool:
-    try:
-        os.killpg(pgid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    # zombies still count for killpg(0); look for a live member
+    """Whether a live (not zombie) process is left in the process group."""
     for d in Path("/proc").iterdir():
         if not d.name.isdigit():
             continue
@@ -108,9 +87,20 @@ def group_alive(pgid: int) -> bool:
         except OSError:
             continue
         fields = stat.rsplit(")", 1)[-1].split()
-        if len(fields) > 2 and int(fields[2]) == pgid and fields[0] != "Z":
+        if len(fields) > 2 and int(fields[2]) == pgid and fields[0] not in ("Z", "X"):
             return True
     return False
+
+
+def end_group(leader: subprocess.Popen[bytes], grace_s: float = 3.0) -> None:
+    """End a scenario's whole tree: its leader, every descendant and their process groups
+    (SIGTERM, then SIGKILL after `grace_s`), then whatever is left in its group."""
+    if leader.poll() is None:
+        proctree.kill_tree(leader.pid, grace_s=grace_s)
+    end = time.monotonic() + grace_s
+    while group_alive(leader.pid) and time.monotonic() < end:
+        time.sleep(0.05)
+    proctree.kill_group(leader.pid)  # popen: pgid == pid
 
 
 @dataclass
@@ -119,7 +109,7 @@ class Runner:
 
     jobs: int = 2
     nice: int = 0
-    _groups: set[int] = field(default_factory=set)
+    _groups: dict[int, subprocess.Popen[bytes]] = field(default_factory=dict)
     _lock: threading.Lock = field(default_factory=threading.Lock)
     _stopping: threading.Event = field(default_factory=threading.Event)
 
@@ -130,16 +120,15 @@ class Runner:
         if self._stopping.is_set():
             return Outcome(job, None, 0.0, cancelled=True)
         with log_path.open("wb") as log:
-            p = subprocess.Popen(
+            # a session of its own (one process group), killed by the kernel if we die
+            p = proctree.popen(
                 netns_argv(job.argv, job.domain_id, self.nice),
                 stdout=log,
                 stderr=subprocess.STDOUT,
                 stdin=subprocess.DEVNULL,
-                start_new_session=True,
-                preexec_fn=die_with_parent,
             )
             with self._lock:
-                self._groups.add(p.pid)
+                self._groups[p.pid] = p
             timed_out = False
             try:
                 rc: int | None = p.wait(timeout=job.timeout_s)
@@ -147,11 +136,10 @@ class Runner:
                 timed_out = True
                 rc = None
             finally:
-                kill_group(p.pid)  # the tree as a whole, whatever the leader did
-                if p.poll() is None:
-                    p.wait()
+                end_group(p)  # the tree as a whole, whatever the leader did
+                p.wait()
                 with self._lock:
-                    self._groups.discard(p.pid)
+                    self._groups.pop(p.pid, None)
         tail = log_path.read_text(errors="replace")[-3000:]
         cancelled = self._stopping.is_set() and rc != 0
         return Outcome(job, rc, time.monotonic() - t0, timed_out, cancelled, tail)
@@ -159,9 +147,9 @@ class Runner:
     def stop(self) -> None:
         self._stopping.set()
         with self._lock:
-            groups = list(self._groups)
-        for g in groups:
-            kill_group(g, grace_s=2.0)
+            leaders = list(self._groups.values())
+        for p in leaders:
+            end_group(p, grace_s=2.0)
 
     def live_groups(self) -> list[int]:
         with self._lock:
