@@ -225,9 +225,7 @@ def run(a: argparse.Namespace) -> int:
         ]
         if a.bags != "none":
             args.append("--bag")
-        jobs.append(
-            Job(i, s.name, d, tuple(inner_argv(*args)), 1 + i % 100, a.timeout_factor * 60.0)
-        )
+        jobs.append(Job(i, s.name, d, tuple(inner_argv(*args)), 1 + i % 100, a.run_timeout))
     if a.rebuild:  # the report again from a finished preflight's run folders
         rebuilt = {j.scenario: rebuild_result(j, by_name[j.scenario], ranges) for j in jobs}
         a.wall_s = sum(r.wall_s for r in rebuilt.values()) / max(1, a.jobs)
@@ -397,7 +395,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--battery", help=f"battery YAML (default {DEFAULT_BATTERY.relative_to(ROOT)})")
     p.add_argument("--quick", action="store_true", help="the battery's `quick: true` subset")
     p.add_argument("--out", help="output folder (default out/preflight_<time>)")
-    p.add_argument("--jobs", type=int, default=2, help="scenarios at a time (default 2)")
+    p.add_argument(
+        "--jobs",
+        type=int,
+        default=max(1, os.cpu_count() or 1),
+        help="scenarios at a time (default: one per core; each run is a Python bridge, the "
+        "node and a Python listener, about one core)",
+    )
     p.add_argument(
         "--nice",
         type=int,
@@ -412,10 +416,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--only", nargs="+", default=(), metavar="NAME", help="only these scenarios")
     p.add_argument(
-        "--timeout-factor",
+        "--run-timeout",
         type=float,
-        default=3.0,
-        help="a run is killed after this many minutes (default 3)",
+        default=180.0,
+        metavar="S",
+        help="a scenario's process tree is ended after S seconds of wall time (default 180)",
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument(
