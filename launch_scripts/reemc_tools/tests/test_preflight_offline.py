@@ -184,6 +184,16 @@ def test_missing_battery_policy_and_empty_quick_are_broken_setups(tmp_path, caps
     assert "no policy.json" in capsys.readouterr().err
 
 
+def test_an_earlier_preflight_is_not_overwritten(tmp_path, capsys):
+    path = _write(tmp_path, "scenarios:\n" + GOOD)
+    (tmp_path / "out" / "runs").mkdir(parents=True)
+    argv = ["--battery", str(path), "--policy", str(TRAINED_POLICY), "--out", str(tmp_path / "out")]
+    assert cli.main(argv) == cli.EXIT_BROKEN
+    assert "earlier preflight" in capsys.readouterr().err
+    assert cli.main([*argv[:-1], str(tmp_path / "none"), "--rebuild"]) == cli.EXIT_BROKEN
+    assert "does not exist" in capsys.readouterr().err
+
+
 def test_missing_node_binary_is_a_broken_setup(tmp_path, capsys, monkeypatch):
     path = _write(tmp_path, "scenarios:\n" + GOOD)
     monkeypatch.setenv("POLICY_NODE_BIN", str(tmp_path / "no_node"))

@@ -202,8 +202,18 @@ def run(a: argparse.Namespace) -> int:
 
     ranges = CommandRanges.from_contract(policy)
     out = Path(a.out) if a.out else ROOT / "out" / time.strftime("preflight_%Y%m%d_%H%M%S")
-    out.mkdir(parents=True, exist_ok=True)
     runs_dir = out / "runs"
+    if a.rebuild and not runs_dir.is_dir():
+        print(f"preflight: broken setup: --rebuild: {runs_dir} does not exist", file=sys.stderr)
+        return EXIT_BROKEN
+    if not a.rebuild and runs_dir.exists():
+        print(
+            f"preflight: broken setup: {out} holds an earlier preflight (runs/); choose another "
+            "--out, or --rebuild to write its report again",
+            file=sys.stderr,
+        )
+        return EXIT_BROKEN
+    out.mkdir(parents=True, exist_ok=True)
     print(
         f"preflight: policy {policy}, battery {battery}{' (--quick)' if a.quick else ''}: "
         f"{len(scenarios)} scenarios, {a.jobs} at a time -> {out}",
