@@ -67,7 +67,7 @@ def heatmap_png(h: Heatmap, path: Path, title: str = "", row_h: float = 0.55) ->
                 )
             else:
                 v = err[i, j]
-                label = "no data" if np.isnan(v) else f"{v:.2f}"
+                label = "no data" if np.isnan(v) else f"{v:.3f}"
                 ax.text(j, i, label, ha="center", va="center", fontsize=8)
     ax.set_xticks(range(len(h.cols)), h.cols, fontsize=8)
     ax.set_yticks(range(len(h.rows)), h.rows, fontsize=8)
