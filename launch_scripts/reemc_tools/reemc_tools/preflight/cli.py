@@ -369,7 +369,7 @@ def write_figures(
     images = plots.save_all(rp.heatmaps(results), out)
     if results:
         v = rp.verdict(results)
-        policy = Path(str(info.get("policy", ""))).name
+        policy = Path(str((info or {}).get("policy", ""))).name
         title = f"preflight {policy}: {v.word}, {len(v.falls)} of {v.runs} scenarios fell"
         plots.overview_png(results, out / "heatmap_overview.png", title)
         images.insert(0, ("heatmap: every scenario", "heatmap_overview.png"))
@@ -377,11 +377,12 @@ def write_figures(
     if worst is not None and worst.run_dir is not None:
         run, _ = load_run(Path(worst.run_dir), by_name[worst.name], ranges)
         plots.tracking_png(worst, run, out / "worst_tracking.png")
-        images.insert(0, (f"worst run: {worst.name} (tracking)", "worst_tracking.png"))
+        k = 1 if results else 0  # after the overview
+        images.insert(k, (f"worst run: {worst.name} (tracking)", "worst_tracking.png"))
         z = dict(np.load(Path(worst.run_dir) / "track.npz"))
         t_end = None if worst.fall_time_s is None else worst.fall_time_s + 0.5
         if plots.filmstrip_png(z, out / "worst_filmstrip.png", t_end=t_end):
-            images.insert(1, (f"worst run: {worst.name} (filmstrip)", "worst_filmstrip.png"))
+            images.insert(k + 1, (f"worst run: {worst.name} (filmstrip)", "worst_filmstrip.png"))
     return images
 
 

@@ -509,7 +509,13 @@ def report_markdown(
         "private network namespace (`unshare -n`, loopback only) with its own ROS_DOMAIN_ID.",
         "",
     ]
-    late = [r.name for r in results if int(r.bridge.get("lockstep_timeouts") or 0) > 0]
+    # (a run cut short after its fall may time out the tick it was stopped at: harmless)
+    late = [
+        r.name
+        for r in results
+        if int(r.bridge.get("lockstep_timeouts") or 0) > 0
+        and not r.bridge.get("cut_short_after_fall")
+    ]
     if late:
         lines += [
             f"**Warning:** {len(late)} run(s) had lockstep timeouts (the bridge stepped without "
