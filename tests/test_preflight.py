@@ -192,7 +192,8 @@ def test_quick_preflight_end_to_end(tmp_path):
         if not s["fell"]:
             assert modes[1] == "WALKING", s
         assert s["counters"]["ticks"] > 0
-        assert s["bridge"]["lockstep_timeouts"] == 0
+        if not s["bridge"]["cut_short_after_fall"]:  # every tick answered: reproducible
+            assert s["bridge"]["lockstep_timeouts"] == 0, s
         if s["passed"]:
             assert s["bag"] is None
         else:  # the bags of failed runs stay
