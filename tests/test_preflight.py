@@ -163,6 +163,26 @@ def test_a_scenario_the_bridge_cannot_play_stops_the_run_with_its_name(tmp_path)
 
 
 @needs_netns
+def test_a_scenario_run_twice_gives_the_same_trajectory(tmp_path):
+    import numpy as np
+
+    name = "push:090deg@walk0.5"  # noise, a command change and a push
+    runs = []
+    for k in range(2):
+        out = tmp_path / f"pf{k}"
+        r, _ = _preflight(
+            "--policy", str(TRAINED), "--only", name, "--bags", "none", "--out", str(out)
+        )
+        assert r.returncode in (0, 1), r.stderr[-2000:]
+        runs.append(np.load(out / "runs" / "push-090deg__walk0.5" / "track.npz"))
+    a, b = runs
+    assert len(a["t"]) == len(b["t"]) >= 490
+    for key, tk in (("pos", "t"), ("quat", "t"), ("lin_vel_base", "t"), ("joint_q", "joint_t")):
+        ia, ib = np.argsort(a[tk], kind="stable"), np.argsort(b[tk], kind="stable")
+        assert np.array_equal(a[key][ia], b[key][ib]), key
+
+
+@needs_netns
 def test_quick_preflight_end_to_end(tmp_path):
     out = tmp_path / "pf"
     marker = f"pf-{uuid.uuid4().hex}"

@@ -36,6 +36,10 @@ def test_shipped_battery_is_what_the_generator_writes():
     )
 
 
+def test_every_battery_variant_fits_the_model(battery):
+    cli.check_variants(battery)  # raises SetupError naming the scenario otherwise
+
+
 def test_battery_has_each_box_axis_at_both_extremes(battery):
     for a in box.AXES:
         values = {s.axis_value for s in battery if s.axis == a.name}
