@@ -64,7 +64,8 @@ def jax_engine(policy_dir: Path) -> tuple[Callable[[np.ndarray], np.ndarray], st
     import jax.numpy as jnp
     from brax.training.acme import running_statistics, specs
     from brax.training.agents.ppo import networks as ppo_networks
-    from reemc_train.ppo_native import PPOConfig, make_networks
+    from reemc_train.config import PPOConfig
+    from reemc_train.networks import make_networks
     from safetensors.numpy import load_file
 
     c = json.loads((policy_dir / "policy.json").read_text())["network"]

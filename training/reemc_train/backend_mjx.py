@@ -18,12 +18,26 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from brax.envs.base import Env, State
+from brax.training.agents.ppo import losses as ppo_losses
+from brax.training.agents.ppo import networks as ppo_networks
+from brax.training.agents.ppo import train as ppo
+from jax.sharding import Mesh, NamedSharding
+from jax.sharding import PartitionSpec as P
 from mujoco import mjx
 
 from reemc_train import actuation, mdp
-from reemc_train.ppo_native import PPOConfig
+from reemc_train.config import PPOConfig
 from reemc_train.robot import Robot, load_robot
 from reemc_train.robot_state import StateLayout, robot_consts, robot_state_from_arrays
+from reemc_train.run_folder import (
+    MetricsLog,
+    TrainState,
+    brax_params,
+    hardware,
+    load_checkpoint,
+    plot_curves,
+    save_checkpoint,
+)
 
 
 def patch_jax_for_brax() -> None:
@@ -31,8 +45,6 @@ def patch_jax_for_brax() -> None:
     (google/brax#671). Reinstate it when missing (the GPU image may carry a newer jax)."""
     if hasattr(jax, "device_put_replicated"):
         return
-    from jax.sharding import Mesh, NamedSharding
-    from jax.sharding import PartitionSpec as P
 
     def device_put_replicated(x: Any, devices: list[Any]) -> Any:
         sh = NamedSharding(Mesh(np.array(devices), ("x",)), P("x"))
@@ -82,11 +94,10 @@ class ReemcMjxEnv(Env):
         rs = robot_state_from_arrays(self.lay, self._state_vec(d), d.sensordata)
         ms = mdp.reset_mdp(self.cfg, self.rc, rs, k_mdp)
         obs = mdp.observation(self.cfg, self.rc, rs, ms, k_obs)
-        lo, hi = self.cfg.dr.latency_substeps if self.cfg.dr.enabled else (0, 0)
         info = {
             "ms": ms,
             "history": jnp.tile(self._default, (self._depth, 1)),
-            "latency": jax.random.randint(k_lat, (), lo, hi + 1),
+            "latency": mdp.latency_draw(self.cfg.dr, k_lat),
         }
         metrics = {f"reward/{k}": jnp.zeros(()) for k in mdp.REWARD_NAMES}
         return State(d, obs, jnp.zeros(()), jnp.zeros(()), metrics, info)
@@ -163,10 +174,6 @@ def train_mjx(
 ) -> None:
     """Brax PPO on MJX. Writes metrics.csv rows at each eval and a checkpoint.pkl holding the
     Brax params triple (the exporter reads either route's checkpoint)."""
-    from brax.training.agents.ppo import train as ppo
-
-    from reemc_train.train import MetricsLog, hardware, plot_curves
-
     patch_jax_for_brax()
     robot = load_robot()
     env = ReemcMjxEnv(robot, env_cfg)
@@ -174,8 +181,6 @@ def train_mjx(
     # checkpoint's, so metrics, provenance and `--steps` (the total) go on where it stopped
     restore, done_steps, done_wall = None, 0, 0.0
     if (run / "checkpoint.pkl").exists():  # continue any route's checkpoint (CPU runs too)
-        from reemc_train.ppo_native import brax_params, load_checkpoint
-
         ts, _ = load_checkpoint(run / "checkpoint.pkl")
         restore, done_steps, done_wall = brax_params(ts), int(ts.env_steps), float(ts.wall_s)
         print(f"resuming from {run / 'checkpoint.pkl'} ({done_steps:,} steps before)")
@@ -254,8 +259,6 @@ def train_mjx(
 def make_networks_factory(
     obs_size: int, action_size: int, preprocess_observations_fn: Any, ppo_cfg: PPOConfig
 ):
-    from brax.training.agents.ppo import networks as ppo_networks
-
     return ppo_networks.make_ppo_networks(
         obs_size,
         action_size,
@@ -267,11 +270,6 @@ def make_networks_factory(
 
 def _save(run: Path, params: Any, step: int, wall: float, ppo_cfg: PPOConfig, robot: Robot) -> None:
     """A checkpoint in the same format the native route writes (TrainState fields)."""
-    from brax.training.agents.ppo import losses as ppo_losses
-
-    from reemc_train.ppo_native import TrainState, save_checkpoint
-    from reemc_train.train import hardware
-
     normalizer, policy, value = params
     ts = TrainState(
         params=ppo_losses.PPONetworkParams(policy=policy, value=value),

@@ -107,6 +107,7 @@ class NativeEnv:
         self._reset = jax.jit(jax.vmap(reset_one))
         self._step = jax.jit(jax.vmap(step_one))
         self._target = jax.jit(jax.vmap(lambda a: mdp.action_to_target(rc, a)))
+        self._latency = jax.jit(jax.vmap(lambda k: mdp.latency_draw(cfg.dr, k)))
 
     def initial_states(self, n: int) -> np.ndarray:
         r, m = self.robot, self.robot.model
@@ -128,10 +129,17 @@ class NativeEnv:
         fresh = self.initial_states(n)
         self.state[ended] = fresh[ended]
         self.history[ended] = self.robot.default_q
-        lo, hi = self.cfg.dr.latency_substeps if self.cfg.dr.enabled else (0, 0)
-        self.latency[ended] = self.np_rng.integers(lo, hi + 1, n)[ended]
+        self.latency[ended] = self._draw_latency(n)[ended]
         self.key, k = jax.random.split(self.key)
         return self._reset(jnp.asarray(self.state), jax.random.split(k, n))
+
+    def _draw_latency(self, n: int) -> np.ndarray:
+        dr = self.cfg.dr
+        if dr.box_full_prob >= 1.0:  # v1's draw, from the same generator as before
+            lo, hi = dr.latency_substeps if dr.enabled else (0, 0)
+            return self.np_rng.integers(lo, hi + 1, n)
+        keys = jax.random.split(jax.random.PRNGKey(int(self.np_rng.integers(2**31))), n)
+        return np.asarray(self._latency(keys), np.int64)
 
     def reset(self) -> jax.Array:
         self.ms, self.obs = self._fresh(np.ones(self.n, dtype=bool))

@@ -22,10 +22,14 @@ import numpy as np
 from brax.training.acme import running_statistics, specs
 from brax.training.agents.ppo import networks as ppo_networks
 from safetensors.numpy import save_file
+from sim_bridge.model import MODEL_PATH
 
 from reemc_train import mdp
-from reemc_train.ppo_native import PPOConfig, make_networks
+from reemc_train.config import PPOConfig, env_config_from_dict, ppo_config_from_dict
+from reemc_train.networks import make_networks
 from reemc_train.robot import Robot, load_robot
+from reemc_train.robot_state import robot_consts
+from reemc_train.run_folder import brax_params, git_commit, load_checkpoint
 
 FORMAT = "reemc-walk-policy"
 FORMAT_VERSION = 1
@@ -33,8 +37,6 @@ REPO_ROOT = Path(__file__).resolve().parents[2]
 
 
 def contract(robot: Robot, cfg: mdp.EnvConfig, ppo: PPOConfig, name: str) -> dict[str, Any]:
-    from sim_bridge.model import MODEL_PATH
-
     joints = [
         {
             "name": n,
@@ -157,8 +159,6 @@ def test_vectors(
     obs = obs.astype(np.float32)
     action, _ = jax.jit(policy)(jnp.asarray(obs), jax.random.PRNGKey(0))
     action = np.asarray(action)
-    from reemc_train.backend_native import robot_consts
-
     target = np.asarray(
         jax.vmap(lambda a: mdp.action_to_target(robot_consts(robot, cfg), a))(action)
     )
@@ -210,9 +210,6 @@ def random_params(ppo: PPOConfig, seed: int) -> tuple[Any, Any, Any]:
 
 
 def export_from_run(run: Path, out: Path, name: str | None = None) -> None:
-    from reemc_train.ppo_native import brax_params, load_checkpoint
-    from reemc_train.train import env_config_from_dict, git_commit, ppo_config_from_dict
-
     cfgd = json.loads((run / "config.json").read_text())
     cfg = env_config_from_dict(cfgd["env"])
     ppo = ppo_config_from_dict(cfgd["ppo"])
@@ -243,8 +240,6 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--name")
     a = p.parse_args(argv)
     if a.random:
-        from reemc_train.train import git_commit
-
         ppo = PPOConfig()
         prov = {
             "source_run": None,

@@ -8,13 +8,10 @@ identical to what `ppo.train` returns, so one exporter serves both routes.
 
 from __future__ import annotations
 
-import dataclasses
 import functools
-import pickle
 import time
 from collections.abc import Callable
-from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -27,64 +24,9 @@ from brax.training.agents.ppo import networks as ppo_networks
 
 from reemc_train import mdp
 from reemc_train.backend_native import NativeEnv
-
-
-@dataclasses.dataclass(frozen=True)
-class PPOConfig:
-    num_envs: int = 1024
-    unroll_length: int = 20
-    num_minibatches: int = 4
-    num_updates_per_batch: int = 4
-    learning_rate: float = 3e-4
-    entropy_cost: float = 5e-3
-    discounting: float = 0.97
-    gae_lambda: float = 0.95
-    clipping_epsilon: float = 0.2
-    max_grad_norm: float = 1.0
-    reward_scaling: float = 1.0
-    policy_hidden: tuple[int, ...] = (128, 128, 128, 128)  # paper: 4 x 128 for both nets
-    value_hidden: tuple[int, ...] = (128, 128, 128, 128)
-    nthread: int = 2
-    redraw_variants_every: int = 50  # iterations
-
-
-def make_networks(cfg: PPOConfig, obs_size: int, action_size: int) -> ppo_networks.PPONetworks:
-    return ppo_networks.make_ppo_networks(
-        obs_size,
-        action_size,
-        preprocess_observations_fn=running_statistics.normalize,
-        policy_hidden_layer_sizes=cfg.policy_hidden,
-        value_hidden_layer_sizes=cfg.value_hidden,
-    )
-
-
-class TrainState(NamedTuple):
-    params: ppo_losses.PPONetworkParams
-    normalizer: running_statistics.RunningStatisticsState
-    opt_state: Any
-    env_steps: int
-    iteration: int
-    wall_s: float
-    key: jax.Array
-
-
-def brax_params(ts: TrainState) -> tuple[Any, Any, Any]:
-    """The `params` triple `brax.training.agents.ppo.train` returns."""
-    return (ts.normalizer, ts.params.policy, ts.params.value)
-
-
-def save_checkpoint(path: Path, ts: TrainState, meta: dict[str, Any]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    with open(tmp, "wb") as f:
-        pickle.dump({"state": jax.device_get(ts._asdict()), "meta": meta}, f)
-    tmp.replace(path)  # atomic: a crash mid-write never corrupts the last checkpoint
-
-
-def load_checkpoint(path: Path) -> tuple[TrainState, dict[str, Any]]:
-    with open(path, "rb") as f:
-        blob = pickle.load(f)
-    return TrainState(**blob["state"]), blob["meta"]
+from reemc_train.config import PPOConfig
+from reemc_train.networks import make_networks
+from reemc_train.run_folder import TrainState
 
 
 def make_optimizer(cfg: PPOConfig) -> optax.GradientTransformation:

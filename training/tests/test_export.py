@@ -12,9 +12,10 @@ import pytest
 from brax.training.agents.ppo import networks as ppo_networks
 
 from reemc_train import mdp
+from reemc_train.config import PPOConfig
 from reemc_train.contract import ContractError, load_policy
 from reemc_train.export import random_params, write_policy
-from reemc_train.ppo_native import PPOConfig, make_networks
+from reemc_train.networks import make_networks
 from reemc_train.robot import Robot
 
 REPO = Path(__file__).resolve().parents[2]

@@ -54,15 +54,10 @@ def test_gpu_route_resumes_where_it_stopped(tmp_path: Path, robot: Robot) -> Non
     counting from it, in metrics.csv and in the checkpoint's provenance (Brax itself restarts
     from 0). One short run: the checkpoint is a fresh network saved as if 1000 steps (and
     1e5 s) in."""
-    from reemc_train.ppo_native import (
-        PPOConfig,
-        initial_state,
-        load_checkpoint,
-        make_networks,
-        make_optimizer,
-        save_checkpoint,
-    )
-    from reemc_train.train import MetricsLog
+    from reemc_train.config import PPOConfig
+    from reemc_train.networks import make_networks
+    from reemc_train.ppo_native import initial_state, make_optimizer
+    from reemc_train.run_folder import MetricsLog, load_checkpoint, save_checkpoint
 
     run = tmp_path / "run"
     cfg = PPOConfig()
@@ -133,8 +128,8 @@ def test_changing_a_run_is_recorded_and_bounded(tmp_path: Path, monkeypatch) -> 
 
     import pytest
 
-    from reemc_train.ppo_native import PPOConfig
-    from reemc_train.train import change_run, config_dict, env_config_from_dict
+    from reemc_train.config import PPOConfig, config_dict, env_config_from_dict
+    from reemc_train.run_folder import change_run
 
     cfg = mdp.EnvConfig()
     saved = config_dict(cfg, PPOConfig(num_envs=4), {"backend": "native"})
@@ -176,7 +171,7 @@ def test_changing_a_run_is_recorded_and_bounded(tmp_path: Path, monkeypatch) -> 
 def test_metrics_log_widens_for_a_new_term(tmp_path: Path) -> None:
     import csv
 
-    from reemc_train.train import MetricsLog
+    from reemc_train.run_folder import MetricsLog
 
     path = tmp_path / "metrics.csv"
     MetricsLog(path).write({"env_steps": 1.0, "pose": -0.1})

@@ -1,0 +1,94 @@
+"""`reemc-eval`: evaluate an exported policy in plain MuJoCo, from the exported files and MJCF.
+
+    reemc-eval weights/reemc_walk_v1                  # full report into weights/reemc_walk_v1/eval/
+    reemc-eval weights/reemc_walk_v1 --quick          # a few commands, no pictures
+    reemc-eval weights/reemc_walk_v1 --box-only       # only the robustness box's sweep
+
+The policy runs through `contract.Policy` (numpy, from policy.safetensors) — not through Brax —
+and the observation through the MDP definition training used, built from the exported
+provenance. Reports per command the mean tracking errors, falls (and which termination fired),
+the share of time each foot's contact follows the clock, stance-foot slip and base height; a
+standing-drift test; a lateral push test; all with domain randomisation off and then on; and
+writes report.json, plots and a filmstrip.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from reemc_train.evaluate import box_sweep
+from reemc_train.evaluate.criteria import verdicts
+from reemc_train.evaluate.report import write_readme, write_summary_into
+from reemc_train.evaluate.rollout import Evaluator
+from reemc_train.evaluate.suite import evaluate
+
+
+def run_box(policy: Path, out: Path, quick: bool, pictures: bool) -> dict:
+    """The box's sweep into <out>/box_report.json (and heatmaps), its verdicts printed."""
+    out.mkdir(parents=True, exist_ok=True)
+    rep = box_sweep.sweep(Evaluator(policy), quick=quick)
+    (out / "box_report.json").write_text(json.dumps(rep, indent=1) + "\n")
+    if pictures:
+        box_sweep.plot_heatmaps(rep, out)
+    for crit, got, ok in rep["verdicts"]:
+        print(f"  [{'met' if ok else 'MISSED'}] {crit}: {got}")
+    for group in ("box", "random_commands", "pushes"):
+        if rep[group]["fallen"]:
+            print(f"  {group}: fell: {', '.join(rep[group]['fallen'][:20])}")
+    return rep
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("policy", type=Path)
+    p.add_argument("--out", type=Path, help="default: <policy>/eval")
+    p.add_argument("--quick", action="store_true")
+    p.add_argument("--no-pictures", action="store_true")
+    p.add_argument("--readme", action="store_true", help="write <policy>/README.md from the report")
+    p.add_argument(
+        "--summary-into",
+        type=Path,
+        metavar="README",
+        help="replace the policy-summary block of this README (the project's) from the report",
+    )
+    p.add_argument(
+        "--from-report",
+        action="store_true",
+        help="reuse <out>/report.json instead of evaluating again (README and summary only)",
+    )
+    p.add_argument(
+        "--box",
+        action="store_true",
+        help="also sweep the robustness box (sim_bridge/box.py): box_report.json, heatmaps",
+    )
+    p.add_argument("--box-only", action="store_true", help="only the robustness box's sweep")
+    a = p.parse_args(argv)
+    out = a.out or a.policy / "eval"
+    if a.box or a.box_only:
+        run_box(a.policy, out, a.quick, not a.no_pictures)
+        if a.box_only:
+            return
+    if a.from_report:
+        rep = json.loads((out / "report.json").read_text())
+    else:
+        rep = evaluate(a.policy, out, a.quick, not a.no_pictures)
+    if a.readme:
+        write_readme(a.policy, rep, out)
+    if a.summary_into:
+        write_summary_into(a.summary_into, a.policy, rep)
+    for k in ("dr_off", "dr_on"):
+        r = rep[k]
+        f = r["forward_1ms"]
+        print(
+            f"{k}: no-fall {r['no_fall_share']:.0%}, tracking pass {r['tracking_pass_share']:.0%}"
+            + (f", 1.0 m/s: err_vx over 20 s {f['err_vx_full']:.3f} fell {f['fell']}" if f else "")
+            + (
+                f", push survival {r['push_50N_0.2s']['survival_share']:.0%}"
+                if "push_50N_0.2s" in r
+                else ""
+            )
+        )
+    for crit, got, ok in verdicts(rep):
+        print(f"  [{'met' if ok else 'MISSED'}] {crit}: {got}")

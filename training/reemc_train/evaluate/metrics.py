@@ -1,0 +1,52 @@
+"""What an episode measured: tracking errors, contact against the clock, slip, drift."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from reemc_train.evaluate.rollout import Trace
+
+SETTLE_S = 2.0  # `err_*` leave out the first 2 s (start from standing); `err_*_full` do not
+
+
+def summarize(tr: Trace) -> dict[str, Any]:
+    t = np.asarray(tr.t)
+    keep = t >= SETTLE_S
+    cmd, vel = np.asarray(tr.cmd), np.asarray(tr.vel)
+    contact, stance = np.asarray(tr.contact, bool), np.asarray(tr.stance, bool)
+    fs = np.asarray(tr.foot_speed)
+    cs = np.asarray(tr.contact_slip)
+    base = np.asarray(tr.base)
+    if keep.sum() == 0:
+        keep = np.ones_like(t, bool)
+    err = np.abs(cmd[keep] - vel[keep]).mean(axis=0)
+    err_full = np.abs(cmd - vel).mean(axis=0)
+    match = (contact[keep] == stance[keep]).mean(axis=0)
+    loaded = max(contact[keep].sum(), 1)
+    slip = float((cs[keep] * contact[keep]).sum() / loaded)
+    site = float((fs[keep] * contact[keep]).sum() / loaded)
+    return {
+        "command": cmd[0].tolist(),
+        "fell": tr.fell,
+        "fall_time_s": tr.fall_time,
+        "fall_reasons": tr.fall_reasons,
+        "duration_s": float(t[-1]) if len(t) else 0.0,
+        "err_vx": float(err[0]),
+        "err_vy": float(err[1]),
+        "err_yaw": float(err[2]),
+        "err_vx_full": float(err_full[0]),
+        "err_vy_full": float(err_full[1]),
+        "err_yaw_full": float(err_full[2]),
+        "mean_vx": float(vel[keep, 0].mean()),
+        "mean_vy": float(vel[keep, 1].mean()),
+        "mean_yaw": float(vel[keep, 2].mean()),
+        "contact_match_left": float(match[0]),
+        "contact_match_right": float(match[1]),
+        "stance_slip_m_s": slip,
+        "stance_site_speed_m_s": site,
+        "base_height_mean": float(base[keep, 2].mean()),
+        "drift_xy_m": float(np.linalg.norm(base[-1, :2] - base[0, :2])),
+        "max_excursion_xy_m": float(np.linalg.norm(base[:, :2] - base[0, :2], axis=1).max()),
+    }

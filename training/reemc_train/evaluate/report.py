@@ -1,0 +1,205 @@
+"""Pictures and words from a report: tracking and contact plots, the filmstrip, the policy's
+README and the project README's summary block."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+import numpy as np
+from PIL import Image
+
+from reemc_train.evaluate.criteria import verdicts
+from reemc_train.evaluate.metrics import SETTLE_S
+from reemc_train.evaluate.rollout import Evaluator, Trace
+
+matplotlib.use("Agg")  # offscreen; before pyplot
+import matplotlib.pyplot as plt  # noqa: E402
+
+
+def plot_tracking(report: dict[str, Any], traces: dict[str, Trace], out: Path) -> None:
+    rows = report["dr_off"]["grid"]
+    fig, ax = plt.subplots(1, 4, figsize=(17, 4))
+    for i, (name, lim) in enumerate(
+        (("vx", (-0.4, 1.1)), ("vy", (-0.4, 0.4)), ("yaw", (-0.6, 0.6)))
+    ):
+        c = [r["command"][i] for r in rows]
+        m = [r[f"mean_{name}"] for r in rows]
+        col = ["tab:red" if r["fell"] else "tab:blue" for r in rows]
+        ax[i].scatter(c, m, c=col, alpha=0.7)
+        ax[i].plot(lim, lim, "k--", lw=0.8)
+        ax[i].set_xlabel(f"commanded {name}")
+        ax[i].set_ylabel(f"measured {name} (mean after {SETTLE_S:.0f} s)")
+        ax[i].grid(alpha=0.3)
+    tr = traces.get(str((1.0, 0.0, 0.0)))
+    if tr is not None:
+        t, v, c = np.asarray(tr.t), np.asarray(tr.vel), np.asarray(tr.cmd)
+        ax[3].plot(t, v[:, 0], label="measured vx")
+        ax[3].plot(t, c[:, 0], "k--", label="commanded vx")
+        ax[3].set_xlabel("t (s)")
+        ax[3].set_ylabel("m/s")
+        ax[3].legend()
+        ax[3].grid(alpha=0.3)
+        ax[3].set_title("forward 1.0 m/s")
+    fig.suptitle("velocity tracking, plain MuJoCo, DR off (red: fell)")
+    fig.tight_layout()
+    fig.savefig(out / "tracking.png", dpi=90)
+    plt.close(fig)
+
+
+def plot_contact_schedule(tr: Trace, path: Path, seconds: float = 4.0) -> None:
+    """Measured foot contact against the clock's stance/swing schedule (cf. the paper's gait
+    phase figure)."""
+    t = np.asarray(tr.t)
+    sel = (t >= SETTLE_S) & (t < SETTLE_S + seconds)
+    contact, stance = np.asarray(tr.contact)[sel], np.asarray(tr.stance)[sel]
+    fig, ax = plt.subplots(2, 1, figsize=(10, 3.5), sharex=True)
+    for i, foot in enumerate(("left", "right")):
+        ax[i].fill_between(t[sel], 0, stance[:, i], step="post", alpha=0.3, label="clock: stance")
+        ax[i].step(t[sel], contact[:, i] * 0.9, where="post", color="k", label="measured contact")
+        ax[i].set_ylabel(foot)
+        ax[i].set_yticks([])
+    ax[0].legend(loc="upper right", fontsize=7)
+    ax[1].set_xlabel("t (s)")
+    fig.suptitle(f"foot contact vs gait clock, command {tr.cmd[0]}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def filmstrip(ev: Evaluator, path: Path, n: int = 6) -> None:
+    """REEM-C walking at 1.0 m/s (the paper's Fig. 2), offscreen."""
+    frames: list[np.ndarray] = []
+    ev.run((1.0, 0.0, 0.0), 4.0 + n * 0.4, frames=frames, frame_every=20)
+    frames = frames[-n:]
+    if not frames:
+        return
+    strip = np.concatenate(frames, axis=1)
+    Image.fromarray(strip).save(path)
+
+
+def write_readme(policy_dir: Path, rep: dict[str, Any], eval_dir: Path) -> None:
+    """The policy's README: how it was made and how well it walks, from provenance and report."""
+    prov = json.loads((policy_dir / "provenance.json").read_text())
+    meta = json.loads((policy_dir / "policy.json").read_text())
+    env = prov["env_config"]
+    rel = eval_dir.relative_to(policy_dir) if eval_dir.is_relative_to(policy_dir) else eval_dir
+    hours = prov.get("wall_time_s", 0) / 3600
+    lines = [
+        f"# {meta['name']}",
+        "",
+        "A REEM-C velocity-walking policy in the project's contract format (docs/CONTRACT.md).",
+        "",
+        "## How it was made",
+        "",
+        f"- Brax PPO ({prov.get('backend')} physics backend), {prov.get('env_steps', 0):,} env"
+        f" steps, {prov.get('num_envs')} parallel envs, {hours:.2f} h wall time on"
+        f" {prov.get('hardware')}.",
+        f"- Source run `{prov.get('source_run')}`, git commit `{prov.get('git_commit')}`.",
+        f"- Gait clock: double support {meta['gait_clock']['double_support_s']} s, single support"
+        f" {meta['gait_clock']['single_support_s']} s (cycle {meta['gait_clock']['cycle_s']} s).",
+        f"- Domain randomisation during training: {'on' if env['dr']['enabled'] else 'off'}"
+        f" (friction {env['dr']['friction']}, link masses x{env['dr']['mass_scale']}, payload"
+        f" {env['dr']['base_mass_add_kg']} kg, kp x{env['dr']['kp_scale']},"
+        f" kd x{env['dr']['kd_scale']},"
+        f" latency {env['dr']['latency_substeps']} x 5 ms, pushes {env['dr']['push_velocity']} m/s"
+        f" every {env['dr']['push_interval_s']} s, sensor noise).",
+        "- Reward weights at export: "
+        + ", ".join(f"{k} {v:g}" for k, v in prov["reward_weights"].items())
+        + ".",
+    ]
+    for c in prov.get("changes", []):
+        what = {**c.get("reward_weights", {}), **c.get("env", {})}
+        changed = ", ".join(f"{k} {old} → {new}" for k, (old, new) in what.items())
+        lines.append(f"- Changed at {c['at_env_steps']:,} steps: {changed}. {c['note']}")
+    lines += [
+        "",
+        "## How well it walks",
+        "",
+        "Plain MuJoCo (not MJX), from the exported files only (`reemc-eval`), domain"
+        " randomisation off and then on (one physics draw per command: friction, masses, payload,"
+        " gains, latency, sensor noise). Each command is held for 20 s from the standing keyframe."
+        " Tracking error is the mean over every 20 ms tick of |commanded - measured| (heading-"
+        "frame vx, vy; world yaw rate), so the sway within a step counts; the grid and forward"
+        " criteria use the whole 20 s. A fall is any training termination (base below"
+        " 0.7 m, tilt over 0.8 rad, a joint 0.05 rad past its limit, feet crossed). The gait is"
+        " judged over the grid's walking commands that did not fall; slip is the mean horizontal"
+        " speed of the sole at its floor contact points while the foot carries more than 5 % of"
+        " body weight (report.json also has `stance_site_speed_m_s`, the sole site's speed, which"
+        " also counts the foot rolling over toe or heel). Pushes: both sides at 10 points of the"
+        " gait cycle.",
+        "",
+        "| criterion | measured | |",
+        "|---|---|---|",
+    ]
+    for crit, got, ok in verdicts(rep):
+        lines.append(f"| {crit} | {got} | {'met' if ok else '**missed**'} |")
+    for key, label in (("dr_off", "DR off"), ("dr_on", "DR on")):
+        lines += [
+            "",
+            f"Per command ({label}): mean measured after the first {SETTLE_S:.0f} s, errors over"
+            " the whole 20 s.",
+            "",
+            "| vx, vy, yaw | measured vx, vy, yaw | err vx, vy, yaw | slip m/s | fell |",
+            "|---|---|---|---|---|",
+        ]
+        for r in rep[key]["grid"]:
+            c = ", ".join(f"{x:+.1f}" for x in r["command"])
+            m = f"{r['mean_vx']:+.2f}, {r['mean_vy']:+.2f}, {r['mean_yaw']:+.2f}"
+            e = f"{r['err_vx_full']:.2f}, {r['err_vy_full']:.2f}, {r['err_yaw_full']:.2f}"
+            why = ", ".join(r.get("fall_reasons", []))
+            fell = f"yes at {r['fall_time_s']:.1f} s ({why})" if r["fell"] else "no"
+            lines.append(f"| {c} | {m} | {e} | {r['stance_slip_m_s']:.2f} | {fell} |")
+    lines += [
+        "",
+        f"![tracking]({rel}/tracking.png)",
+        "",
+        f"![contact schedule]({rel}/contact_schedule.png)",
+        "",
+        f"![filmstrip]({rel}/filmstrip.png)",
+        "",
+        "Full numbers: `" + str(rel / "report.json") + "`.",
+        "",
+    ]
+    (policy_dir / "README.md").write_text("\n".join(lines))
+
+
+SUMMARY_START = "<!-- policy-summary:start (written by reemc-eval --summary-into) -->"
+
+
+SUMMARY_END = "<!-- policy-summary:end -->"
+
+
+def summary_markdown(policy_dir: Path, rep: dict[str, Any]) -> str:
+    """A short paragraph for the project README: what the policy is and which targets it meets,
+    written from the report so the README never restates numbers by hand."""
+    prov = json.loads((policy_dir / "provenance.json").read_text())
+    meta = json.loads((policy_dir / "policy.json").read_text())
+    v = verdicts(rep)
+    met = [f"{c} ({g})" for c, g, ok in v if ok]
+    missed = [f"{c} ({g})" for c, g, ok in v if not ok]
+    hours = prov.get("wall_time_s", 0) / 3600
+    out = [
+        f"The shipped policy, `{policy_dir.as_posix()}` ({meta['name']}: "
+        f"{prov.get('env_steps', 0) / 1e6:.1f}M steps, {prov.get('num_envs')} envs, {hours:.1f} h"
+        f" on {prov.get('hardware')}), evaluated in plain MuJoCo from its exported files, meets"
+        f" {len(met)} of {len(v)} targets" + (" — all of them." if not missed else "."),
+        "",
+    ]
+    if missed:
+        out += ["Missed:", ""] + [f"- {m}" for m in missed] + [""]
+    out += ["Met:", ""] + [f"- {m}" for m in met] + [""]
+    out.append(f"Its [README]({policy_dir.as_posix()}/README.md) has every figure.")
+    return "\n".join(out)
+
+
+def write_summary_into(readme: Path, policy_dir: Path, rep: dict[str, Any]) -> None:
+    text = readme.read_text()
+    if SUMMARY_START not in text or SUMMARY_END not in text:
+        raise SystemExit(f"{readme}: no {SUMMARY_START!r} ... {SUMMARY_END!r} block to replace")
+    head, rest = text.split(SUMMARY_START, 1)
+    _, tail = rest.split(SUMMARY_END, 1)
+    body = summary_markdown(policy_dir, rep)
+    readme.write_text(f"{head}{SUMMARY_START}\n{body}\n{SUMMARY_END}{tail}")
