@@ -28,8 +28,15 @@ TICKS = 200
 DT_NS = 20_000_000
 CMD = (0.4, 0.0, 0.2)
 CONTROLLERS = ("/left_leg_controller/command", "/right_leg_controller/command")
-# The PAL file stands up slowly and waits for `walk`; here both runs use the same fast start.
-SAME_START = ["stand_ramp_s:=0.3", "stand_settle_s:=0.1", "auto_walk:=true", "cmd_timeout_s:=1000"]
+# The PAL file stands up slowly and waits for `walk`; here both runs use the same fast start,
+# and the same target rate limit (on in the PAL file, off by default)
+SAME_START = [
+    "stand_ramp_s:=0.3",
+    "stand_settle_s:=0.1",
+    "auto_walk:=true",
+    "cmd_timeout_s:=1000",
+    "target_rate_limit:=true",
+]
 
 
 def _node(pal: bool) -> tuple[subprocess.Popen, Path]:

@@ -25,6 +25,7 @@ policy_node:
     sensor_timeout_s: 0.1
     stand_ramp_s: 2.0
     stand_settle_s: 0.5
+    stand_snap_rad: 0.05                      # at the default pose already (rad): no ramp
     auto_walk: true
     max_tilt_rad: -1.0                        # < 0: the contract's safety_hints.max_tilt_rad
     min_base_height_m: -1.0                   # < 0: the contract's safety_hints.min_base_height_m
@@ -43,6 +44,6 @@ policy_node:
     # a real robot (see config/reemc_pal.yaml)
     imu_mount: []                             # IMU frame in base_link: [] | [roll, pitch, yaw] | [x, y, z, w]
     estop_topic: ""                           # std_msgs/Bool, true = emergency stop; "" = not subscribed
-    target_rate_limit: true                   # limit how fast targets move
+    target_rate_limit: false                  # limit how fast targets move (on in reemc_pal.yaml)
     target_max_rate: []                       # rad/s; [] = URDF limits (profiles/reemc_velocity_limits.yaml)
     controller_joints: {}                     # {controller: [joints]} -> JointTrajectory on /<controller>/command

@@ -40,4 +40,5 @@
                       leg_right_3_joint, leg_right_4_joint, leg_right_5_joint, leg_right_6_joint]
     # A stand up slower than the simulation's default, then wait for the operator's `walk`.
     stand_ramp_s: 4.0
+    stand_snap_rad: 0.0                       # a real robot always ramps from its measured pose
     auto_walk: false

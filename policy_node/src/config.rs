@@ -64,6 +64,8 @@ pub struct NodeConfig {
     pub sensor_timeout_s: f64,
     pub stand_ramp_s: f64,
     pub stand_settle_s: f64,
+    /// Every joint this close to the default pose at STANDING's start (rad): no ramp.
+    pub stand_snap_rad: f64,
     pub auto_walk: bool,
     /// Negative = from the contract's `safety_hints`.
     pub max_tilt_rad: f64,
@@ -135,6 +137,7 @@ impl Default for NodeConfig {
             sensor_timeout_s: 0.1,
             stand_ramp_s: 2.0,
             stand_settle_s: 0.5,
+            stand_snap_rad: 0.05,
             auto_walk: true,
             max_tilt_rad: -1.0,
             min_base_height_m: -1.0,
@@ -149,7 +152,10 @@ impl Default for NodeConfig {
             lock_memory: false,
             imu_mount: Vec::new(),
             estop_topic: String::new(),
-            target_rate_limit: true,
+            // off by default: training had no such limit, so on our stand-in it would only
+            // make the node's targets differ from the policy's (the parity tests); a real
+            // robot's profile (config/reemc_pal.yaml) turns it on
+            target_rate_limit: false,
             target_max_rate: Vec::new(),
             controller_joints: BTreeMap::new(),
             names: None,
@@ -289,6 +295,7 @@ impl NodeConfig {
         for (n, v) in [
             ("stand_ramp_s", self.stand_ramp_s),
             ("stand_settle_s", self.stand_settle_s),
+            ("stand_snap_rad", self.stand_snap_rad),
             ("cmd_stamp_tolerance_s", self.cmd_stamp_tolerance_s),
         ] {
             if !(v.is_finite() && v >= 0.0) {
@@ -348,6 +355,7 @@ impl NodeConfig {
             sensor_timeout_s: self.sensor_timeout_s,
             stand_ramp_s: self.stand_ramp_s,
             stand_settle_s: self.stand_settle_s,
+            stand_snap_rad: self.stand_snap_rad,
             auto_walk: self.auto_walk,
             max_tilt_rad: if self.max_tilt_rad >= 0.0 {
                 self.max_tilt_rad
@@ -795,7 +803,7 @@ mod tests {
         assert!(e.iter().any(|(k, _)| k == "policy_dir"));
         assert!(e.iter().any(|(k, _)| k == "cmd_max_rate"));
         assert!(e.iter().any(|(k, _)| k == "cmd_stamp_tolerance_s"));
-        assert_eq!(e.len(), 37, "controller_joints is empty: no entry");
+        assert_eq!(e.len(), 38, "controller_joints is empty: no entry");
         let mut c = NodeConfig::default();
         c.set(
             "controller_joints.left_leg_controller",

@@ -162,6 +162,8 @@ pub struct ModeMachine {
     walk_requested: bool,
     last: Option<Transition>,
     count: u64,
+    /// STANDING began at the default pose: no ramp, only the settle time.
+    ramp_skipped: bool,
 }
 
 impl ModeMachine {
@@ -196,6 +198,7 @@ impl ModeMachine {
         };
         self.mode = to;
         self.since = now;
+        self.ramp_skipped = false;
         self.count += 1;
         self.last = Some(t.clone());
         out.push(t);
@@ -246,6 +249,13 @@ impl ModeMachine {
         stand
     }
 
+    /// The STANDING just begun needs no ramp: the robot is at the default pose already.
+    pub fn skip_ramp(&mut self) {
+        if self.mode == Mode::Standing {
+            self.ramp_skipped = true;
+        }
+    }
+
     /// STANDING → WALKING once the ramp is done: at an operator `walk`, or by itself after the
     /// settle time with `auto_walk`. True when walking begins (gait tick 0, last action 0).
     pub fn stand(&mut self, p: &SafetyParams, now: f64, out: &mut Vec<Transition>) -> bool {
@@ -254,10 +264,15 @@ impl ModeMachine {
         }
         // The epsilon absorbs float time accumulated by the caller.
         let elapsed = now - self.since + 1e-9;
-        let ramp_done = elapsed >= p.stand_ramp_s;
+        let ramp_s = if self.ramp_skipped {
+            0.0
+        } else {
+            p.stand_ramp_s
+        };
+        let ramp_done = elapsed >= ramp_s;
         let reason = if ramp_done && self.walk_requested {
             Reason::OperatorWalk
-        } else if ramp_done && p.auto_walk && elapsed >= p.stand_ramp_s + p.stand_settle_s {
+        } else if ramp_done && p.auto_walk && elapsed >= ramp_s + p.stand_settle_s {
             Reason::StandComplete
         } else {
             return false;
@@ -284,6 +299,9 @@ pub struct SafetyParams {
     pub stand_ramp_s: f64,
     /// Extra time holding the default pose after the ramp before walking (s).
     pub stand_settle_s: f64,
+    /// At STANDING's start every joint within this of the default pose (rad): no ramp from a
+    /// noisy sample of a pose the robot already holds; 0 = always ramp.
+    pub stand_snap_rad: f64,
     /// Go from STANDING to WALKING by itself (otherwise wait for an operator `walk`).
     pub auto_walk: bool,
     /// Tilt beyond this is a fall (rad).
@@ -301,6 +319,7 @@ impl SafetyParams {
             sensor_timeout_s: 0.1,
             stand_ramp_s: 2.0,
             stand_settle_s: 0.5,
+            stand_snap_rad: 0.05,
             auto_walk: true,
             max_tilt_rad: hints.map_or(0.8, |h| h.max_tilt_rad),
             min_base_height_m: hints.map_or(0.7, |h| h.min_base_height_m),
@@ -480,6 +499,7 @@ mod tests {
         SafetyParams {
             stand_ramp_s: 0.5,
             stand_settle_s: 0.25,
+            stand_snap_rad: 0.0,
             ..SafetyParams::from_contract(&synthetic_contract())
         }
     }

@@ -243,6 +243,7 @@ pub fn walking_fixture(policy: crate::contract::Policy) -> WalkingFixture {
     let params = SafetyParams {
         stand_ramp_s: 0.0,
         stand_settle_s: 0.0,
+        stand_snap_rad: 0.0,
         ..SafetyParams::from_contract(&policy.contract)
     };
     let mut controller =

@@ -396,6 +396,17 @@ impl Controller {
         if self.machine.sensors(fault, fall, now, &mut transitions) {
             let pos = &self.joints.as_ref().expect("no fault ⇒ joints").value;
             self.stand_from.copy_from_slice(&pos.position);
+            let off = pos
+                .position
+                .iter()
+                .zip(&self.defaults)
+                .map(|(q, d)| (q - d).abs());
+            if off.fold(0.0, f64::max) <= self.params.stand_snap_rad {
+                // already standing: a ramp from one noisy sample would move a robot that
+                // balances on a few millimetres of sole (0.016 rad at the ankles tips REEM-C)
+                self.stand_from.copy_from_slice(&self.defaults);
+                self.machine.skip_ramp();
+            }
         }
         if self.machine.stand(&self.params, now, &mut transitions) {
             self.start_walking();

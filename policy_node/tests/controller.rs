@@ -29,6 +29,7 @@ fn params() -> SafetyParams {
         sensor_timeout_s: 0.1,
         stand_ramp_s: 0.2,
         stand_settle_s: 0.1,
+        stand_snap_rad: 0.0,
         auto_walk: true,
         max_tilt_rad: 0.8,
         min_base_height_m: 0.7,
@@ -160,6 +161,57 @@ fn standing_ramps_from_measured_pose_to_default() {
     step(&mut c, 0.2);
     assert_eq!(c.mode(), Mode::Standing);
     assert_eq!(c.targets().unwrap(), defaults.as_slice());
+}
+
+/// Joints at the contract's default pose plus `off`, stamped t.
+fn at_default(c: &Controller, t: f64, off: f64) -> JointState {
+    let contract = &c.policy().contract;
+    let mut js = JointState {
+        name: contract.joints.iter().map(|j| j.name.clone()).collect(),
+        position: contract.joints.iter().map(|j| j.default + off).collect(),
+        velocity: vec![0.0; contract.joints.len()],
+        ..Default::default()
+    };
+    js.header.stamp = stamp(t);
+    js
+}
+
+#[test]
+fn standing_at_the_default_pose_skips_the_ramp() {
+    let snap = SafetyParams {
+        stand_snap_rad: 0.02,
+        ..params()
+    };
+    let defaults: Vec<f64> = policy().contract.joints.iter().map(|j| j.default).collect();
+    // a noisy sample 0.015 rad off the default: the targets are the default from the first
+    // tick, and walking starts after the settle time alone (0.1 s), not ramp + settle (0.3 s)
+    let mut c = controller(snap);
+    let mut t = 0.0;
+    let mut walking_at = None;
+    while t < 0.5 {
+        let js = at_default(&c, t, 0.015);
+        c.on_joint_state(&js, t).unwrap();
+        c.on_imu(&imu(t, 0.0), t).unwrap();
+        let r = c.tick(t);
+        if r.mode == Mode::Standing {
+            assert_eq!(c.targets().unwrap(), defaults.as_slice(), "at {t}");
+        }
+        if r.mode == Mode::Walking && walking_at.is_none() {
+            walking_at = Some(t);
+        }
+        t += DT;
+    }
+    assert!((walking_at.unwrap() - 0.1).abs() < 1e-9, "{walking_at:?}");
+    // 0.03 rad off is beyond the snap: the ramp starts from the measured pose
+    let mut c = controller(snap);
+    let js = at_default(&c, 0.0, 0.03);
+    c.on_joint_state(&js, 0.0).unwrap();
+    c.on_imu(&imu(0.0, 0.0), 0.0).unwrap();
+    c.tick(0.0);
+    let first = c.targets().unwrap();
+    for ((v, d), j) in first.iter().zip(&defaults).zip(&policy().contract.joints) {
+        assert!((v - (d + 0.03).clamp(j.lower, j.upper)).abs() < 1e-12);
+    }
 }
 
 #[test]

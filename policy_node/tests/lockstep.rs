@@ -33,6 +33,7 @@ impl Loop {
             sensor_timeout_s: TIMEOUT,
             stand_ramp_s: 0.04,
             stand_settle_s: 0.0,
+            stand_snap_rad: 0.0,
             auto_walk: true,
             max_tilt_rad: 0.8,
             min_base_height_m: 0.7,

@@ -29,6 +29,7 @@ fn params() -> SafetyParams {
         sensor_timeout_s: 0.1,
         stand_ramp_s: 0.2,
         stand_settle_s: 0.1,
+        stand_snap_rad: 0.0,
         auto_walk: true,
         max_tilt_rad: 0.8,
         min_base_height_m: 0.7,
