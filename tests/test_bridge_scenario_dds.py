@@ -29,9 +29,8 @@ scenarios:
 def inner_scenario_over_dds() -> None:
     h._assert_netns()
     from cyclonedds.topic import Topic
-    from sim_bridge.scenario import CommandRanges, load_battery
-
     from sim_bridge import dds, msgs
+    from sim_bridge.scenario import CommandRanges, load_battery
 
     f = Path(tempfile.mkdtemp()) / "battery.yaml"
     f.write_text(BATTERY)
