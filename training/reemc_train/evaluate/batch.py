@@ -31,17 +31,23 @@ Command = tuple[float, float, float] | Callable[[float], Sequence[float]]
 
 @dataclass(frozen=True)
 class Episode:
-    """One run: a robot (`variant`), a command (fixed, or a function of time), pushes."""
+    """One run: a robot (`variant`), the command the policy gets (fixed, or a function of
+    time), pushes; `reference` is what tracking is judged against (default: the command)."""
 
     variant: Variant = field(default_factory=Variant)
     command: Command = (0.0, 0.0, 0.0)
     pushes: tuple[Push, ...] = ()
     seed: int = 0
     label: str = ""
+    reference: Command | None = None
 
     def command_at(self, t: float) -> np.ndarray:
         c = self.command(t) if callable(self.command) else self.command
         return np.asarray(c, np.float32)
+
+    def reference_at(self, t: float) -> np.ndarray:
+        r = self.reference if self.reference is not None else self.command
+        return np.asarray(r(t) if callable(r) else r, np.float32)
 
 
 @dataclass
@@ -57,11 +63,12 @@ class Outcome:
     fell: bool
     fall_time_s: float | None
     fall_reasons: list[str]
+    walk_start_s: float = 0.0
 
     def summary(self) -> dict[str, Any]:
-        """Falls and mean tracking errors, after the first `SETTLE_S` (start from standing) and
-        over the whole run (`*_full`), as `metrics.summarize` reports them."""
-        keep = self.t >= SETTLE_S
+        """Falls and mean tracking errors, from `SETTLE_S` after the policy started (start from
+        standing) and over the whole run (`*_full`), as `metrics.summarize` reports them."""
+        keep = self.t >= self.walk_start_s + SETTLE_S
         if keep.sum() == 0:
             keep = np.ones_like(self.t, bool)
         err = np.abs(self.cmd[keep] - self.vel[keep]).mean(axis=0)
@@ -126,11 +133,17 @@ class _PushSchedule:
 
 
 def run_batch(
-    ev: Evaluator, episodes: Sequence[Episode], duration_s: float, nthread: int = 2
+    ev: Evaluator,
+    episodes: Sequence[Episode],
+    duration_s: float,
+    nthread: int = 2,
+    stand_s: float = 0.0,
 ) -> list[Outcome]:
-    """Run every episode for `duration_s` (or until it falls) from the standing keyframe."""
+    """Run every episode for `duration_s` (or until it falls) from the standing keyframe. The
+    first `stand_s` hold the default pose, as the node's STANDING does before the policy; the
+    policy's clock and memory start after it."""
     r, n = ev.robot, len(episodes)
-    sub = r.control_substeps
+    sub, dt = r.control_substeps, r.control_period_s
     noisy = any(e.variant.noise_scale > 0.0 for e in episodes)
     cfg = replace(
         ev.cfg,
@@ -138,34 +151,31 @@ def run_batch(
         cmd_resample_s=1e6,
         cmd_change_s=None,
     )
-    reset, step, _ = ev._fns(cfg)
-    vreset, vstep = jax.vmap(reset), jax.vmap(step)
+    reset, step, observe = ev._fns(cfg)
+    vreset, vstep, vobserve = jax.vmap(reset), jax.vmap(step), jax.vmap(observe)
     for e in episodes:
         e.variant.validate(r.model)
     models = [e.variant.apply_to_model(r.model) for e in episodes]
-    lat = np.array(
-        [e.variant.latency_substeps(r.model.opt.timestep, r.control_period_s) for e in episodes]
-    )
+    lat = np.array([e.variant.latency_substeps(r.model.opt.timestep, dt) for e in episodes])
+    bias = np.stack([ev._observation_bias(e.variant) for e in episodes])
+
+    def start_policy(state: np.ndarray, sens: np.ndarray, t: float) -> tuple[Any, np.ndarray]:
+        """The MDP's memory from this state, as at an episode's (or WALKING's) start."""
+        ms, _ = vreset(
+            jnp.asarray(state),
+            jnp.asarray(sens),
+            jnp.stack([jax.random.PRNGKey(e.seed) for e in episodes]),
+            jnp.asarray(np.stack([e.command_at(t) for e in episodes])),
+        )
+        ms = ms._replace(
+            imu_quat=jnp.asarray(np.stack([e.variant.imu_quat() for e in episodes]), jnp.float32),
+            noise_scale=jnp.asarray([e.variant.noise_scale for e in episodes], jnp.float32),
+        )
+        return ms, np.asarray(vobserve(jnp.asarray(state), jnp.asarray(sens), ms)) + bias
+
     init = [_initial(m) for m in models]
     state = np.stack([s for s, _ in init])
-    ms, obs = vreset(
-        jnp.asarray(state),
-        jnp.asarray(np.stack([sd for _, sd in init])),
-        jnp.stack([jax.random.PRNGKey(e.seed) for e in episodes]),
-        jnp.asarray(np.stack([e.command_at(0.0) for e in episodes])),
-    )
-    ms = ms._replace(
-        imu_quat=jnp.asarray(np.stack([e.variant.imu_quat() for e in episodes]), jnp.float32),
-        noise_scale=jnp.asarray([e.variant.noise_scale for e in episodes], jnp.float32),
-    )
-    _, _, observe = ev._fns(cfg)
-    bias = np.stack([ev._observation_bias(e.variant) for e in episodes])
-    obs = (
-        np.asarray(
-            jax.vmap(observe)(jnp.asarray(state), jnp.asarray(np.stack([sd for _, sd in init])), ms)
-        )
-        + bias
-    )
+    ms, obs = start_policy(state, np.stack([s for _, s in init]), 0.0)
     history = np.tile(r.default_q, (n, actuation.history_depth(int(lat.max()), sub), 1))
     roller = rollout.Rollout(nthread=nthread)
     datas = [mujoco.MjData(r.model) for _ in range(max(nthread, 1))]
@@ -173,16 +183,21 @@ def run_batch(
     pushes = _PushSchedule(episodes, r.model.nbody)
     st = np.zeros((n, sub, state.shape[1]))
     sd = np.zeros((n, sub, r.model.nsensordata))
-    ticks = int(round(duration_s / r.control_period_s))
-    t_log, cmd_log, vel_log, base_log = [], [], [], []
+    ticks = int(round(duration_s / dt))
+    stand_ticks = int(round(stand_s / dt))
+    t_log, ref_log, vel_log, base_log = [], [], [], []
     alive = np.ones(n, bool)
     fall_t: list[float | None] = [None] * n
     reasons: list[list[str]] = [[] for _ in range(n)]
     qpos0 = ev.lay.qpos0
     for k in range(ticks):
-        t = k * r.control_period_s
+        t = k * dt
+        standing = k < stand_ticks
+        if k == stand_ticks > 0:
+            ms, obs = start_policy(state, sd[:, -1], t)
         action = ev.policy.action(obs)
-        history = actuation.push_target(history, ev.policy.target(action), np)
+        target = np.tile(r.default_q, (n, 1)) if standing else ev.policy.target(action)
+        history = actuation.push_target(history, target, np)
         ctrl = actuation.substep_targets(history, lat, sub, np)
         xfrc = pushes.forces(t, r.model.opt.timestep, sub, state, qpos0)
         roller.rollout(
@@ -198,32 +213,32 @@ def run_batch(
         )
         state = st[:, -1].copy()
         state[:, 0] = 0.0  # time is not part of the MDP (the single-episode path reads 0 too)
-        cmd_now = np.asarray(ms.command)
-        nxt = np.stack([e.command_at(t + r.control_period_s) for e in episodes])
+        ref_now = np.stack([e.reference_at(t) for e in episodes])
+        nxt = np.stack([e.command_at(t + dt) for e in episodes])
         out, ex = vstep(
             jnp.asarray(state), jnp.asarray(sd[:, -1]), ms, jnp.asarray(action), jnp.asarray(nxt)
         )
-        ms, obs = out.ms, np.asarray(out.obs) + bias
+        if not standing:
+            ms, obs = out.ms, np.asarray(out.obs) + bias
         ex = jax.device_get(ex)
-        t_log.append(t + r.control_period_s)
-        cmd_log.append(cmd_now)
+        t_log.append(t + dt)
+        ref_log.append(ref_now)
         vel_log.append(np.asarray(ex["vel"]))
         base_log.append(state[:, qpos0 : qpos0 + 3].copy())
         fell = np.asarray(ex["fell"]) & alive
         for i in np.flatnonzero(fell):
-            fall_t[i] = t + r.control_period_s
+            fall_t[i] = t + dt
             reasons[i] = [name for name, v in ex["reasons"].items() if bool(v[i])]
         alive &= ~fell
         if not alive.any():
             break
     T = np.asarray(t_log)
-    C, V, B = (np.stack(x, axis=1) for x in (cmd_log, vel_log, base_log))
+    C, V, B = (np.stack(x, axis=1) for x in (ref_log, vel_log, base_log))
     outs = []
     for i, e in enumerate(episodes):
         m = T <= (fall_t[i] if fall_t[i] is not None else np.inf)
+        fell_i = fall_t[i] is not None
         outs.append(
-            Outcome(
-                e, T[m], C[i, m], V[i, m], B[i, m], fall_t[i] is not None, fall_t[i], reasons[i]
-            )
+            Outcome(e, T[m], C[i, m], V[i, m], B[i, m], fell_i, fall_t[i], reasons[i], stand_s)
         )
     return outs

@@ -15,13 +15,19 @@ the two routes can be compared (`run_scenarios`).
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from sim_bridge import box
-from sim_bridge.scenario import CommandRanges, CommandScript, RandomCommands, Scenario
+from sim_bridge.scenario import (
+    CommandRanges,
+    CommandScript,
+    RandomCommands,
+    Scenario,
+    tick_time,
+)
 from sim_bridge.variant import Variant
 
 from reemc_train.evaluate.batch import Episode, Outcome, run_batch
@@ -239,28 +245,67 @@ def plot_heatmaps(rep: dict[str, Any], out: Path) -> list[Path]:
 # the preflight's scenarios in plain MuJoCo
 
 
-def scenario_episode(ev: Evaluator, sc: Scenario) -> Episode:
-    """A scenario as a plain-MuJoCo episode: its robot, command script and pushes. Faults are
-    the DDS route's (sensor dropouts, dropped commands have no plain-MuJoCo counterpart)."""
+# policy_node's default cmd_max_rate (m/s², m/s², rad/s² per second of each axis): the plain
+# route filters a scenario's commands as the node does, so the two routes can be compared
+NODE_CMD_MAX_RATE = (1.0, 1.0, 2.0)
+
+
+def node_command_filter(
+    script: CommandScript,
+    ranges: CommandRanges,
+    walk_s: float,
+    duration_s: float,
+    dt: float,
+    max_rate: Sequence[float] = NODE_CMD_MAX_RATE,
+) -> Callable[[float], tuple[float, float, float]]:
+    """The command the node's policy gets at each tick: the script's, clamped to the ranges
+    and rate limited from zero at WALKING's start (`policy_node::command`), as a function of sim
+    time on the tick grid."""
+    n = int(round(duration_s / dt)) + 2
+    table = np.zeros((n, 3))
+    cur = np.zeros(3)
+    k0 = int(round(walk_s / dt))
+    for k in range(k0, n):
+        target = np.asarray(script.command_at(tick_time(k, dt), ranges))
+        step = np.asarray(max_rate) * dt
+        cur = np.clip(cur + np.clip(target - cur, -step, step), ranges.lower, ranges.upper)
+        table[k] = cur
+
+    def at(t: float) -> tuple[float, float, float]:
+        c = table[min(int(round(t / dt)), n - 1)]
+        return (float(c[0]), float(c[1]), float(c[2]))
+
+    return at
+
+
+def scenario_episode(ev: Evaluator, sc: Scenario, walk_s: float = 0.0) -> Episode:
+    """A scenario as a plain-MuJoCo episode: its robot, pushes and command script, filtered
+    as the node filters it from `walk_s` on, tracking judged against the script itself (as the
+    preflight does). Faults are the DDS route's (sensor dropouts and dropped commands have no
+    plain-MuJoCo counterpart)."""
     ranges = CommandRanges.from_contract(ev.policy.meta)
-    pushes = tuple(Push(p.start_s, p.duration_s, tuple(p.force_xy)) for p in sc.pushes)
+    pushes = tuple(Push(p.start_s, p.duration_s, (p.force_xy[0], p.force_xy[1])) for p in sc.pushes)
+    dt = ev.robot.control_period_s
     return Episode(
         sc.variant,
-        lambda t, s=sc.commands: s.command_at(t, ranges),
+        node_command_filter(sc.commands, ranges, walk_s, sc.duration_s, dt),
         pushes,
         seed=sc.seed,
         label=sc.name,
+        reference=lambda t, s=sc.commands: s.command_at(t, ranges),
     )
 
 
-def run_scenarios(ev: Evaluator, scenarios: Sequence[Scenario]) -> list[dict[str, Any]]:
-    """Each scenario's summary (same keys as the batch's), run together where they share a
-    duration."""
+def run_scenarios(
+    ev: Evaluator, scenarios: Sequence[Scenario], walk_s: float = 0.0
+) -> list[dict[str, Any]]:
+    """Each scenario's summary (the batch's keys), the policy starting at `walk_s` after
+    standing at the default pose (the node's STANDING); scenarios of one duration run
+    together."""
     out: dict[str, dict[str, Any]] = {}
     for dur in sorted({sc.duration_s for sc in scenarios}):
         group = [sc for sc in scenarios if sc.duration_s == dur]
-        for sc, o in zip(
-            group, run_batch(ev, [scenario_episode(ev, sc) for sc in group], dur), strict=True
-        ):
+        eps = [scenario_episode(ev, sc, walk_s) for sc in group]
+        for sc, o in zip(group, run_batch(ev, eps, dur, stand_s=walk_s), strict=True):
             out[sc.name] = o.summary()
     return [out[sc.name] for sc in scenarios]
