@@ -209,8 +209,12 @@ def plot_heatmaps(rep: dict[str, Any], out: Path) -> list[Path]:
     import matplotlib.pyplot as plt
 
     rows = [r for r in rep["rows"] if r["group"] in ("axis", "nominal")]
-    cmds = sorted({tuple(r["command"]) for r in rows}, key=BOX_COMMANDS.index)
-    fig, axs = plt.subplots(3, 3, figsize=(18, 13))
+
+    def key(r: dict[str, Any]) -> tuple[float, ...]:
+        return tuple(round(c, 3) for c in r["command"])  # float32 in the report
+
+    cmds = sorted({key(r) for r in rows}, key=BOX_COMMANDS.index)
+    fig, axs = plt.subplots(3, 3, figsize=(18, 14), gridspec_kw={"hspace": 0.55})
     for ax, a in zip(axs.flat, box.AXES, strict=True):
         vals = sorted({float(r["value"]) for r in rows if r["axis"] == a.name} | {a.nominal})
         grid = np.full((len(vals), len(cmds)), np.nan)
@@ -222,7 +226,7 @@ def plot_heatmaps(rep: dict[str, Any], out: Path) -> list[Path]:
                 v = a.nominal
             else:
                 continue
-            i, j = vals.index(v), cmds.index(tuple(r["command"]))
+            i, j = vals.index(v), cmds.index(key(r))
             grid[i, j] = r["err_max"]
             fell[i, j] = r["fell"]
         im = ax.imshow(grid, cmap="viridis_r", vmin=0.0, vmax=0.3, aspect="auto")
