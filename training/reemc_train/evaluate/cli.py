@@ -64,6 +64,12 @@ def main(argv: list[str] | None = None) -> None:
         help="also sweep the robustness box (sim_bridge/box.py): box_report.json, heatmaps",
     )
     p.add_argument("--box-only", action="store_true", help="only the robustness box's sweep")
+    p.add_argument(
+        "--compare",
+        type=Path,
+        metavar="EVAL_DIR",
+        help="with --readme: another policy's eval folder, side by side",
+    )
     a = p.parse_args(argv)
     out = a.out or a.policy / "eval"
     if a.box or a.box_only:
@@ -75,7 +81,7 @@ def main(argv: list[str] | None = None) -> None:
     else:
         rep = evaluate(a.policy, out, a.quick, not a.no_pictures)
     if a.readme:
-        write_readme(a.policy, rep, out)
+        write_readme(a.policy, rep, out, a.compare)
     if a.summary_into:
         write_summary_into(a.summary_into, a.policy, rep)
     for k in ("dr_off", "dr_on"):

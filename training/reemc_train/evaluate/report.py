@@ -80,7 +80,9 @@ def filmstrip(ev: Evaluator, path: Path, n: int = 6) -> None:
     Image.fromarray(strip).save(path)
 
 
-def write_readme(policy_dir: Path, rep: dict[str, Any], eval_dir: Path) -> None:
+def write_readme(
+    policy_dir: Path, rep: dict[str, Any], eval_dir: Path, compare: Path | None = None
+) -> None:
     """The policy's README: how it was made and how well it walks, from provenance and report."""
     prov = json.loads((policy_dir / "provenance.json").read_text())
     meta = json.loads((policy_dir / "policy.json").read_text())
@@ -105,13 +107,13 @@ def write_readme(policy_dir: Path, rep: dict[str, Any], eval_dir: Path) -> None:
         f" {env['dr']['base_mass_add_kg']} kg, kp x{env['dr']['kp_scale']},"
         f" kd x{env['dr']['kd_scale']},"
         f" latency {env['dr']['latency_substeps']} x 5 ms, pushes {env['dr']['push_velocity']} m/s"
-        f" every {env['dr']['push_interval_s']} s, sensor noise).",
+        f" every {env['dr']['push_interval_s']} s, sensor noise)." + _box_dr_words(env),
         "- Reward weights at export: "
         + ", ".join(f"{k} {v:g}" for k, v in prov["reward_weights"].items())
         + ".",
     ]
     for c in prov.get("changes", []):
-        what = {**c.get("reward_weights", {}), **c.get("env", {})}
+        what = {**c.get("reward_weights", {}), **c.get("env", {}), **c.get("dr", {})}
         changed = ", ".join(f"{k} {old} → {new}" for k, (old, new) in what.items())
         lines.append(f"- Changed at {c['at_env_steps']:,} steps: {changed}. {c['note']}")
     lines += [
@@ -131,11 +133,24 @@ def write_readme(policy_dir: Path, rep: dict[str, Any], eval_dir: Path) -> None:
         " also counts the foot rolling over toe or heel). Pushes: both sides at 10 points of the"
         " gait cycle.",
         "",
-        "| criterion | measured | |",
-        "|---|---|---|",
     ]
+    theirs: dict[str, tuple[str, bool]] = {}
+    if compare is not None and (compare / "report.json").exists():
+        theirs = {
+            c: (g, o) for c, g, o in verdicts(json.loads((compare / "report.json").read_text()))
+        }
+        lines += [
+            f"| criterion | measured | | {compare.parent.name} |",
+            "|---|---|---|---|",
+        ]
+    else:
+        lines += ["| criterion | measured | |", "|---|---|---|"]
     for crit, got, ok in verdicts(rep):
-        lines.append(f"| {crit} | {got} | {'met' if ok else '**missed**'} |")
+        row = f"| {crit} | {got} | {'met' if ok else '**missed**'} |"
+        if theirs:
+            g, o = theirs.get(crit, ("-", False))
+            row += f" {g} ({'met' if o else 'missed'}) |"
+        lines.append(row)
     for key, label in (("dr_off", "DR off"), ("dr_on", "DR on")):
         lines += [
             "",
@@ -163,7 +178,60 @@ def write_readme(policy_dir: Path, rep: dict[str, Any], eval_dir: Path) -> None:
         "Full numbers: `" + str(rel / "report.json") + "`.",
         "",
     ]
+    lines += box_section(eval_dir, rel, compare)
     (policy_dir / "README.md").write_text("\n".join(lines))
+
+
+def _box_dr_words(env: dict[str, Any]) -> str:
+    """The robustness box's part of the DR line, for policies trained with it."""
+    dr = env["dr"]
+    if dr.get("whole_mass_kg") is None:
+        return ""
+    change = env.get("cmd_change_s")
+    return (
+        f" The robustness box (sim_bridge/box.py): whole-robot mass {dr['whole_mass_kg']} kg,"
+        f" effort limits {dr['effort_blend']} of the way from the URDF's to the MJCF's, IMU"
+        f" mounted up to {dr['imu_tilt_deg']} deg off in roll and pitch, sensor noise"
+        f" x{dr['noise_scale']}; each axis drawn from its whole range with probability"
+        f" {dr.get('box_full_prob', 1.0)}, else from its inner {dr.get('box_inner', 0.5):.0%};"
+        + (f" commands changing every {change[0]:g}-{change[1]:g} s." if change else "")
+    )
+
+
+def box_section(eval_dir: Path, rel: Path, compare: Path | None) -> list[str]:
+    """The robustness box's verdicts and heatmaps, and a side-by-side with another policy's
+    (`compare`: its eval folder) where both were swept."""
+    here = eval_dir / "box_report.json"
+    if not here.exists():
+        return []
+    rep = json.loads(here.read_text())
+    other = None
+    if compare is not None and (compare / "box_report.json").exists():
+        other = json.loads((compare / "box_report.json").read_text())
+    lines = [
+        "## The robustness box",
+        "",
+        "Plain MuJoCo, DR off otherwise (`reemc-eval --box`): every axis of sim_bridge/box.py at"
+        " five points from one extreme to the other, 16 corners with every axis half-way to an"
+        " extreme (an orthogonal array), each over 12 commands across the ranges, 12 s each;"
+        " 20 command sequences changing every 1-2 s for 20 s; pushes of 0.2 s from 8"
+        " directions at 100 and 200 N while walking 0.5 m/s. Tracking: the worst axis's mean"
+        " error after 2 s.",
+        "",
+        "| criterion | this policy |" + (" compared |" if other else ""),
+        "|---|---|" + ("---|" if other else ""),
+    ]
+    theirs = {c: (g, ok) for c, g, ok in other["verdicts"]} if other else {}
+    for crit, got, ok in rep["verdicts"]:
+        row = f"| {crit} | {got} ({'met' if ok else '**missed**'}) |"
+        if other:
+            g, o = theirs.get(crit, ("-", False))
+            row += f" {g} ({'met' if o else 'missed'}) |"
+        lines.append(row)
+    if rep["box"]["fallen"]:
+        lines += ["", "Fell: " + ", ".join(f"`{f}`" for f in rep["box"]["fallen"][:40]) + "."]
+    lines += ["", f"![box heatmaps]({rel}/box_heatmaps.png)", ""]
+    return lines
 
 
 SUMMARY_START = "<!-- policy-summary:start (written by reemc-eval --summary-into) -->"
