@@ -9,6 +9,7 @@
 #
 # Argument: minutes of training (default 9; leave a minute for start-up, JIT and export).
 # PROFILE=gpu-tiny runs the same path on a CPU in minutes (how it was tested before a lease).
+# DR=box (default) trains in the robustness box (reemc_walk_v2's randomisation), DR=v1 in v1's.
 set -uo pipefail
 minutes="${1:-9}"
 profile="${PROFILE:-gpu}"
@@ -36,6 +37,7 @@ run="$out/run"
 if [ -n "${RESUME:-}" ]; then mkdir -p "$run"; cp "$RESUME"/checkpoint.pkl "$run"/; fi
 start=$(date +%s)
 python3 -m reemc_train.train --profile "$profile" --run "$run" --minutes "$minutes" --quiet \
+  --dr "${DR:-box}" \
   ${STEPS:+--steps "$STEPS"} --export "$run/policy"
 rc=$?
 echo "train exit $rc after $(( $(date +%s) - start )) s"

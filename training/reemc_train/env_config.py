@@ -139,6 +139,10 @@ BOX_DR = DomainRandomization(
     noise_scale=(0.0, box.AXIS["noise_scale"].hi + 0.2),
     # 200 N for 0.2 s is 0.42-0.58 m/s on 96-69 kg, spread over 0.2 s; a kick is harsher
     push_velocity=0.5,
+    # every axis at once over its whole range: 97 % of episodes fell and stayed so for 14M steps
+    # of reemc_walk_v2 (its changes.json); each axis whole a quarter of the time, else its inner
+    # half, trains on what the box asks (one axis at an extreme, corners at half)
+    box_full_prob=0.25,
 )
 
 

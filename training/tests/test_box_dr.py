@@ -16,7 +16,10 @@ from reemc_train.backend_native import randomize_model
 from reemc_train.robot import Robot
 from reemc_train.robot_state import robot_consts
 
-BOX = mdp.EnvConfig(dr=mdp.BOX_DR, cmd_change_s=mdp.BOX_CMD_CHANGE_S)
+BOX = mdp.EnvConfig(
+    dr=dataclasses.replace(mdp.BOX_DR, box_full_prob=1.0), cmd_change_s=mdp.BOX_CMD_CHANGE_S
+)
+INNER = mdp.EnvConfig(dr=mdp.BOX_DR, cmd_change_s=mdp.BOX_CMD_CHANGE_S)
 V1 = mdp.EnvConfig()
 
 
@@ -166,3 +169,26 @@ def test_latency_queue_delays_a_target_by_exactly_its_substeps() -> None:
         # target k acts from substep k*sub + lat on
         expect = [max((t - lat) // sub + 1, 0) for t in range(5 * sub)]
         assert acting == expect, lat
+
+
+def test_inner_box_draws_keep_most_axes_near_nominal(robot: Robot) -> None:
+    """With box_full_prob p each axis is drawn whole with probability p, else from its inner
+    half: extremes still come, but rarely all at once."""
+    p = INNER.dr.box_full_prob
+    assert 0.0 < p < 1.0
+    kp = np.stack([np.asarray(_draw(INNER, robot, i).kp_scale) for i in range(400)])
+    lo, hi = INNER.dr.kp_scale
+    inner = (1.0 + INNER.dr.box_inner * (lo - 1.0), 1.0 + INNER.dr.box_inner * (hi - 1.0))
+    outside = ((kp < inner[0]) | (kp > inner[1])).any(axis=1)  # a draw used the whole range
+    assert kp.min() >= lo and kp.max() <= hi
+    # a whole-range draw lands outside the inner half about half the time: ~p / 2 of draws
+    assert 0.5 * p / 2 < outside.mean() < 2.0 * p
+    lat = [int(mdp.latency_draw(INNER.dr, jax.random.PRNGKey(i))) for i in range(400)]
+    assert min(lat) == 0 and max(lat) == INNER.dr.latency_substeps[1]
+    assert np.mean(np.asarray(lat) <= 4) > 0.7  # mostly within the inner half (one period)
+
+
+def _draw(cfg: mdp.EnvConfig, robot: Robot, i: int) -> mdp.PhysicsSample:
+    return mdp.sample_physics(
+        cfg, robot.model.nbody, robot.nu, jax.random.PRNGKey(i), model_mass=robot.mass
+    )
