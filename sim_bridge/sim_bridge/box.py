@@ -1,8 +1,8 @@
 """The robustness box: how far a real REEM-C may differ from our MJCF (DESIGN.md §9).
 
 One definition, used three ways: training's domain randomisation draws from it (with a margin,
-`reemc_train.env_config.BOX_DR`), the evaluator sweeps it in plain MuJoCo, and the preflight plays it
-through the bridge over DDS. Plain data, no MuJoCo: every user derives what it needs.
+`reemc_train.env_config.BOX_DR`), the evaluator sweeps it in plain MuJoCo, and the preflight plays
+it through the bridge over DDS. Plain data, no MuJoCo: every user derives what it needs.
 
 Where a number is a fact about the robot rather than a choice, its source is
 shared/reference/reemc_facts.md.
