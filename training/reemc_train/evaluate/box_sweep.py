@@ -101,6 +101,9 @@ def box_episodes(ev: Evaluator, quick: bool = False) -> list[Episode]:
     for i, pt in enumerate(half_corners()[: 4 if quick else None]):
         var = _variant(ev, f"corner{i}", **pt)
         eps += [Episode(var, c, label=f"corner|{i}|") for c in cmds]
+    # reported, not required (DESIGN §9): PAL's own position gains on every leg joint
+    pal = Variant(name="pal_gains", gains=(box.PAL_KP, box.PAL_KD))
+    eps += [Episode(pal, c, label="reported|pal_gains|") for c in cmds]
     ranges = CommandRanges.from_contract(ev.policy.meta)
     for s in range(4 if quick else RANDOM_SEQUENCES):
         script = CommandScript(random=RandomCommands(0.0, box.COMMAND_CHANGE_S, seed=s))
@@ -151,6 +154,7 @@ def sweep(ev: Evaluator, quick: bool = False, duration_s: float = EPISODE_S) -> 
         "box": _judge(box_rows, tracked=True),
         "random_commands": _judge([r for r in rows if r["group"] == "random"], tracked=False),
         "pushes": _judge([r for r in rows if r["group"] == "push"], tracked=False),
+        "pal_gains": _judge([r for r in rows if r["axis"] == "pal_gains"], tracked=True),
     }
     report["verdicts"] = box_verdicts(report)
     return report

@@ -10,6 +10,7 @@ from typing import Any
 import matplotlib
 import numpy as np
 from PIL import Image
+from sim_bridge import box
 
 from reemc_train.evaluate.criteria import verdicts
 from reemc_train.evaluate.metrics import SETTLE_S
@@ -228,6 +229,14 @@ def box_section(eval_dir: Path, rel: Path, compare: Path | None) -> list[str]:
             g, o = theirs.get(crit, ("-", False))
             row += f" {g} ({'met' if o else 'missed'}) |"
         lines.append(row)
+    pal = rep.get("pal_gains")
+    if pal:
+        lines += [
+            "",
+            f"Reported, not required: PAL's gains (kp {box.PAL_KP:g}, kd {box.PAL_KD:g} on every"
+            f" leg joint): {pal['falls']} falls in {pal['runs']} commands, tracking within"
+            f" 0.15 on {pal['tracking_share']:.0%}.",
+        ]
     if rep["box"]["fallen"]:
         lines += ["", "Fell: " + ", ".join(f"`{f}`" for f in rep["box"]["fallen"][:40]) + "."]
     lines += ["", f"![box heatmaps]({rel}/box_heatmaps.png)", ""]
