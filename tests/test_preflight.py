@@ -176,10 +176,22 @@ def test_a_scenario_run_twice_gives_the_same_trajectory(tmp_path):
         assert r.returncode in (0, 1), r.stderr[-2000:]
         runs.append(np.load(out / "runs" / "push-090deg__walk0.5" / "track.npz"))
     a, b = runs
-    assert len(a["t"]) == len(b["t"]) >= 490
+
+    def by_stamp(z, key: str, tk: str):
+        """One sample per stamp. A tick the bridge re-sent (no answer within its republish
+        time, which load decides) is recorded twice: the same snapshot, at whichever tick."""
+        t, v = z[tk], z[key]
+        stamps, first, count = np.unique(t, return_index=True, return_counts=True)
+        for s in stamps[count > 1]:
+            same = v[t == s]
+            assert all(np.array_equal(same[0], x) for x in same[1:]), (key, s, "re-sent differs")
+        return stamps, v[first]
+
+    assert len(np.unique(a["t"])) == len(np.unique(b["t"])) >= 490
     for key, tk in (("pos", "t"), ("quat", "t"), ("lin_vel_base", "t"), ("joint_q", "joint_t")):
-        ia, ib = np.argsort(a[tk], kind="stable"), np.argsort(b[tk], kind="stable")
-        assert np.array_equal(a[key][ia], b[key][ib]), key
+        (ta, va), (tb, vb) = by_stamp(a, key, tk), by_stamp(b, key, tk)
+        assert np.array_equal(ta, tb), tk
+        assert np.array_equal(va, vb), key
 
 
 @needs_netns
