@@ -192,6 +192,12 @@ def inner_estop_over_dds() -> None:
         assert states()[-1]["mode"] == "DAMPING", "reset refused while engaged"
         assert states()[-1]["last_transition"] == damp["last_transition"], "no transition"
         estop.write(Bool(data=False))
+        # the release shows once the node has ticked on it: in lockstep that is the bridge's
+        # pace, which a loaded machine slows (a fixed 2 s window saw no state with it yet)
+        end = time.monotonic() + 10.0
+        while states()[-1]["estop"] is not False:
+            assert time.monotonic() < end, f"release not on /policy/state: {states()[-1]}"
+            obs.poll(0.05)
         obs.drain(0.3, 2.0)
         assert states()[-1]["mode"] == "DAMPING", "released: still latched"
         assert states()[-1]["estop"] is False
