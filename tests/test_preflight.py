@@ -262,14 +262,22 @@ def test_a_preflight_killed_outright_leaves_nothing_running(tmp_path):
 @needs_netns
 def test_ctrl_c_stops_every_scenario_and_exits_130(tmp_path):
     marker = f"pf-{uuid.uuid4().hex}"
-    p = subprocess.Popen(
-        [sys.executable, "-m", "reemc_tools.preflight", "--quiet", "--policy", str(TRAINED)]
-        + ["--only", "nominal:0@fwd1.0", "nominal:0@side", "--out", str(tmp_path / "pf")],
-        env=_env({"PREFLIGHT_TEST_MARK": marker}),
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    # Ctrl-C at a terminal reaches a preflight whose SIGINT is at its default. A suite started
+    # where SIGINT is ignored (in the background by a shell without job control, some CI
+    # agents) would hand that on, and the preflight would rightly ignore the signal sent here:
+    # a handler of ours while it starts, reset to the default at its exec.
+    old = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        p = subprocess.Popen(
+            [sys.executable, "-m", "reemc_tools.preflight", "--quiet", "--policy", str(TRAINED)]
+            + ["--only", "nominal:0@fwd1.0", "nominal:0@side", "--out", str(tmp_path / "pf")],
+            env=_env({"PREFLIGHT_TEST_MARK": marker}),
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+    finally:
+        signal.signal(signal.SIGINT, old)
     try:
         assert _wait_for(
             lambda: sum("policy_node" in _cmd(q) for q in procs_with(marker)) >= 2, 60.0
