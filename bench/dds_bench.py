@@ -14,10 +14,13 @@ RustDDS echo and the bridge as its children. Every child and the namespace have 
   floor `dds_echo` (RustDDS, same QoS and loop, answers without computing anything). The
   snapshot is held constant (robot standing upright) so the node stays WALKING and runs its
   MLP on every tick.
-* jitter: `policy_node --mode realtime` at the contract period fed at 50 Hz; the period error is
-  taken from the stamps the node writes on `/joint_commands` right after each tick; overruns
-  from the node's `/policy/state`; `rt_floor` (OS timer floor: nanosleep and mio poll loops)
-  runs for the same duration alongside.
+* jitter: `policy_node --mode realtime` at the contract period fed at 50 Hz, the feed
+  phase-locked to the node's deadlines (`--feed-phase-ms`, default mid-period); the period
+  error is taken from the stamps the node writes on `/joint_commands` right after each drain;
+  overruns and the real-time settings in force from the node's `/policy/state`; `rt_floor`
+  (OS timer floor: nanosleep and mio poll loops) runs over exactly the node's measured window,
+  with the same real-time settings (`--fifo`, `--cpus`, `--lock-memory`); the ratio node /
+  floor is in `node_over_floor`.
 * lockstep: `sim_bridge --lockstep` with the node (fall checks off so it runs the policy the
   whole time) vs with `dds_echo`; simulated seconds per wall second and both processes' RSS.
 """
@@ -40,7 +43,7 @@ import numpy as np
 from reemc_tools import proctree
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import REPO, LoadProbe, cpu_ns, rss_kib, stats_us, write_json  # noqa: E402
+from common import REPO, LoadProbe, _cmdline, cpu_ns, rss_kib, stats_us, write_json  # noqa: E402
 
 TARGET = REPO / "target" / "release"
 NODE_BIN = TARGET / "policy_node"
@@ -53,6 +56,63 @@ NODE_PARAMS = ["-p", "max_tilt_rad=3.2", "-p", "stand_ramp_s=0.5", "-p", "stand_
 
 def log(msg: str) -> None:
     print(f"[dds_bench {time.strftime('%H:%M:%S')}] {msg}", file=sys.stderr, flush=True)
+
+
+OUR_PROGRAMS = ("policy_node", "dds_echo", "rt_floor")
+OUR_SCRIPTS = ("sim_bridge.cli", "-m sim_bridge", "dds_bench.py", "bench/soak")
+
+
+def _ancestors() -> set[int]:
+    out, pid = set(), os.getpid()
+    while pid > 1:
+        out.add(pid)
+        try:
+            s = Path(f"/proc/{pid}/stat").read_text()
+            pid = int(s[s.rindex(")") + 2 :].split()[1])
+        except (OSError, ValueError, IndexError):
+            break
+    return out
+
+
+def other_dds_processes() -> list[str]:
+    """Node, echo, floor, bridge or benchmark processes running outside this run (a previous
+    step's, or another user's): each wakes at its own period and shares the cores."""
+    mine = _ancestors()
+    found = []
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit() or int(d.name) in mine:
+            continue
+        try:
+            comm = (d / "comm").read_text().strip()
+            st = (d / "stat").read_text()
+            if st[st.rindex(")") + 2] == "Z":
+                continue
+        except (OSError, ValueError, IndexError):
+            continue
+        cmd = _cmdline(int(d.name))
+        if comm in OUR_PROGRAMS or (
+            comm.startswith("python") and any(x in cmd for x in OUR_SCRIPTS)
+        ):
+            found.append(f"{d.name} {cmd[:120]}")
+    return sorted(found)
+
+
+def wait_quiet(timeout_s: float) -> dict[str, Any]:
+    """Wait until no other node/bridge/benchmark process runs (up to `timeout_s`); what was
+    seen, and what was still there, goes into the result."""
+    t0 = time.monotonic()
+    first = other_dds_processes()
+    left = first
+    while left and time.monotonic() - t0 < timeout_s:
+        time.sleep(0.2)
+        left = other_dds_processes()
+    if left:
+        log(f"timing with other DDS processes still running after {timeout_s:.0f} s: {left}")
+    return {
+        "seen_at_start": first,
+        "waited_s": round(time.monotonic() - t0, 2),
+        "still_running": left,
+    }
 
 
 # ------------------------------------------------------------------------------------------
@@ -209,7 +269,60 @@ def inner_e2e(a: argparse.Namespace) -> None:
 # jitter
 
 
+def _thread_sched(pid: int, tid: int | None = None) -> dict[str, Any] | None:
+    """Policy, RT priority, nice, allowed CPUs and context switches of one thread (the main
+    one by default), and the process's page faults, from /proc."""
+    tid = pid if tid is None else tid
+    try:
+        st = Path(f"/proc/{pid}/task/{tid}/stat").read_text()
+        f = st[st.rindex(")") + 2 :].split()  # f[0] is field 3 (state)
+        status = Path(f"/proc/{pid}/task/{tid}/status").read_text().splitlines()
+        proc = Path(f"/proc/{pid}/stat").read_text()
+        pf = proc[proc.rindex(")") + 2 :].split()
+    except (OSError, ValueError, IndexError):
+        return None
+    kv = {k.strip(): v.strip() for k, _, v in (line.partition(":") for line in status)}
+    policies = {0: "SCHED_OTHER", 1: "SCHED_FIFO", 2: "SCHED_RR", 3: "SCHED_BATCH", 5: "SCHED_IDLE"}
+    return {
+        "policy": policies.get(int(f[38]), f[38]),
+        "rt_priority": int(f[37]),
+        "nice": int(f[16]),
+        "cpus_allowed": kv.get("Cpus_allowed_list"),
+        "voluntary_ctxt_switches": int(kv.get("voluntary_ctxt_switches", 0)),
+        "nonvoluntary_ctxt_switches": int(kv.get("nonvoluntary_ctxt_switches", 0)),
+        "minflt": int(pf[7]),
+        "majflt": int(pf[9]),
+        "vm_locked_kib": int(kv.get("VmLck", "0 kB").split()[0]),
+    }
+
+
+def _delta(a: dict[str, Any] | None, b: dict[str, Any] | None) -> dict[str, int]:
+    keys = ("voluntary_ctxt_switches", "nonvoluntary_ctxt_switches", "minflt", "majflt")
+    return {k: b[k] - a[k] for k in keys} if a and b else {}
+
+
+def rt_settings(a: argparse.Namespace) -> tuple[list[str], list[str]]:
+    """The node's parameters and rt_floor's flags for the asked real-time settings (the same
+    for both, so the pair compares like with like)."""
+    node = [
+        "-p",
+        f"sched_fifo_priority={a.fifo}",
+        "-p",
+        f"lock_memory={str(a.lock_memory).lower()}",
+    ]
+    floor = ["--sched-fifo-priority", str(a.fifo)]
+    if a.cpus:
+        node += ["-p", f"cpu_affinity=[{a.cpus}]"]
+        floor += ["--cpu-affinity", a.cpus]
+    if a.lock_memory:
+        floor.append("--lock-memory")
+    return node, floor
+
+
 def inner_jitter(a: argparse.Namespace) -> None:
+    """The node and the floor, paired: the floor's `duration` seconds are the node's measured
+    window (it starts once the node walks and is fed), both at the same nice and real-time
+    settings."""
     from cyclonedds.topic import Topic
     from sim_bridge import dds, msgs
     from sim_bridge.bridge import BridgeIO, Topics, snapshot_to_messages
@@ -223,94 +336,171 @@ def inner_jitter(a: argparse.Namespace) -> None:
     sim = Sim()
     snap0 = sim.read_sensors()
     period = sim.control_period_s
+    p_ns = period * 1e9
     floor_out = Path(a.out).with_name("rt_floor.json")
-    floor = Child(
-        "rt_floor",
-        [
-            str(FLOOR_BIN),
-            "--period-s",
-            str(period),
-            "--duration-s",
-            str(a.duration),
-            "--out",
-            str(floor_out),
-            "--samples",
-            str(floor_out.with_suffix(".samples.json")),
-        ],
-        logdir,
-    )
-    node = Child("jitter_policy_node", node_argv("realtime"), logdir)
+    floor_out.unlink(missing_ok=True)
+    quiet = wait_quiet(a.quiet_timeout)
+    node_rt, floor_rt = rt_settings(a)
+    node = Child("jitter_policy_node", node_argv("realtime") + node_rt, logdir)
     stop = threading.Event()
-    fed = [0]
+    fed: list[int] = []  # wall-clock ns of each publication (the feeder's phase)
+
+    align: list[int] = []  # [wall-clock ns of one of the node's ticks], once known
 
     def feeder() -> None:
         k = 0
         nxt = time.monotonic()
+        aligned = False
         while not stop.is_set():
             k += 1
             snap = dataclasses.replace(snap0, tick=k, time_ns=round(k * period * 1e9))
-            io.publish(snapshot_to_messages(snap))
-            fed[0] = k
+            m = snapshot_to_messages(snap)
+            fed.append(time.time_ns())
+            io.publish(m)
             nxt += period
+            if align and not aligned:  # publish `feed_phase` before the node's deadlines
+                aligned = True
+                now_w = time.time_ns()
+                target = align[0] - round(a.feed_phase_ms * 1e6)
+                wait_ns = (target - now_w) % round(p_ns)
+                nxt = time.monotonic() + wait_ns / 1e9
             time.sleep(max(0.0, nxt - time.monotonic()))
 
-    probe = LoadProbe()
     th = threading.Thread(target=feeder, daemon=True)
     stamps: list[int] = []
     recv: list[int] = []
     states: list[dict[str, Any]] = []
+
+    def collect() -> None:
+        if not node.alive():
+            raise SystemExit(f"policy_node exited:\n{node.tail()}")
+        time.sleep(0.005)  # poll: a blocking WaitSet wait could hold the feeder thread
+        for cmd in io.take_commands(0.0):
+            stamps.append(msgs.ns_from_time(cmd.header.stamp))
+            recv.append(time.monotonic_ns())
+        for s in state_reader.take(0.0):
+            try:
+                states.append(json.loads(s.data))
+            except json.JSONDecodeError:
+                pass
+
+    floor: Child | None = None
+    sched0 = sched1 = fsched0 = None
     try:
         wait_matched(io, node)
         th.start()
-        end = time.monotonic() + a.duration + 3.0  # + stand-up
-        while time.monotonic() < end:
-            if not node.alive():
-                raise SystemExit(f"policy_node exited:\n{node.tail()}")
-            time.sleep(0.005)  # poll: a blocking WaitSet wait could hold the feeder thread
-            for cmd in io.take_commands(0.0):
-                stamps.append(msgs.ns_from_time(cmd.header.stamp))
-                recv.append(time.monotonic_ns())
-            for s in state_reader.take(0.0):
-                try:
-                    states.append(json.loads(s.data))
-                except json.JSONDecodeError:
-                    pass
+        settle = time.monotonic() + 3.0  # stand-up, WALKING, caches warm
+        while time.monotonic() < settle:
+            collect()
+            if a.feed_phase_ms >= 0 and not align and len(stamps) >= 50:
+                # the node's deadline phase on the wall clock (circular median of its stamps)
+                ph = np.asarray(stamps[-40:], dtype=np.int64) % round(p_ns)
+                d = (ph - ph[-1] + round(p_ns / 2)) % round(p_ns) - round(p_ns / 2)
+                align.append(int(stamps[-1] + np.median(d)))
+        floor = Child(
+            "rt_floor",
+            [
+                str(FLOOR_BIN),
+                "--period-s",
+                str(period),
+                "--duration-s",
+                str(a.duration),
+                "--out",
+                str(floor_out),
+                "--samples",
+                str(floor_out.with_suffix(".samples.json")),
+                *floor_rt,
+            ],
+            logdir,
+        )
+        probe = LoadProbe()
+        t_start = time.time_ns()
+        sched0 = _thread_sched(node.p.pid)
+        time.sleep(0.2)
+        fsched0 = _thread_sched(floor.p.pid)
+        while floor.alive():
+            collect()
+            if time.monotonic() - settle > a.duration + 30:
+                raise SystemExit("rt_floor still running 30 s after its duration")
+        t_end = time.time_ns()
+        sched1 = _thread_sched(node.p.pid)
+        collect()
+        load = probe.finish([node.p.pid, floor.p.pid])
     finally:
         stop.set()
         rss = rss_kib(node.p.pid)
         node.stop()
-        try:
-            floor.p.wait(timeout=a.duration + 30)
-        except subprocess.TimeoutExpired:
-            pass
-        floor.stop()
-    load = probe.finish([node.p.pid, floor.p.pid])
+        if floor is not None:
+            floor.stop()
     st = np.asarray(stamps, dtype=np.int64)
     rv = np.asarray(recv, dtype=np.int64)
-    skip = int(3.0 / period)  # stand-up and start
-    st, rv = st[skip:], rv[skip:]
+    keep = (st >= t_start) & (st <= t_end)  # the floor's window
+    st, rv = st[keep], rv[keep]
     dt = np.diff(st)
-    p_ns = period * 1e9
+    err = np.abs(dt - p_ns)
+    # where in the period the feeder's publication fell, before each tick's stamp
+    fw = np.asarray(fed, dtype=np.int64)
+    idx = np.searchsorted(fw, st[1:]) - 1
+    ok = idx >= 0
+    phase = np.where(ok, st[1:] - fw[np.maximum(idx, 0)], -1)
+    near = ok & (phase < 2_000_000)  # the sensors arrived within 2 ms before the tick
     last = states[-1] if states else {}
     loop = last.get("loop", {}) if isinstance(last, dict) else {}
     res: dict[str, Any] = {
         "duration_s": a.duration,
         "period_s": period,
         "ticks": int(st.size),
-        "period_error_us": stats_us(np.abs(dt - p_ns)),
+        "period_error_us": stats_us(err),
         "receive_period_error_us": stats_us(np.abs(np.diff(rv) - p_ns)),
         "overruns_from_stamps": int(np.sum(dt > 2 * p_ns)),
         "node_loop_stats": loop,
         "node_mode_at_end": last.get("mode") if isinstance(last, dict) else None,
-        "fed_samples": fed[0],
+        "fed_samples": len(fed),
+        "feed_phase_ms_asked": a.feed_phase_ms if a.feed_phase_ms >= 0 else None,
+        "feeder_phase_us": {
+            "what": "time from the feeder's publication to the node's next tick stamp "
+            "(feed_phase_ms_asked: publications aligned that long before the node's deadlines; "
+            "null: free-running, the phase set by when discovery ended)",
+            **stats_us(phase[ok]),
+            "ticks_with_sensors_within_2ms_before": int(near.sum()),
+            "period_error_us_when_within_2ms": stats_us(err[near]),
+            "period_error_us_otherwise": stats_us(err[ok & ~near]),
+        },
         "node_rss_kib": rss[0] if rss else None,
+        "settings": {
+            "asked": {
+                "sched_fifo_priority": a.fifo,
+                "cpu_affinity": a.cpus or None,
+                "lock_memory": a.lock_memory,
+            },
+            "node_in_force": last.get("realtime") if isinstance(last, dict) else None,
+            "node_loop_thread": sched0,
+            "floor_sleep_thread": fsched0,
+        },
+        "node_loop_thread_delta": _delta(sched0, sched1),
+        "other_dds_processes": quiet,
         "load": load,
     }
     if floor_out.exists():
         res["floor"] = json.loads(floor_out.read_text())
+        res["settings"]["floor_in_force"] = res["floor"].get("realtime", {}).get("summary")
+        fs = res["floor"]["sleep"]["period_error_us"]
+        ns = res["period_error_us"]
+        res["node_over_floor"] = {
+            "p50": ns["p50"] / fs["p50"] if fs.get("p50") else None,
+            "p99": ns["p99"] / fs["p99"] if fs.get("p99") else None,
+            "within_1.25x": bool(ns["p50"] <= 1.25 * fs["p50"] and ns["p99"] <= 1.25 * fs["p99"]),
+        }
     write_json(Path(a.out), res)
-    np.save(Path(a.out).with_suffix(".npy"), np.abs(dt - p_ns).astype(np.int64))
+    np.save(Path(a.out).with_suffix(".npy"), err.astype(np.int64))
     io.close()
+    ns = res["period_error_us"]
+    fl = res.get("floor", {}).get("sleep", {}).get("period_error_us", {})
+    log(
+        f"jitter: node p50/p99 {ns['p50']:.0f}/{ns['p99']:.0f} us, sleep floor "
+        f"{fl.get('p50', float('nan')):.0f}/{fl.get('p99', float('nan')):.0f} us; in force: "
+        f"node {res['settings']['node_in_force']}, floor {res['settings'].get('floor_in_force')}"
+    )
 
 
 # ------------------------------------------------------------------------------------------
@@ -413,6 +603,20 @@ def main() -> None:
     j = sub.add_parser("jitter")
     j.add_argument("--duration", type=float, default=300.0, help="seconds")
     j.add_argument("--domain", type=int, default=62)
+    j.add_argument("--fifo", type=int, default=0, help="SCHED_FIFO priority, node and floor")
+    j.add_argument("--cpus", default="", help="CPU affinity, node loop and floor, e.g. 1")
+    j.add_argument("--lock-memory", action="store_true", help="mlockall, node and floor")
+    j.add_argument(
+        "--feed-phase-ms",
+        type=float,
+        default=10.0,
+        help="publish the sensors this long before the node's deadlines (default 10: mid-period;"
+        " 0.5: just before the tick, the worst case; negative: free-running, the phase then set"
+        " by when discovery ended)",
+    )
+    j.add_argument(
+        "--quiet-timeout", type=float, default=30.0, help="wait for other DDS processes (s)"
+    )
     lk = sub.add_parser("lockstep")
     lk.add_argument("--sim-seconds", type=float, default=40.0)
     lk.add_argument("--timeout", type=float, default=120.0, help="per run (s)")
@@ -430,7 +634,7 @@ def main() -> None:
     args = [x for x in sys.argv[1:] if x != "--inner"]
     budget = {
         "e2e": 120 + a.blocks * 2 * (a.ticks + a.warmup) * 0.01 if a.what == "e2e" else 0,
-        "jitter": a.duration + 90 if a.what == "jitter" else 0,
+        "jitter": a.duration + 120 if a.what == "jitter" else 0,
         "lockstep": 2 * a.timeout + 30 if a.what == "lockstep" else 0,
     }[a.what]
     run_in_netns(args, a.domain, budget)

@@ -358,6 +358,24 @@ def main() -> None:
                     f"{s2['max']:.0f} | {f['overruns']} | {f['ticks']} |"
                 )
         w("")
+        r = j.get("node_over_floor")
+        if r:
+            w(
+                f"Node / `thread::sleep` floor, same window: p50 {r['p50']:.2f}×, p99 {r['p99']:.2f}× "
+                f"(target ≤ 1.25× both: {'met' if r['within_1.25x'] else 'missed'} in this run)."
+            )
+            w("")
+        st = j.get("settings")
+        if st:
+            th = st.get("node_loop_thread") or {}
+            nf = st.get("node_in_force") or {}
+            w(
+                f"Real-time settings in force: node loop {th.get('policy')} prio {th.get('rt_priority')} "
+                f"nice {th.get('nice')} CPUs {th.get('cpus_allowed')}, memory locked "
+                f"{nf.get('memory_locked')}, refused {nf.get('refused') or 'none'}; floor "
+                f"{st.get('floor_in_force')} (nice {(st.get('floor_sleep_thread') or {}).get('nice')})."
+            )
+            w("")
         ld = j.get("load", {})
         w(
             f"Node mode at the end: {j.get('node_mode_at_end')}; node RSS {j.get('node_rss_kib')} KiB. "

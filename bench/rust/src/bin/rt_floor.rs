@@ -8,9 +8,14 @@
 //! For each wake-up it records the lateness behind the deadline and the period error
 //! |Δt − period|; a wake-up more than one period late is an overrun.
 //! `rt_floor --period-s 0.02 --duration-s 300 --out x.json`
+//!
+//! `--sched-fifo-priority`, `--cpu-affinity`, `--lock-memory`: the node's real-time settings
+//! (applied to both loops' threads through `policy_node::realtime`, with the same fallback), so
+//! a paired run compares like with like; what was in force is written to the JSON (`realtime`).
 
 use anyhow::Result;
 use clap::Parser;
+use policy_node::realtime::{self, InForce, RealtimeSettings};
 use reemc_bench::{write_samples, Stats};
 use ros2_client::dds::rustdds::mio1::{Events, Poll};
 use serde_json::json;
@@ -27,6 +32,15 @@ struct Args {
     out: PathBuf,
     #[arg(long)]
     samples: Option<PathBuf>,
+    /// SCHED_FIFO priority of both loops' threads (0 = off), as the node's parameter.
+    #[arg(long, default_value_t = 0)]
+    sched_fifo_priority: i64,
+    /// CPUs both loops' threads run on, e.g. `1` or `0,1` (empty = any).
+    #[arg(long, value_delimiter = ',')]
+    cpu_affinity: Vec<i64>,
+    /// mlockall (current and future), as the node's `lock_memory`.
+    #[arg(long)]
+    lock_memory: bool,
 }
 
 struct Run {
@@ -81,12 +95,32 @@ fn main() -> Result<()> {
     let a = Args::parse();
     let period = Duration::from_secs_f64(a.period_s);
     let ticks = (a.duration_s / a.period_s).round() as usize;
-    let h = std::thread::spawn(move || run(period, ticks, true));
+    let settings =
+        RealtimeSettings::from_params(a.sched_fifo_priority, &a.cpu_affinity, a.lock_memory)
+            .map_err(|(name, why)| anyhow::anyhow!("--{}: {why}", name.replace('_', "-")))?;
+    // memory once for the process (here, before the threads), affinity and FIFO per thread
+    let thread_only = RealtimeSettings {
+        lock_memory: false,
+        ..settings.clone()
+    };
+    let h = std::thread::spawn(move || {
+        let f = realtime::apply(&thread_only, &mut realtime::Linux);
+        run(period, ticks, true).map(|r| (r, f))
+    });
+    let in_force: InForce = realtime::apply(&settings, &mut realtime::Linux);
     let s = run(period, ticks, false)?;
-    let p = h
+    let (p, poll_in_force) = h
         .join()
         .map_err(|_| anyhow::anyhow!("poll thread panicked"))??;
+    println!("real-time settings in force: {in_force}");
+    for r in in_force.refused.iter().chain(&poll_in_force.refused) {
+        println!("refused (running without it): {r}");
+    }
     let mut res = serde_json::Map::new();
+    res.insert(
+        "realtime".into(),
+        json!({"sleep": in_force, "mio_poll": poll_in_force, "summary": in_force.to_string()}),
+    );
     for (k, r) in [("sleep", &s), ("mio_poll", &p)] {
         let late = Stats::from_ns(&r.lateness_ns);
         let err = Stats::from_ns(&r.period_err_ns);
