@@ -6,6 +6,8 @@ announces from the builtin publication and subscription topics:
 
 * the mechanism: a Cyclone writer of ours with the USER_DATA a Jazzy RMW sends is read back
   exactly, so the check below can see a hash when there is one;
+* the bridge (Cyclone, `Policy.Userdata`): every endpoint of a type msgs/ has a hash for carries
+  the right one;
 * the node: every endpoint's USER_DATA is either the right hash for its type (`msgs`' RIHS01
   table, computed by rosbags) or absent. Absent is today's state: RustDDS 0.15 cannot send
   USER_DATA (evidence in policy_node/README.md, "Type hashes on the wire"); the test prints how
@@ -104,6 +106,7 @@ def inner_type_hashes_in_user_data() -> None:
                     seen.setdefault(s.topic_name, s)
     finally:
         proctree.stop(node, timeout_s=10.0)
+    node_keys = {str(s.participant_key) for s in seen.values()}
     ros = {t: s for t, s in seen.items() if t.startswith("rt/")}
     assert "rt/joint_commands" in ros and "rt/joint_states" in ros, (sorted(seen), log.read_text())
     lacking = []
@@ -120,6 +123,27 @@ def inner_type_hashes_in_user_data() -> None:
         f"ok type hashes: {len(ros) - len(lacking)} of {len(ros)} node endpoints carry the right "
         f"typehash; {len(lacking)} carry none (RustDDS cannot set USER_DATA): {lacking}"
     )
+
+    # The bridge (Cyclone: Policy.Userdata): every endpoint of a type msgs/ knows carries it.
+    bridge = _sil.Bridge("--lockstep", "--ticks", "1000000", "--policy", str(_sil.RANDOM_POLICY))
+    try:
+        seen = {}
+        end = time.monotonic() + 20
+        while time.monotonic() < end and "rt/joint_states" not in seen:
+            for s in _endpoints(obs, 0.5):
+                key = str(s.participant_key)
+                if key not in (str(obs.guid), str(other.guid)) and key not in node_keys:
+                    seen.setdefault(s.topic_name, s)
+    finally:
+        proctree.stop(bridge.proc, timeout_s=5.0)
+    ros = {t: s for t, s in seen.items() if t.startswith("rt/") and s.type_name in hashes}
+    assert "rt/joint_states" in ros and "rt/joint_commands" in ros, sorted(seen)
+    for topic, s in sorted(ros.items()):
+        ud = _user_data(s)
+        assert ud is not None, (topic, "bridge endpoint without USER_DATA")
+        entries = dict(e.split("=", 1) for e in ud.decode().split(";") if e)
+        assert entries.get("typehash") == hashes[s.type_name], (topic, ud)
+    print(f"ok bridge type hashes: all {len(ros)} bridge endpoints carry the right typehash")
 
 
 def test_type_hashes_in_user_data_are_right_or_absent():

@@ -224,7 +224,6 @@ class BridgeIO:
         """`profile`: the robot interface spoken (profile.py; default: ours); `joint_names`
         (the model's) tell which joints each of its trajectory controllers owns."""
         from cyclonedds.core import WaitSet
-        from cyclonedds.pub import DataWriter
         from cyclonedds.topic import Topic
 
         from sim_bridge import dds
@@ -238,9 +237,8 @@ class BridgeIO:
         sq = dds.sensor_qos(reliable=sensor_reliable)
 
         def writer(ros_name: str, typ: type, qos: Any) -> Any:
-            return DataWriter(
-                self.dp, Topic(self.dp, dds.dds_topic_name(ros_name, namespace), typ), qos=qos
-            )
+            topic = Topic(self.dp, dds.dds_topic_name(ros_name, namespace), typ)
+            return dds.make_writer(self.dp, topic, qos)
 
         self.w_joint_states = writer(topics.joint_states, msgs.JointState, sq)
         self.w_imu = writer(topics.imu, msgs.Imu, sq)

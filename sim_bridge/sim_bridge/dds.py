@@ -8,6 +8,7 @@ user-supplied config is accepted only if every interface it names is loopback, u
 
 from __future__ import annotations
 
+import functools
 import logging
 import os
 import re
@@ -224,6 +225,37 @@ def rosout_qos() -> Qos:
     )
 
 
+# RIHS01 type hashes of the message types, computed by rosbags into msgs/ (their one source)
+_RIHS01 = Path(__file__).resolve().parents[2] / "msgs" / "msg_defs" / "rihs01.txt"
+
+
+@functools.lru_cache(maxsize=1)
+def type_hashes() -> dict[str, str]:
+    """DDS type name (`pkg::msg::dds_::T_`) -> `RIHS01_<hex>`; empty where msgs/ is not beside
+    the package (an install without the repository announces no hashes)."""
+    if not _RIHS01.exists():
+        return {}
+    out = {}
+    for line in _RIHS01.read_text().splitlines():
+        name, h = line.split()
+        pkg, _, typ = name.split("/")
+        out[f"{pkg}::msg::dds_::{typ}_"] = h
+    return out
+
+
+def with_type_hash(qos: Qos, topic: Topic) -> Qos:
+    """`qos` plus the USER_DATA a Jazzy RMW puts on every endpoint (`typehash=RIHS01_…;`), so
+    rmw_cyclonedds does not warn once per endpoint it discovers from us."""
+    h = type_hashes().get(topic.typename)
+    if h is None:
+        return qos
+    return Qos(*qos, Policy.Userdata(f"typehash={h};".encode()))
+
+
+def make_writer(dp: DomainParticipant, topic: Topic, qos: Qos) -> DataWriter:
+    return DataWriter(dp, topic, qos=with_type_hash(qos, topic))
+
+
 def make_participant(domain_id: int) -> DomainParticipant:
     """A participant announced the way rmw_cyclonedds does (user data 'enclave=/;')."""
     qos = Qos(Policy.Userdata(b"enclave=/;"))
@@ -242,7 +274,7 @@ class Reader:
     """A DataReader with a WaitSet; `take(timeout)` waits up to timeout for the first sample."""
 
     def __init__(self, dp: DomainParticipant, topic: Topic, qos: Qos) -> None:
-        self.reader: DataReader = DataReader(dp, topic, qos=qos)
+        self.reader: DataReader = DataReader(dp, topic, qos=with_type_hash(qos, topic))
         self._cond = ReadCondition(
             self.reader, ViewState.Any | InstanceState.Any | SampleState.NotRead
         )
@@ -276,7 +308,7 @@ class GraphAnnouncer:
         self.node_name = node_name
         self.namespace = "/" + namespace.strip("/") if namespace.strip("/") else "/"
         topic = Topic(dp, self.TOPIC, msgs.ParticipantEntitiesInfo)
-        self.writer = DataWriter(dp, topic, qos=discovery_qos())
+        self.writer = make_writer(dp, topic, discovery_qos())
 
     def announce(
         self, readers: Iterable[Any], writers: Iterable[Any]
@@ -331,7 +363,7 @@ class RosoutHandler(logging.Handler):
         super().__init__(level)
         self.node_name = node_name
         topic = Topic(dp, "rt/rosout", msgs.Log)
-        self.writer = DataWriter(dp, topic, qos=rosout_qos())
+        self.writer = make_writer(dp, topic, rosout_qos())
 
     def emit(self, record: logging.LogRecord) -> None:
         try:
