@@ -54,7 +54,7 @@ def test_soak_two_minutes(tmp_path):
     falls = [
         x
         for x in rep["safety_transitions"]
-        if x["to"] == "DAMPING" and x["reason"].get("kind") in ("fall", "base_too_low")
+        if x["to"] == "DAMPING" and _kind(x["reason"]) in ("fall", "base_too_low")
     ]
     assert rep["damping_entries"] == len(falls), why
     assert rep["falls"] <= 1, why
@@ -93,3 +93,8 @@ def test_stamp_gaps_and_rss_growth():
     rows = [{"t": 30, "x": 50}, {"t": 60, "x": 100}, {"t": 90, "x": 103}, {"t": 120, "x": 101}]
     assert abs(soak.rss_growth(rows, "x") - 0.03) < 1e-12
     assert soak.rss_growth(rows[:2], "x") is None
+
+
+def _kind(reason: object) -> object:
+    """A transition's reason kind (`/policy/state` writes `{"kind": ..., ...}`)."""
+    return reason.get("kind") if isinstance(reason, dict) else reason
