@@ -20,10 +20,11 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 from sim_bridge.model import STAND_KEY
+from sim_bridge.scenario import heading_force
 from sim_bridge.variant import Variant
 
-from reemc_train import actuation, mdp
-from reemc_train.evaluate.metrics import SETTLE_S
+from reemc_train import actuation
+from reemc_train.evaluate.metrics import tracking
 from reemc_train.evaluate.rollout import Evaluator, Push
 
 Command = tuple[float, float, float] | Callable[[float], Sequence[float]]
@@ -68,11 +69,7 @@ class Outcome:
     def summary(self) -> dict[str, Any]:
         """Falls and mean tracking errors, from `SETTLE_S` after the policy started (start from
         standing) and over the whole run (`*_full`), as `metrics.summarize` reports them."""
-        keep = self.t >= self.walk_start_s + SETTLE_S
-        if keep.sum() == 0:
-            keep = np.ones_like(self.t, bool)
-        err = np.abs(self.cmd[keep] - self.vel[keep]).mean(axis=0)
-        full = np.abs(self.cmd - self.vel).mean(axis=0)
+        keep, err, full = tracking(self.t, self.cmd, self.vel, self.walk_start_s)
         return {
             "label": self.episode.label,
             "variant": self.episode.variant.name,
@@ -124,10 +121,8 @@ class _PushSchedule:
                     if not p.start_s <= ts < p.start_s + p.duration_s:
                         continue
                     if (i, j) not in self.world:
-                        psi = float(mdp.yaw(state[i, qpos0 + 3 : qpos0 + 7]))
-                        c, sn = np.cos(psi), np.sin(psi)
-                        fx, fy = p.force_xy
-                        self.world[(i, j)] = np.array([c * fx - sn * fy, sn * fx + c * fy])
+                        quat = state[i, qpos0 + 3 : qpos0 + 7]
+                        self.world[(i, j)] = heading_force(quat, p.force_xy)[:2]
                     out[i, s, 6:8] += self.world[(i, j)]  # body 1 (base_link), force x, y
         return out
 

@@ -11,18 +11,25 @@ from reemc_train.evaluate.rollout import Trace
 SETTLE_S = 2.0  # `err_*` leave out the first 2 s (start from standing); `err_*_full` do not
 
 
+def tracking(
+    t: np.ndarray, cmd: np.ndarray, vel: np.ndarray, since_s: float = 0.0
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(ticks judged: from `SETTLE_S` after `since_s`, all if none; mean |cmd - vel| per axis
+    over them; the same over the whole run)."""
+    keep = t >= since_s + SETTLE_S
+    if keep.sum() == 0:
+        keep = np.ones_like(t, bool)
+    return keep, np.abs(cmd[keep] - vel[keep]).mean(axis=0), np.abs(cmd - vel).mean(axis=0)
+
+
 def summarize(tr: Trace) -> dict[str, Any]:
     t = np.asarray(tr.t)
-    keep = t >= SETTLE_S
     cmd, vel = np.asarray(tr.cmd), np.asarray(tr.vel)
     contact, stance = np.asarray(tr.contact, bool), np.asarray(tr.stance, bool)
     fs = np.asarray(tr.foot_speed)
     cs = np.asarray(tr.contact_slip)
     base = np.asarray(tr.base)
-    if keep.sum() == 0:
-        keep = np.ones_like(t, bool)
-    err = np.abs(cmd[keep] - vel[keep]).mean(axis=0)
-    err_full = np.abs(cmd - vel).mean(axis=0)
+    keep, err, err_full = tracking(t, cmd, vel)
     match = (contact[keep] == stance[keep]).mean(axis=0)
     loaded = max(contact[keep].sum(), 1)
     slip = float((cs[keep] * contact[keep]).sum() / loaded)

@@ -14,6 +14,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 from sim_bridge.model import STAND_KEY
+from sim_bridge.scenario import heading_force
 from sim_bridge.variant import Variant
 
 from reemc_train import actuation, mdp
@@ -251,11 +252,7 @@ class Evaluator:
                 for i, p in enumerate(pushes):
                     if p.start_s <= ts < p.start_s + p.duration_s:
                         if i not in push_world:
-                            psi = float(mdp.yaw(d.qpos[3:7]))
-                            rot = np.array(
-                                [[np.cos(psi), -np.sin(psi)], [np.sin(psi), np.cos(psi)]]
-                            )
-                            push_world[i] = rot @ np.asarray(p.force_xy)
+                            push_world[i] = heading_force(d.qpos[3:7], p.force_xy)[:2]
                         d.xfrc_applied[base_id, 0:2] = push_world[i]
                 mujoco.mj_step(m, d)
             cmd_now = ms.command
