@@ -298,7 +298,11 @@ impl Ports {
     }
 
     /// Feed everything that has arrived into the controller: `/clock` first (it times the
-    /// rest), the emergency stop, then sensors, commands, operator requests, base height.
+    /// rest), the emergency stop, then velocity commands, sensors, operator requests, base
+    /// height. Commands come before sensors because in lockstep the sensors' stamps move the
+    /// clock: a Twist sent after tick k's answer is timed at tick k whether the node wakes for
+    /// it alone or only together with tick k+1's sensors (how busy the host is must not decide
+    /// when a command goes stale).
     pub fn drain(&mut self, inbox: &mut Inbox<'_>) {
         if let Some(s) = self.clock.as_mut() {
             s.drain(inbox, |i, m| i.clock(m.clock, Instant::now()));
@@ -314,16 +318,6 @@ impl Ports {
                 i.ctl.on_estop(m.data);
             });
         }
-        self.joint_states.drain(inbox, |i, m| {
-            if let Err(err) = i.joint_state(&m, Instant::now()) {
-                debug!("rejected JointState: {err}");
-            }
-        });
-        self.imu.drain(inbox, |i, m| {
-            if let Err(err) = i.imu(&m, Instant::now()) {
-                debug!("rejected Imu: {err}");
-            }
-        });
         let refusals = &mut self.refusals;
         self.cmd.drain(inbox, |i, m| {
             log_refusal(refusals, &i.command(&m, Instant::now()));
@@ -334,6 +328,16 @@ impl Ports {
                 log_refusal(refusals, &i.command_stamped(&m, Instant::now(), wall_s));
             });
         }
+        self.joint_states.drain(inbox, |i, m| {
+            if let Err(err) = i.joint_state(&m, Instant::now()) {
+                debug!("rejected JointState: {err}");
+            }
+        });
+        self.imu.drain(inbox, |i, m| {
+            if let Err(err) = i.imu(&m, Instant::now()) {
+                debug!("rejected Imu: {err}");
+            }
+        });
         self.operator
             .drain(inbox, |i, m| match m.data.parse::<Operator>() {
                 Ok(op) if op == Operator::Reset && i.ctl.estop() => {
