@@ -459,3 +459,21 @@ def test_figures_render_from_synthetic_results(tmp_path):
 def test_run_dir_names_are_plain():
     assert cli.run_dir_name("mass_kg:hi@fwd1.0") == "mass_kg-hi__fwd1.0"
     assert cli.run_dir_name("a b/c") == "a_b_c"
+
+
+def test_an_interrupt_while_writing_the_report_says_how_to_write_it_again(
+    tmp_path, capsys, monkeypatch
+):
+    path = _write(tmp_path, "scenarios:\n" + GOOD)
+    out = tmp_path / "out"
+    (out / "runs").mkdir(parents=True)
+
+    def interrupted(*_a: object, **_k: object) -> int:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, "write_report", interrupted)
+    argv = ["--battery", str(path), "--policy", str(TRAINED_POLICY), "--out", str(out)]
+    assert cli.main([*argv, "--rebuild"]) == 130
+    err = capsys.readouterr().err
+    assert "interrupted while writing the report" in err
+    assert f"--rebuild --out {out}" in err

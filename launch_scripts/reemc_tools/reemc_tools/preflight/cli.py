@@ -202,6 +202,7 @@ def run(a: argparse.Namespace) -> int:
 
     ranges = CommandRanges.from_contract(policy)
     out = Path(a.out) if a.out else ROOT / "out" / time.strftime("preflight_%Y%m%d_%H%M%S")
+    a.out_dir = out
     runs_dir = out / "runs"
     if a.rebuild and not runs_dir.is_dir():
         print(f"preflight: broken setup: --rebuild: {runs_dir} does not exist", file=sys.stderr)
@@ -443,7 +444,16 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    return run(build_parser().parse_args(argv))
+    a = build_parser().parse_args(argv)
+    try:
+        return run(a)
+    except KeyboardInterrupt:
+        # after the runs (they handle their own interrupt): the figures or the report were
+        # being written, and the run folders are complete
+        out = getattr(a, "out_dir", None)
+        again = f": `--rebuild --out {out}` writes it from the finished runs" if out else ""
+        print(f"preflight: interrupted while writing the report{again}", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":
