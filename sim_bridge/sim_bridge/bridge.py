@@ -448,7 +448,8 @@ class Bridge:
         self.hooks: list[TickHook] = []
         self.stop_event = threading.Event()
         self._warn = RateLimitedWarning(log)
-        self._ages: list[float] = []
+        # command age (ms): running mean and max, constant memory however long the run
+        self._age_sum_ms, self._age_n, self._age_max_ms = 0.0, 0, 0.0
         self._reset_seed = 0
         self._diagnosed = False
 
@@ -738,7 +739,7 @@ class Bridge:
             self._handle_resets()
             for source, cmd in self.io.take_all_commands(0.0):
                 if self.handle_any(source, cmd):
-                    self._ages.append((sim.time_ns - msgs.ns_from_time(cmd.header.stamp)) * 1e-6)
+                    self._note_age((sim.time_ns - msgs.ns_from_time(cmd.header.stamp)) * 1e-6)
             sim.step(chunk)
             if sim.n_steps % sim.substeps == 0:
                 on = not in_windows(sim.time_s, opt.sensor_dropouts)
@@ -787,9 +788,14 @@ class Bridge:
         s.wall_time_s = (time.perf_counter() if wall_end is None else wall_end) - wall0
         s.sim_time_s = sim_elapsed
         s.real_time_factor = sim_elapsed / s.wall_time_s if s.wall_time_s > 0 else 0.0
-        if self._ages:
-            a = np.asarray(self._ages)
-            s.command_age_ms_mean, s.command_age_ms_max = float(a.mean()), float(a.max())
+        if self._age_n:
+            s.command_age_ms_mean = self._age_sum_ms / self._age_n
+            s.command_age_ms_max = self._age_max_ms
+
+    def _note_age(self, age_ms: float) -> None:
+        self._age_sum_ms += age_ms
+        self._age_n += 1
+        self._age_max_ms = max(self._age_max_ms, age_ms)
 
     def run(self, max_ticks: int | None = None, duration_s: float | None = None) -> BridgeStats:
         if self.opt.lockstep:

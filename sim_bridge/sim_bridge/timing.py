@@ -33,7 +33,6 @@ class Pacer:
         max_lag_s: float = 0.25,
         clock: Callable[[], float] = time.perf_counter,
         sleep: Callable[[float], None] = time.sleep,
-        keep: int = 1_000_000,
     ) -> None:
         if period_s <= 0.0:
             raise ValueError("period must be > 0")
@@ -41,8 +40,7 @@ class Pacer:
         self.max_lag = max_lag_s
         self.clock = clock
         self.sleep = sleep
-        self._keep = keep
-        self._lateness: list[float] = []
+        self._lateness = LatenessHistogram()
         self.stats = PacerStats()
         self.t0 = 0.0
         self.k = 0
@@ -67,14 +65,38 @@ class Pacer:
         if lag > self.max_lag:
             self.t0 += lag
             self.stats.slips += 1
-        if len(self._lateness) < self._keep:
-            self._lateness.append(lag)
+        self._lateness.add(lag)
         return lag
 
     def summary(self) -> PacerStats:
-        if self._lateness:
-            a = np.asarray(self._lateness) * 1e3
-            self.stats.lateness_p50_ms = float(np.percentile(a, 50))
-            self.stats.lateness_p99_ms = float(np.percentile(a, 99))
-            self.stats.lateness_max_ms = float(a.max())
+        if self._lateness.n:
+            self.stats.lateness_p50_ms = self._lateness.quantile_ms(0.50)
+            self.stats.lateness_p99_ms = self._lateness.quantile_ms(0.99)
+            self.stats.lateness_max_ms = self._lateness.max_s * 1e3
         return self.stats
+
+
+class LatenessHistogram:
+    """Wake-up lateness in 10 µs bins up to 100 ms (beyond: the last bin; the maximum is kept
+    exactly): percentiles over a whole run in constant memory. A list of every sample grew
+    ~30 MB an hour in the real-time bridge (four wake-ups a tick)."""
+
+    BIN_S = 10e-6
+    BINS = 10_000
+
+    def __init__(self) -> None:
+        self.counts = np.zeros(self.BINS + 1, dtype=np.int64)
+        self.n = 0
+        self.max_s = 0.0
+
+    def add(self, lag_s: float) -> None:
+        self.counts[min(max(int(lag_s / self.BIN_S), 0), self.BINS)] += 1
+        self.n += 1
+        self.max_s = max(self.max_s, lag_s)
+
+    def quantile_ms(self, q: float) -> float:
+        """The upper edge of the bin holding quantile q (at most the maximum), in ms."""
+        k = int(np.searchsorted(np.cumsum(self.counts), q * self.n, side="left"))
+        if k >= self.BINS:  # beyond the bins: the maximum is the one value known there
+            return self.max_s * 1e3
+        return min((k + 1) * self.BIN_S, self.max_s) * 1e3

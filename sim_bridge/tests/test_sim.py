@@ -405,3 +405,24 @@ def test_joint_offsets_bias_only_the_reported_positions(model):
     np.testing.assert_array_equal(biased.data.qpos, ref.data.qpos)  # physics untouched
     with pytest.raises(ValueError, match="unknown joint"):
         Sim(SimConfig(joint_offsets=(("nope", 0.1),)), model=model)
+
+
+def test_lateness_histogram_percentiles_in_constant_memory():
+    """The pacer's lateness percentiles come from 10 µs bins (an hour of wake-ups must not grow
+    the bridge): within a bin of the exact percentile, the maximum exact, a late outlier kept."""
+    from sim_bridge.timing import LatenessHistogram
+
+    rng = np.random.default_rng(3)
+    lags = np.concatenate([rng.exponential(200e-6, 20_000), [0.25]])  # one 250 ms stall
+    h = LatenessHistogram()
+    for x in lags:
+        h.add(float(x))
+    size = h.counts.nbytes
+    for q in (0.5, 0.99):
+        exact = float(np.quantile(lags, q)) * 1e3
+        assert exact <= h.quantile_ms(q) <= exact + LatenessHistogram.BIN_S * 1e3 + 1e-9
+    assert h.max_s == 0.25
+    assert h.quantile_ms(1.0) == 250.0
+    h.add(-1e-6)  # an early wake counts as on time
+    assert h.n == lags.size + 1
+    assert h.counts.nbytes == size
