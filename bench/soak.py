@@ -175,6 +175,8 @@ def inner(a: argparse.Namespace) -> None:
         bridge_argv += ["--push", f"{t}:{d}:{fx},{fy},0"]
     for t, d in plan.dropouts:
         bridge_argv += ["--sensor-dropout", f"{t}:{d}"]
+    if a.knockdown_s is not None:  # sim time, so again after every reset: recovery, over and over
+        bridge_argv += ["--push", f"{a.knockdown_s}:0.3:900,0,0"]
     node_argv = [str(NODE_BIN), "--policy-dir", str(a.policy), "--mode", "realtime"]
     for kv in a.node_param:
         node_argv += ["-p", kv]
@@ -253,10 +255,11 @@ def inner(a: argparse.Namespace) -> None:
                 jc_stamps.append(msgs.ns_from_time(m.header.stamp))
             # falls and recovery: put the robot back up (/sim/reset), then reset the node
             # (DAMPING latches until `reset`). Its stand ramp starts from the newest pose it
-            # has, so only once a few post-reset samples are out (sim time 0.1-0.3 s), and
-            # not much later: meanwhile its DAMPING targets act on the robot.
+            # has, so once the first post-reset sample is out, and no later: meanwhile its
+            # DAMPING targets follow the robot down (waiting 0.1-0.3 s of sim time let it sag
+            # far enough that the stand ramp then fell, 7 times in a row in the first hour).
             z = trace.z[-1] if trace.z else 1.0
-            if node_reset_due is not None and (0.1 <= gt_stamp_s < 0.3 or t >= node_reset_due):
+            if node_reset_due is not None and (gt_stamp_s < 0.3 or t >= node_reset_due):
                 op_w.write(msgs.String(data="reset"))
                 node_reset_due, cooldown_until = None, t + 5.0
             elif node_reset_due is None and t >= cooldown_until:
@@ -458,6 +461,13 @@ def main() -> None:
         default=[],
         metavar="K=V",
         help="extra policy_node parameter, e.g. sensor_timeout_s=0.3 (default: the node's)",
+    )
+    p.add_argument(
+        "--knockdown-s",
+        type=float,
+        metavar="S",
+        help="a 900 N push at sim time S that fells the robot: since a reset starts sim time "
+        "again, it recurs S after every recovery (to check the recovery itself)",
     )
     p.add_argument("--inner", action="store_true", help=argparse.SUPPRESS)
     a = p.parse_args()
