@@ -301,6 +301,20 @@ def _delta(a: dict[str, Any] | None, b: dict[str, Any] | None) -> dict[str, int]
     return {k: b[k] - a[k] for k in keys} if a and b else {}
 
 
+def _window_bins(states: list[Any], before: int, key: str) -> dict[str, Any] | None:
+    """A `/policy/state` → `loop` histogram's counts gained since state `before` (the window)."""
+    if not states or before < 1:
+        return None
+    a, b = (
+        x.get("loop", {}).get(key) if isinstance(x, dict) else None
+        for x in (states[before - 1], states[-1])
+    )
+    if not isinstance(a, dict) or not isinstance(b, dict):
+        return None
+    counts = [int(y) - int(x) for x, y in zip(a["counts"], b["counts"], strict=True)]
+    return {"upper_us": b["upper_us"], "counts": counts}
+
+
 def rt_settings(a: argparse.Namespace) -> tuple[list[str], list[str]]:
     """The node's parameters and rt_floor's flags for the asked real-time settings (the same
     for both, so the pair compares like with like)."""
@@ -415,6 +429,7 @@ def inner_jitter(a: argparse.Namespace) -> None:
         )
         probe = LoadProbe()
         t_start = time.time_ns()
+        states_before = len(states)
         sched0 = _thread_sched(node.p.pid)
         time.sleep(0.2)
         fsched0 = _thread_sched(floor.p.pid)
@@ -454,6 +469,13 @@ def inner_jitter(a: argparse.Namespace) -> None:
         "receive_period_error_us": stats_us(np.abs(np.diff(rv) - p_ns)),
         "overruns_from_stamps": int(np.sum(dt > 2 * p_ns)),
         "node_loop_stats": loop,
+        "node_tick_start_split": {
+            "what": "per tick over the floor's window (the node's own bins, µs): how late the "
+            "loop woke after its deadline, and how long the drain before the tick took; their "
+            "sum is the tick's start error its stamp shows",
+            "wake_late_us": _window_bins(states, states_before, "wake_late_us"),
+            "drain_us": _window_bins(states, states_before, "drain_us"),
+        },
         "node_mode_at_end": last.get("mode") if isinstance(last, dict) else None,
         "fed_samples": len(fed),
         "feed_phase_ms_asked": a.feed_phase_ms if a.feed_phase_ms >= 0 else None,

@@ -104,12 +104,18 @@ fn realtime_loop(
         if let Some(rest) = deadlines.rest(Instant::now()) {
             std::thread::sleep(rest); // then drain: the tick uses the newest samples
         }
+        let (deadline, woke) = (deadlines.next(), Instant::now());
         rt.drain(clock, None);
-        let due = deadlines.due(Instant::now(), clock.ready(), &mut rt.stats);
+        let drained = Instant::now();
+        let due = deadlines.due(drained, clock.ready(), &mut rt.stats);
         if due == (Due::WaitingForClock { first: true }) {
             warn!("use_sim_time: waiting for /clock before the first tick");
         }
         if due == Due::Tick {
+            rt.stats
+                .wake_late_us
+                .add(woke.saturating_duration_since(deadline));
+            rt.stats.drain_us.add(drained - woke);
             let now = clock.now(Instant::now());
             rt.tick(now, clock.output_stamp(wall_time()));
         } else {

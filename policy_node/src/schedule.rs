@@ -27,6 +27,42 @@ pub struct LoopStats {
     pub max_tick_us: u64,
     /// Lockstep: answers sent again because the peer re-sent a tick already answered.
     pub repeated_answers: u64,
+    /// Real time, per tick: how late the loop woke after its deadline …
+    pub wake_late_us: MicrosHistogram,
+    /// … and how long the drain before the tick took. Together they are the tick's start
+    /// error (what its `/joint_commands` stamp shows): where a late tick's time went.
+    pub drain_us: MicrosHistogram,
+}
+
+/// Durations counted in fixed bins (µs); `/policy/state` shows `{"upper_us": [...], "counts":
+/// [...]}`, the last count for everything at or above the last bound.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct MicrosHistogram {
+    pub counts: [u64; HISTOGRAM_UPPER_US.len() + 1],
+}
+
+/// Upper bounds (exclusive, µs) of [`MicrosHistogram`]'s bins.
+pub const HISTOGRAM_UPPER_US: [u64; 7] = [10, 20, 50, 100, 200, 500, 1000];
+
+impl MicrosHistogram {
+    pub fn add(&mut self, d: Duration) {
+        let us = u64::try_from(d.as_micros()).unwrap_or(u64::MAX);
+        let bin = HISTOGRAM_UPPER_US
+            .iter()
+            .position(|&upper| us < upper)
+            .unwrap_or(HISTOGRAM_UPPER_US.len());
+        self.counts[bin] += 1;
+    }
+}
+
+impl Serialize for MicrosHistogram {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeStruct;
+        let mut m = s.serialize_struct("MicrosHistogram", 2)?;
+        m.serialize_field("upper_us", &HISTOGRAM_UPPER_US)?;
+        m.serialize_field("counts", &self.counts)?;
+        m.end()
+    }
 }
 
 /// What a real-time wake-up should do.
@@ -399,5 +435,17 @@ mod tests {
         let mut seen = Arrivals::since(l.answered());
         seen.note_joint_state(t(20));
         assert_eq!(seen.resent, None);
+    }
+
+    #[test]
+    fn histogram_bins_by_exclusive_upper_bounds() {
+        let mut h = MicrosHistogram::default();
+        for us in [0, 9, 10, 19, 49, 50, 99, 100, 999, 1000, 1_000_000] {
+            h.add(Duration::from_micros(us));
+        }
+        assert_eq!(h.counts, [2, 2, 1, 2, 1, 0, 1, 2]);
+        let json = serde_json::to_value(h).unwrap();
+        assert_eq!(json["upper_us"][6], 1000);
+        assert_eq!(json["counts"][7], 2);
     }
 }
