@@ -141,14 +141,10 @@ def inner_estop_over_dds() -> None:
     from cyclonedds.idl import IdlStruct, types
     from cyclonedds.pub import DataWriter
     from cyclonedds.topic import Topic
+    from reemc_tools.bag import BagWriter, Recorder, read_bag
+    from reemc_tools.topics import KNOWN_TOPICS
     from sim_bridge import dds
-
-    # std_msgs/Bool (not among sim_bridge's twins); the annotation is given as a type, not the
-    # string `from __future__ import annotations` would make of it in a local class
-    @dataclass
-    class Bool(IdlStruct, typename="std_msgs::msg::dds_::Bool_"):
-        __annotations__ = {"data": bool}
-        data = False
+    from sim_bridge.msgs import Bool
 
     obs = _sil.Observer()
     estop = DataWriter(
@@ -182,6 +178,10 @@ def inner_estop_over_dds() -> None:
             assert time.monotonic() < end, "a bool byte of 2 was not refused"
             obs.poll(0.05)
         assert states()[-1]["mode"] == "WALKING" and states()[-1]["estop"] is False
+        # from here the e-stop input is recorded like any topic (DEPLOYING.md's record line)
+        bag_dir = Path(tempfile.mkdtemp(prefix="estop_bag_")) / "bag"
+        rec = Recorder(obs.dp, BagWriter(bag_dir), [KNOWN_TOPICS["/policy/estop"]])
+        assert rec.wait_matched(["/policy/estop"], 10.0), "the recorder saw no e-stop writer"
         estop.write(Bool(data=True))
         obs.wait_mode("DAMPING", 10.0)
         damp = [s for s in states() if s["mode"] == "DAMPING"][0]
@@ -215,6 +215,10 @@ def inner_estop_over_dds() -> None:
     finally:
         proctree.stop(node, timeout_s=10.0)
         proctree.stop(bridge.proc, timeout_s=10.0)
+    rec.wait_idle(idle_s=0.2, max_s=3.0)
+    rec.close()
+    recorded = [m.decode().data for m in read_bag(bag_dir, ["/policy/estop"])]
+    assert recorded == [True, False], recorded
     log = log_path.read_text()
     assert "emergency stop ENGAGED" in log, log[-2000:]
     assert "undecodable message on /policy/estop" in log, log[-2000:]

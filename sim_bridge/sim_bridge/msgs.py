@@ -84,6 +84,12 @@ class String(IdlStruct, typename="std_msgs::msg::dds_::String_"):
     data: str = ""
 
 
+@final
+@dataclass
+class Bool(IdlStruct, typename="std_msgs::msg::dds_::Bool_"):
+    data: bool = False
+
+
 # --------------------------------------------------------------------------------------------
 # geometry_msgs
 
@@ -284,6 +290,7 @@ ROS_TYPES: dict[str, type[IdlStruct]] = {
     "std_msgs/msg/Float64MultiArray": Float64MultiArray,
     "std_msgs/msg/Float32MultiArray": Float32MultiArray,
     "std_msgs/msg/String": String,
+    "std_msgs/msg/Bool": Bool,
     "geometry_msgs/msg/Vector3": Vector3,
     "geometry_msgs/msg/Point": Point,
     "geometry_msgs/msg/Quaternion": Quaternion,

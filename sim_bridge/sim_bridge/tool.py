@@ -229,6 +229,7 @@ def golden_messages() -> dict[str, Any]:
         ),
         "std_msgs/msg/Float32MultiArray": msgs.Float32MultiArray(data=[0.5, -1.25]),
         "std_msgs/msg/String": msgs.String(data='{"seed": 3}'),
+        "std_msgs/msg/Bool": msgs.Bool(data=True),
         "rmw_dds_common/msg/ParticipantEntitiesInfo": msgs.ParticipantEntitiesInfo(
             gid=msgs.Gid(data=list(range(16))),
             node_entities_info_seq=[

@@ -50,6 +50,7 @@ KNOWN_TOPICS: dict[str, TopicSpec] = {
         TopicSpec("/policy/observation", "std_msgs/msg/Float32MultiArray", False),
         TopicSpec("/policy/action", "std_msgs/msg/Float32MultiArray", False),
         TopicSpec("/policy/operator", "std_msgs/msg/String", False),
+        TopicSpec("/policy/estop", "std_msgs/msg/Bool", False),  # the PAL profile's e-stop input
         TopicSpec("/sim/reset", "std_msgs/msg/String", False),
         # latched by the bridge: the robot variant a run played (sim_bridge/variant.py), JSON
         TopicSpec("/sim/variant", "std_msgs/msg/String", False, transient_local=True),
