@@ -274,7 +274,9 @@ def inner(a: argparse.Namespace) -> None:
                 if why is None and damping_since is not None and t - damping_since > 1.0:
                     why = "damping"
                 if why is not None:
-                    reset_w.write(msgs.String(data=json.dumps({"seed": a.seed})))
+                    # hold the reset pose 0.1 s: until the node's reset lands, its DAMPING
+                    # targets would let the robot sag (a stand ramp from a sag can fall)
+                    reset_w.write(msgs.String(data=json.dumps({"seed": a.seed, "hold_s": 0.1})))
                     recoveries.append({"wall_s": round(t, 2), "why": why})
                     node_reset_due, down_since, damping_since = t + 2.0, None, None
                     gt_stamp_s = 1e9

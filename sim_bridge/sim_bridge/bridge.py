@@ -30,6 +30,7 @@ TickHook = Callable[[Sim], None]
 
 #: scenario: wall time between all peers matched and tick 0 (see Bridge.wait_for_peer)
 SCENARIO_SETTLE_S = 0.2
+MAX_RESET_HOLD_S = 10.0  # /sim/reset's hold_s: longer is a mistake, not a gantry
 #: scenario: after a sensor dropout, wall time the IMU waits behind /joint_states (run_lockstep)
 RESUME_HOLD_S = 0.05
 
@@ -155,6 +156,7 @@ class BridgeStats:
     real_time_factor: float = 0.0
     commands_accepted: int = 0
     commands_dropped: int = 0  # fault injection
+    commands_held: int = 0  # received while a reset's hold_s kept the reset pose
     commands_rejected: dict[str, int] = field(default_factory=dict)
     commands_clamped: int = 0
     commands_stale: int = 0  # lockstep: stamp of an earlier tick
@@ -451,12 +453,18 @@ class Bridge:
         # command age (ms): running mean and max, constant memory however long the run
         self._age_sum_ms, self._age_n, self._age_max_ms = 0.0, 0, 0.0
         self._reset_seed = 0
+        self._hold_until_ns = 0  # a reset's hold: commands are not applied before this sim time
         self._diagnosed = False
 
     # -- commands ------------------------------------------------------------------------------
 
     def handle_command(self, cmd: msgs.JointState, source: str = "") -> bool:
         """Validate and apply one command. Returns False if rejected."""
+        if self.sim.time_ns < self._hold_until_ns:
+            # a reset's hold: the robot keeps the reset pose (as a gantry would) while the
+            # controller catches up; the command counts as received, not as applied
+            self.stats.commands_held += 1
+            return True
         try:
             out = self.sim.set_targets_by_name(cmd.name, cmd.position, cmd.velocity, cmd.effort)
         except CommandRejected as e:
@@ -513,7 +521,11 @@ class Bridge:
                     raise ValueError("expected a JSON object")
                 seed = int(spec.get("seed", self._reset_seed))
                 pose = {str(k): float(v) for k, v in dict(spec.get("pose", {})).items()}
+                hold_s = float(spec.get("hold_s", 0.0))
+                if not 0.0 <= hold_s <= MAX_RESET_HOLD_S:  # also refuses NaN
+                    raise ValueError(f"hold_s must be within [0, {MAX_RESET_HOLD_S}] s")
                 self.sim.reset(seed=seed, pose=pose or None)
+                self._hold_until_ns = self.sim.time_ns + round(hold_s * 1e9)
             except (ValueError, TypeError, CommandRejected) as e:
                 self._warn.warn("reset", "rejected /sim/reset %r: %s", r.data, e)
                 continue

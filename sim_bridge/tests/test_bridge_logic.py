@@ -404,3 +404,29 @@ def test_cli_refuses_a_broken_variant_or_scenario(tmp_path, capsys):
     assert "'s1'" in capsys.readouterr().err
     assert main(["--scenario", str(b), "--scenario-name", "s1"]) == 2
     assert "--policy" in capsys.readouterr().err
+
+
+def test_reset_hold_keeps_the_reset_pose_then_applies_commands():
+    """`hold_s` in /sim/reset: commands in the first hold_s of sim time are counted as held and
+    not applied (the reset pose stays, as on a gantry); then they apply. A bad hold_s is a
+    rejected reset."""
+    sim = Sim()
+    io = FakeIO(lambda t, n: [js(t, ["leg_left_1_joint"], [0.2])])
+    b = Bridge(sim, io, BridgeOptions(lockstep=True))
+    i = sim.joint_names.index("leg_left_1_joint")
+    b.run_lockstep(max_ticks=2)
+    assert sim.targets[i] == pytest.approx(0.2)
+    io.resets = [msgs.String(data=json.dumps({"seed": 0, "hold_s": 0.05}))]
+    b.run_lockstep(max_ticks=2)  # the answers to the ticks at 0 and 20 ms: within the hold
+    assert b.stats.commands_held == 2
+    assert sim.targets[i] == pytest.approx(sim.default_pose[i])
+    b.run_lockstep(max_ticks=2)  # 40 ms still held, 60 ms applied
+    assert b.stats.commands_held == 3
+    assert sim.targets[i] == pytest.approx(0.2)
+    io.resets = [
+        msgs.String(data=json.dumps({"hold_s": -1})),
+        msgs.String(data='{"hold_s": NaN}'),
+        msgs.String(data=json.dumps({"hold_s": 60})),
+    ]
+    b.run_lockstep(max_ticks=1)
+    assert b.stats.resets == 1  # all three rejected
