@@ -269,7 +269,10 @@ def inner_lockstep_agrees_with_local_sim() -> None:
     clk = [node.msgs.ns_from_time(m.clock) for m in node.clock.take(0.1, 1000)]
     assert len(imu) > ticks * 0.9
     assert len(gt) > ticks * 0.9
-    assert sorted(set(clk)) == sorted(got)
+    # /clock is reliable with depth 1 (a reader that lags gets the newest time, not a backlog),
+    # so a loaded reader may miss one; every stamp it got is a tick's
+    assert set(clk) <= set(got)
+    assert len(set(clk)) > ticks * 0.9
     sim.reset(seed=3)
     for k in range(ticks):
         t = k * 20_000_000
