@@ -21,6 +21,7 @@ use msgs::sensor_msgs::{Imu, JointState};
 use msgs::std_msgs::{Bool, Float32MultiArray, Float64MultiArray, Header, MultiArrayLayout};
 use msgs::trajectory_msgs::JointTrajectory;
 use ros2_client::dds::rustdds::mio1::{Interest, Registry, Token};
+use ros2_client::dds::rustdds::Topic;
 use ros2_client::qos::{History, WhenFull};
 use ros2_client::{MessageTypeName, Name, Node, Publisher, QosProfile, ReadError, Subscription};
 use serde::de::DeserializeOwned;
@@ -97,13 +98,7 @@ impl<M: 'static + DeserializeOwned> In<M> {
         ty: (&str, &str),
         qos: QosProfile,
     ) -> Result<In<M>> {
-        let t = node
-            .create_topic(
-                &topic_name(topic, &cfg.namespace)?,
-                MessageTypeName::new(ty.0, ty.1),
-                &qos,
-            )
-            .map_err(|e| anyhow!("topic {topic}: {e:?}"))?;
+        let t = dds_topic(node, cfg, topic, ty, &qos)?;
         let sub = node
             .create_subscription(&t, Some(qos))
             .map_err(|e| anyhow!("subscribing to {topic}: {e:?}"))?;
@@ -148,6 +143,22 @@ impl<M: 'static + DeserializeOwned> In<M> {
     }
 }
 
+/// The DDS topic for a ROS topic name (in the node's namespace) and message type.
+fn dds_topic(
+    node: &mut Node,
+    cfg: &NodeConfig,
+    topic: &str,
+    ty: (&str, &str),
+    qos: &QosProfile,
+) -> Result<Topic> {
+    node.create_topic(
+        &topic_name(topic, &cfg.namespace)?,
+        MessageTypeName::new(ty.0, ty.1),
+        qos,
+    )
+    .map_err(|e| anyhow!("topic {topic}: {e:?}"))
+}
+
 fn publisher<M: Serialize>(
     node: &mut Node,
     cfg: &NodeConfig,
@@ -155,13 +166,7 @@ fn publisher<M: Serialize>(
     ty: (&str, &str),
     qos: QosProfile,
 ) -> Result<Publisher<M>> {
-    let t = node
-        .create_topic(
-            &topic_name(topic, &cfg.namespace)?,
-            MessageTypeName::new(ty.0, ty.1),
-            &qos,
-        )
-        .map_err(|e| anyhow!("topic {topic}: {e:?}"))?;
+    let t = dds_topic(node, cfg, topic, ty, &qos)?;
     node.create_publisher(&t, Some(qos))
         .map_err(|e| anyhow!("publishing {topic}: {e:?}"))
 }

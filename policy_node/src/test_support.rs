@@ -267,3 +267,24 @@ pub fn walking_fixture(policy: crate::contract::Policy) -> WalkingFixture {
         now,
     }
 }
+
+/// The synthetic contract with seeded weights, as a loaded policy.
+pub fn synthetic_policy(seed: u64) -> crate::contract::Policy {
+    let contract = synthetic_contract();
+    let weights = synthetic_weights(&contract, seed);
+    crate::contract::Policy { contract, weights }
+}
+
+/// Safety parameters for tick-by-tick tests: short ramps, no stand snap, auto walk.
+pub fn quick_safety_params() -> crate::safety::SafetyParams {
+    crate::safety::SafetyParams {
+        sensor_timeout_s: 0.1,
+        stand_ramp_s: 0.2,
+        stand_settle_s: 0.1,
+        stand_snap_rad: 0.0,
+        auto_walk: true,
+        max_tilt_rad: 0.8,
+        min_base_height_m: 0.7,
+        damping: crate::safety::DampingBehavior::Soften,
+    }
+}

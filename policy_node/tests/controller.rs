@@ -16,25 +16,11 @@ use policy_node::tick::Controller;
 const DT: f64 = 0.02;
 
 fn policy() -> Policy {
-    let c = synthetic_contract();
-    let w = synthetic_weights(&c, 11);
-    Policy {
-        contract: c,
-        weights: w,
-    }
+    synthetic_policy(11)
 }
 
 fn params() -> SafetyParams {
-    SafetyParams {
-        sensor_timeout_s: 0.1,
-        stand_ramp_s: 0.2,
-        stand_settle_s: 0.1,
-        stand_snap_rad: 0.0,
-        auto_walk: true,
-        max_tilt_rad: 0.8,
-        min_base_height_m: 0.7,
-        damping: DampingBehavior::Soften,
-    }
+    quick_safety_params()
 }
 
 fn controller(p: SafetyParams) -> Controller {

@@ -7,7 +7,7 @@ use msgs::sensor_msgs::{Imu, JointState};
 use policy_node::command::CommandParams;
 use policy_node::contract::Policy;
 use policy_node::imu_mount::ImuMount;
-use policy_node::safety::{DampingBehavior, Mode, Operator, Reason, SafetyParams};
+use policy_node::safety::{Mode, Operator, Reason, SafetyParams};
 use policy_node::target_rate::RateLimiter;
 use policy_node::test_support::*;
 use policy_node::tick::Controller;
@@ -16,25 +16,11 @@ use std::f64::consts::PI;
 const DT: f64 = 0.02;
 
 fn policy() -> Policy {
-    let c = synthetic_contract();
-    let w = synthetic_weights(&c, 11);
-    Policy {
-        contract: c,
-        weights: w,
-    }
+    synthetic_policy(11)
 }
 
 fn params() -> SafetyParams {
-    SafetyParams {
-        sensor_timeout_s: 0.1,
-        stand_ramp_s: 0.2,
-        stand_settle_s: 0.1,
-        stand_snap_rad: 0.0,
-        auto_walk: true,
-        max_tilt_rad: 0.8,
-        min_base_height_m: 0.7,
-        damping: DampingBehavior::Soften,
-    }
+    quick_safety_params()
 }
 
 fn controller() -> Controller {
