@@ -9,6 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from robot_states import standing
 from sim_bridge import box
 
 from reemc_train import actuation, mdp
@@ -86,43 +87,26 @@ def test_v1_configuration_draws_as_before(robot: Robot) -> None:
     np.testing.assert_array_equal(ps.kp_scale, u(k[3], dr.kp_scale, (robot.nu,)))
     np.testing.assert_array_equal(ps.effort_blend, np.ones(robot.nu))
     rc = robot_consts(robot, V1)
-    rs = _rest(rc)
+    rs = standing(rc)
     ms = mdp.reset_mdp(V1, rc, rs, jax.random.PRNGKey(0))
     np.testing.assert_array_equal(ms.imu_quat, [1.0, 0.0, 0.0, 0.0])
     assert float(ms.noise_scale) == 1.0
     assert int(ms.next_cmd_tick) == round(V1.cmd_resample_s / rc.dt)
 
 
-def _rest(rc: mdp.RobotConsts) -> mdp.RobotState:
-    w = rc.mass * 9.81
-    return mdp.RobotState(
-        base_pos=jnp.array([0.0, 0.0, 0.8]),
-        base_quat=jnp.array([1.0, 0.0, 0.0, 0.0]),
-        base_linvel=jnp.zeros(3),
-        gyro=jnp.zeros(3),
-        q=rc.default_q,
-        qd=jnp.zeros(12),
-        tau=jnp.zeros(12),
-        foot_force=jnp.array([w / 2, w / 2]),
-        foot_linvel=jnp.zeros((2, 3)),
-        foot_pos=jnp.array([[0.0, 0.075, 0.0], [0.0, -0.075, 0.0]]),
-        head_pos=jnp.array([0.0, 0.0, 1.48]),
-    )
-
-
 def test_imu_mount_shows_in_projected_gravity_and_yaw_rate(robot: Robot) -> None:
     rc = robot_consts(robot, BOX)
-    ms = mdp.reset_mdp(BOX, rc, _rest(rc), jax.random.PRNGKey(0))
+    ms = mdp.reset_mdp(BOX, rc, standing(rc), jax.random.PRNGKey(0))
     roll = np.deg2rad(3.0)
     mount = mdp.quat_from_rpy(jnp.asarray(roll), jnp.zeros(()), jnp.zeros(()))
     ms = ms._replace(imu_quat=mount)
     quiet = dataclasses.replace(BOX, dr=dataclasses.replace(BOX.dr, enabled=False))
-    obs = mdp.observation(quiet, rc, _rest(rc), ms, None)
+    obs = mdp.observation(quiet, rc, standing(rc), ms, None)
     g = np.asarray(obs[mdp.OBS_SLICES["projected_gravity"]])
     # at rest, level base: gravity seen 3 degrees off in the IMU's roll
     assert np.degrees(np.arctan2(g[1], -g[2])) == pytest.approx(-3.0, abs=1e-4)
     # a pure yaw rate of the base shows as cos(3 deg) of it about the IMU's z
-    spin = _rest(rc)._replace(gyro=jnp.array([0.0, 0.0, 1.0]))
+    spin = standing(rc)._replace(gyro=jnp.array([0.0, 0.0, 1.0]))
     obs = mdp.observation(quiet, rc, spin, ms, None)
     assert float(obs[0]) == pytest.approx(BOX.yaw_rate_obs_scale * np.cos(roll), rel=1e-5)
 
@@ -131,7 +115,7 @@ def test_box_draws_imu_mounts_and_noise_within_their_ranges(robot: Robot) -> Non
     rc = robot_consts(robot, BOX)
     tilts, noise = [], []
     for i in range(200):
-        ms = mdp.reset_mdp(BOX, rc, _rest(rc), jax.random.PRNGKey(i))
+        ms = mdp.reset_mdp(BOX, rc, standing(rc), jax.random.PRNGKey(i))
         g = np.asarray(mdp.quat_rotate_inverse(ms.imu_quat, jnp.array([0.0, 0.0, -1.0])))
         tilts.append(np.degrees(np.arccos(-g[2])))
         noise.append(float(ms.noise_scale))
@@ -143,7 +127,7 @@ def test_box_draws_imu_mounts_and_noise_within_their_ranges(robot: Robot) -> Non
 
 def test_commands_change_every_one_to_three_seconds(robot: Robot) -> None:
     rc = robot_consts(robot, BOX)
-    rs = _rest(rc)
+    rs = standing(rc)
     ms = mdp.reset_mdp(BOX, rc, rs, jax.random.PRNGKey(1))
     step = jax.jit(lambda m: mdp.step_mdp(BOX, rc, rs, m, jnp.zeros(12)).ms)
     changes, last = [], ms.command

@@ -9,6 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from robot_states import standing
 
 from reemc_train import mdp
 from reemc_train.robot import Robot
@@ -40,24 +41,6 @@ def test_paper_weights_are_the_published_ones() -> None:
 @pytest.fixture(scope="module")
 def rc(robot: Robot) -> mdp.RobotConsts:
     return robot_consts(robot, CFG)
-
-
-def standing(rc: mdp.RobotConsts, **kw: object) -> mdp.RobotState:
-    w = rc.mass * 9.81
-    rs = mdp.RobotState(
-        base_pos=jnp.array([0.0, 0.0, 0.8]),
-        base_quat=jnp.array([1.0, 0.0, 0.0, 0.0]),
-        base_linvel=jnp.zeros(3),
-        gyro=jnp.zeros(3),
-        q=rc.default_q,
-        qd=jnp.zeros(12),
-        tau=jnp.zeros(12),
-        foot_force=jnp.array([w / 2, w / 2]),
-        foot_linvel=jnp.zeros((2, 3)),
-        foot_pos=jnp.array([[0.0, 0.075, 0.0], [0.0, -0.075, 0.0]]),
-        head_pos=jnp.array([0.0, 0.0, 1.48]),
-    )
-    return rs._replace(**kw)  # type: ignore[arg-type]
 
 
 def mstate(rc: mdp.RobotConsts, cmd=(0.0, 0.0, 0.0), tick: int = 0, **kw: object) -> mdp.MdpState:
