@@ -35,6 +35,46 @@ def demo_argv(out: Path, policy: Path | str) -> list[str]:
     return [sys.executable, "-m", "reemc_tools.demo", "--out", str(out), "--policy", str(policy)]
 
 
+DEBUG_TARGET = ROOT / "target" / "debug"
+
+
+def build_debug_node(examples: bool = False) -> None:
+    """The debug `policy_node` (with `examples`, its examples too) the node-level tests run."""
+    need = [DEBUG_TARGET / "policy_node"]
+    need += [DEBUG_TARGET / "examples" / "replay"] if examples else []
+    if not all(p.exists() for p in need):
+        cmd = ["cargo", "build", "-p", "policy_node", "--bins"]
+        subprocess.run(cmd + (["--examples"] if examples else []), cwd=ROOT, check=True)
+
+
+def run_file_in_netns(file: str, flag: str, domain: int, timeout_s: float = 120.0) -> None:
+    """Run `python FILE FLAG` inside `unshare -n` with loopback up (nothing leaves the host) in
+    ROS_DOMAIN_ID `domain`; its output is shown, and it must exit 0 having printed INNER OK."""
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_DISTRO="jazzy")
+    env.pop("ROS_AUTOMATIC_DISCOVERY_RANGE", None)
+    r = subprocess.run(
+        [
+            "unshare",
+            "-n",
+            "bash",
+            "-c",
+            f"ip link set lo up && exec {sys.executable} {file} {flag}",
+        ],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=timeout_s,
+        check=False,
+    )
+    sys.stdout.write(r.stdout[-6000:])
+    sys.stderr.write(r.stderr[-6000:])
+    assert r.returncode == 0, (
+        f"inner DDS test {flag} of {Path(file).name} failed (rc {r.returncode})"
+    )
+    assert "INNER OK" in r.stdout
+
+
 def node_binary() -> Path:
     for p in (
         ROOT / "target" / "release" / "policy_node",

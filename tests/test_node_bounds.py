@@ -20,41 +20,18 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import _sil
+
 ROOT = Path(__file__).resolve().parent.parent
 POLICY = ROOT / "weights" / "random_init"
 TARGET = ROOT / "target" / "debug"
 BIG = 1 << 20
 
 
-def _build() -> None:
-    if not (TARGET / "policy_node").exists():
-        subprocess.run(["cargo", "build", "-p", "policy_node", "--bins"], cwd=ROOT, check=True)
-
-
 def test_node_bounds_logs_and_counts_undecodable_messages() -> None:
     assert POLICY.joinpath("policy.json").exists(), f"missing exported policy {POLICY}"
-    _build()
-    env = dict(os.environ, ROS_DOMAIN_ID="43", ROS_DISTRO="jazzy")
-    env.pop("ROS_AUTOMATIC_DISCOVERY_RANGE", None)
-    r = subprocess.run(
-        [
-            "unshare",
-            "-n",
-            "bash",
-            "-c",
-            f"ip link set lo up && exec {sys.executable} {__file__} --inner",
-        ],
-        cwd=ROOT,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=120,
-        check=False,
-    )
-    sys.stdout.write(r.stdout[-6000:])
-    sys.stderr.write(r.stderr[-6000:])
-    assert r.returncode == 0, f"inner DDS test failed (rc {r.returncode})"
-    assert "INNER OK" in r.stdout
+    _sil.build_debug_node()
+    _sil.run_file_in_netns(__file__, "--inner", 43)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -22,6 +22,8 @@ import sys
 import time
 from pathlib import Path
 
+import _sil
+
 ROOT = Path(__file__).resolve().parent.parent
 POLICY = ROOT / "weights" / "random_init"
 TARGET = ROOT / "target" / "debug"
@@ -51,37 +53,10 @@ REPLAY_PARAMS = [
 N_TICKS = 40
 
 
-def _build() -> None:
-    if not (TARGET / "policy_node").exists() or not (TARGET / "examples" / "replay").exists():
-        subprocess.run(
-            ["cargo", "build", "-p", "policy_node", "--bins", "--examples"], cwd=ROOT, check=True
-        )
-
-
 def _run_inner(flag: str, domain: int) -> None:
     assert POLICY.joinpath("policy.json").exists(), f"missing exported policy {POLICY}"
-    _build()
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_DISTRO="jazzy")
-    env.pop("ROS_AUTOMATIC_DISCOVERY_RANGE", None)
-    r = subprocess.run(
-        [
-            "unshare",
-            "-n",
-            "bash",
-            "-c",
-            f"ip link set lo up && exec {sys.executable} {__file__} {flag}",
-        ],
-        cwd=ROOT,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=180,
-        check=False,
-    )
-    sys.stdout.write(r.stdout[-6000:])
-    sys.stderr.write(r.stderr[-6000:])
-    assert r.returncode == 0, f"inner DDS test {flag} failed (rc {r.returncode})"
-    assert "INNER OK" in r.stdout
+    _sil.build_debug_node(examples=True)
+    _sil.run_file_in_netns(__file__, flag, domain, timeout_s=180)
 
 
 def test_node_against_cyclone_in_private_netns() -> None:

@@ -12,40 +12,17 @@ import sys
 import time
 from pathlib import Path
 
+import _sil
+
 ROOT = Path(__file__).resolve().parent.parent
 POLICY = ROOT / "weights" / "random_init"
 TARGET = ROOT / "target" / "debug"
 
 
-def _build() -> None:
-    if not (TARGET / "policy_node").exists():
-        subprocess.run(["cargo", "build", "-p", "policy_node", "--bins"], cwd=ROOT, check=True)
-
-
 def test_node_applies_or_explains_its_realtime_settings() -> None:
     assert POLICY.joinpath("policy.json").exists(), f"missing exported policy {POLICY}"
-    _build()
-    env = dict(os.environ, ROS_DOMAIN_ID="44", ROS_DISTRO="jazzy")
-    env.pop("ROS_AUTOMATIC_DISCOVERY_RANGE", None)
-    r = subprocess.run(
-        [
-            "unshare",
-            "-n",
-            "bash",
-            "-c",
-            f"ip link set lo up && exec {sys.executable} {__file__} --inner",
-        ],
-        cwd=ROOT,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=120,
-        check=False,
-    )
-    sys.stdout.write(r.stdout[-6000:])
-    sys.stderr.write(r.stderr[-6000:])
-    assert r.returncode == 0, f"inner DDS test failed (rc {r.returncode})"
-    assert "INNER OK" in r.stdout
+    _sil.build_debug_node()
+    _sil.run_file_in_netns(__file__, "--inner", 44)
 
 
 def _state_and_log(params: list[str], log_path: Path) -> tuple[dict, str]:
