@@ -27,17 +27,6 @@ from reemc_tools import proctree
 import _sil
 
 MODULE = "test_type_hash"
-RIHS01 = _sil.ROOT / "msgs" / "msg_defs" / "rihs01.txt"
-
-
-def _hashes() -> dict[str, str]:
-    """DDS type name (`pkg::msg::dds_::T_`) -> RIHS01 hash."""
-    out = {}
-    for line in RIHS01.read_text().splitlines():
-        name, h = line.split()
-        pkg, _, typ = name.split("/")
-        out[f"{pkg}::msg::dds_::{typ}_"] = h
-    return out
 
 
 def _endpoints(dp, wait_s: float) -> list:
@@ -73,7 +62,8 @@ def inner_type_hashes_in_user_data() -> None:
     from sim_bridge import dds, msgs
 
     dds.configure_cyclone()
-    hashes = _hashes()
+    hashes = dds.type_hashes()  # msgs/msg_defs/rihs01.txt, parsed once by the bridge's code
+    assert hashes, "msgs/msg_defs/rihs01.txt not found beside sim_bridge"
     domain = dds.domain_id_from_env()
     obs = DomainParticipant(domain)
 
