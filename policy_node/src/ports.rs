@@ -60,6 +60,45 @@ mod ty {
 /// Most samples taken from one subscription per drain (bounds the work per wake-up).
 const MAX_DRAIN: usize = 1000;
 
+/// A set of the node's subscriptions, by their poll tokens: the ones with news to take.
+/// `mio` reports a subscription readable when a sample has arrived since its last `take()`
+/// (RustDDS writes a notification after the sample is in the reader's cache, and `take()`
+/// reads the notifications first), so a drain may skip every subscription not in the set.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Pending(u32);
+
+impl Pending {
+    /// Every subscription: a full drain.
+    pub const ALL: Pending = Pending(u32::MAX);
+
+    pub fn mark(&mut self, token: Token) {
+        if token.0 < 32 {
+            self.0 |= 1 << token.0;
+        }
+    }
+
+    /// Whether `token` was in the set; it is not any more.
+    fn take(&mut self, token: Token) -> bool {
+        let bit = 1u32.checked_shl(token.0 as u32).unwrap_or(0);
+        let had = self.0 & bit != 0;
+        self.0 &= !bit;
+        had
+    }
+}
+
+/// The poll token of each subscription (also its bit in [`Pending`]).
+mod token {
+    use super::Token;
+    pub const JOINT_STATES: Token = Token(0);
+    pub const IMU: Token = Token(1);
+    pub const CMD_VEL: Token = Token(2);
+    pub const CMD_VEL_STAMPED: Token = Token(3);
+    pub const OPERATOR: Token = Token(4);
+    pub const BASE_HEIGHT: Token = Token(5);
+    pub const CLOCK: Token = Token(6);
+    pub const ESTOP: Token = Token(7);
+}
+
 /// Split an absolute topic name into a ros2-client `Name`; relative names go under `namespace`.
 pub fn topic_name(topic: &str, namespace: &str) -> Result<Name> {
     let full = if topic.starts_with('/') {
@@ -87,6 +126,7 @@ pub fn wall_time() -> Time {
 struct In<M> {
     sub: Subscription<M>,
     topic: String,
+    token: Token,
     warn_undecodable: bool,
 }
 
@@ -97,6 +137,7 @@ impl<M: 'static + DeserializeOwned> In<M> {
         topic: &str,
         ty: (&str, &str),
         qos: QosProfile,
+        token: Token,
     ) -> Result<In<M>> {
         let t = dds_topic(node, cfg, topic, ty, &qos)?;
         let sub = node
@@ -105,23 +146,34 @@ impl<M: 'static + DeserializeOwned> In<M> {
         Ok(In {
             sub,
             topic: topic.to_owned(),
+            token,
             warn_undecodable: true,
         })
     }
 
-    /// Take what has arrived (edge-triggered: drain all; cheap when empty, robust to missed
-    /// events), feeding each message with `feed`.
-    fn drain(&mut self, inbox: &mut Inbox<'_>, mut feed: impl FnMut(&mut Inbox<'_>, M)) {
+    /// If this subscription is `pending`, take all that has arrived (the poll is
+    /// edge-triggered), feeding each message with `feed`; it stays pending if the bound on one
+    /// drain left samples behind.
+    fn drain(
+        &mut self,
+        inbox: &mut Inbox<'_>,
+        pending: &mut Pending,
+        mut feed: impl FnMut(&mut Inbox<'_>, M),
+    ) {
+        if !pending.take(self.token) {
+            return;
+        }
         for _ in 0..MAX_DRAIN {
             match self.sub.take() {
                 Ok(Some((m, _))) => {
                     self.warn_undecodable = true;
                     feed(inbox, m);
                 }
-                Ok(None) => break,
+                Ok(None) => return,
                 Err(e) => self.undecodable(inbox, &e),
             }
         }
+        pending.mark(self.token);
     }
 
     fn undecodable(&mut self, inbox: &mut Inbox<'_>, e: &ReadError) {
@@ -138,8 +190,8 @@ impl<M: 'static + DeserializeOwned> In<M> {
         }
     }
 
-    fn register(&mut self, registry: &Registry, token: Token) -> std::io::Result<()> {
-        registry.register(&mut self.sub, token, Interest::READABLE)
+    fn register(&mut self, registry: &Registry) -> std::io::Result<()> {
+        registry.register(&mut self.sub, self.token, Interest::READABLE)
     }
 }
 
@@ -223,9 +275,23 @@ impl Ports {
             )?);
         }
         Ok(Ports {
-            joint_states: In::new(node, c, &c.joint_states_topic, ty::JOINT_STATE, SENSOR_QOS)?,
-            imu: In::new(node, c, &c.imu_topic, ty::IMU, SENSOR_QOS)?,
-            cmd: In::new(node, c, &c.cmd_vel_topic, ty::TWIST, SENSOR_QOS)?,
+            joint_states: In::new(
+                node,
+                c,
+                &c.joint_states_topic,
+                ty::JOINT_STATE,
+                SENSOR_QOS,
+                token::JOINT_STATES,
+            )?,
+            imu: In::new(node, c, &c.imu_topic, ty::IMU, SENSOR_QOS, token::IMU)?,
+            cmd: In::new(
+                node,
+                c,
+                &c.cmd_vel_topic,
+                ty::TWIST,
+                SENSOR_QOS,
+                token::CMD_VEL,
+            )?,
             cmd_stamped: optional(!c.cmd_vel_stamped_topic.is_empty(), || {
                 In::new(
                     node,
@@ -233,20 +299,42 @@ impl Ports {
                     &c.cmd_vel_stamped_topic,
                     ty::TWIST_STAMPED,
                     SENSOR_QOS,
+                    token::CMD_VEL_STAMPED,
                 )
             })?,
-            operator: In::new(node, c, &c.operator_topic, ty::STRING, RELIABLE_IN_QOS)?,
+            operator: In::new(
+                node,
+                c,
+                &c.operator_topic,
+                ty::STRING,
+                RELIABLE_IN_QOS,
+                token::OPERATOR,
+            )?,
             height: optional(!c.base_height_topic.is_empty(), || {
-                In::new(node, c, &c.base_height_topic, ty::ODOMETRY, SENSOR_QOS)
+                In::new(
+                    node,
+                    c,
+                    &c.base_height_topic,
+                    ty::ODOMETRY,
+                    SENSOR_QOS,
+                    token::BASE_HEIGHT,
+                )
             })?,
             // Our own /clock reader with the right type (ros2-client's built-in one declares
             // builtin_interfaces/Time, which a strict peer such as Cyclone does not match).
             clock: optional(c.use_sim_time, || {
-                In::new(node, c, "/clock", ty::CLOCK, SENSOR_QOS)
+                In::new(node, c, "/clock", ty::CLOCK, SENSOR_QOS, token::CLOCK)
             })?,
             // Reliable: an emergency stop must not be a best-effort sample.
             estop: optional(!c.estop_topic.is_empty(), || {
-                In::new(node, c, &c.estop_topic, ty::BOOL, RELIABLE_IN_QOS)
+                In::new(
+                    node,
+                    c,
+                    &c.estop_topic,
+                    ty::BOOL,
+                    RELIABLE_IN_QOS,
+                    token::ESTOP,
+                )
             })?,
             trajectories,
             controllers,
@@ -281,23 +369,23 @@ impl Ports {
         })
     }
 
-    /// Wake the poll on every subscription.
+    /// Wake the poll on every subscription, each with its own token.
     pub fn register(&mut self, registry: &Registry) -> std::io::Result<()> {
-        self.joint_states.register(registry, Token(0))?;
-        self.imu.register(registry, Token(1))?;
-        self.cmd.register(registry, Token(2))?;
+        self.joint_states.register(registry)?;
+        self.imu.register(registry)?;
+        self.cmd.register(registry)?;
         if let Some(s) = self.cmd_stamped.as_mut() {
-            s.register(registry, Token(3))?;
+            s.register(registry)?;
         }
-        self.operator.register(registry, Token(4))?;
+        self.operator.register(registry)?;
         if let Some(s) = self.height.as_mut() {
-            s.register(registry, Token(5))?;
+            s.register(registry)?;
         }
         if let Some(s) = self.clock.as_mut() {
-            s.register(registry, Token(6))?;
+            s.register(registry)?;
         }
         if let Some(s) = self.estop.as_mut() {
-            s.register(registry, Token(7))?;
+            s.register(registry)?;
         }
         Ok(())
     }
@@ -307,13 +395,14 @@ impl Ports {
     /// height. Commands come before sensors because in lockstep the sensors' stamps move the
     /// clock: a Twist sent after tick k's answer is timed at tick k whether the node wakes for
     /// it alone or only together with tick k+1's sensors (how busy the host is must not decide
-    /// when a command goes stale).
-    pub fn drain(&mut self, inbox: &mut Inbox<'_>) {
+    /// when a command goes stale). Only the `pending` subscriptions are taken from; each
+    /// leaves the set (unless the bound on one drain left samples behind).
+    pub fn drain(&mut self, inbox: &mut Inbox<'_>, pending: &mut Pending) {
         if let Some(s) = self.clock.as_mut() {
-            s.drain(inbox, |i, m| i.clock(m.clock, Instant::now()));
+            s.drain(inbox, pending, |i, m| i.clock(m.clock, Instant::now()));
         }
         if let Some(s) = self.estop.as_mut() {
-            s.drain(inbox, |i, m| {
+            s.drain(inbox, pending, |i, m| {
                 if m.data != i.ctl.estop() {
                     warn!(
                         "emergency stop {}",
@@ -324,27 +413,27 @@ impl Ports {
             });
         }
         let refusals = &mut self.refusals;
-        self.cmd.drain(inbox, |i, m| {
+        self.cmd.drain(inbox, pending, |i, m| {
             log_refusal(refusals, &i.command(&m, Instant::now()));
         });
         if let Some(s) = self.cmd_stamped.as_mut() {
-            s.drain(inbox, |i, m| {
+            s.drain(inbox, pending, |i, m| {
                 let wall_s = wall_time().as_secs_f64();
                 log_refusal(refusals, &i.command_stamped(&m, Instant::now(), wall_s));
             });
         }
-        self.joint_states.drain(inbox, |i, m| {
+        self.joint_states.drain(inbox, pending, |i, m| {
             if let Err(err) = i.joint_state(&m, Instant::now()) {
                 debug!("rejected JointState: {err}");
             }
         });
-        self.imu.drain(inbox, |i, m| {
+        self.imu.drain(inbox, pending, |i, m| {
             if let Err(err) = i.imu(&m, Instant::now()) {
                 debug!("rejected Imu: {err}");
             }
         });
         self.operator
-            .drain(inbox, |i, m| match m.data.parse::<Operator>() {
+            .drain(inbox, pending, |i, m| match m.data.parse::<Operator>() {
                 Ok(op) if op == Operator::Reset && i.ctl.estop() => {
                     warn!("operator request: Reset refused: the emergency stop is engaged");
                     i.operator(op); // the controller refuses it too
@@ -356,7 +445,7 @@ impl Ports {
                 Err(err) => warn!("{err}"),
             });
         if let Some(s) = self.height.as_mut() {
-            s.drain(inbox, |i, m| {
+            s.drain(inbox, pending, |i, m| {
                 i.base_height(m.pose.pose.position.z, Instant::now())
             });
         }
@@ -482,6 +571,26 @@ fn log_refusal(refusals: &mut RefusalLog, outcome: &Result<(), CommandError>) {
 mod tests {
     use super::*;
     use ros2_client::NodeName;
+
+    #[test]
+    fn pending_subscriptions_leave_the_set_when_taken() {
+        let mut p = Pending::default();
+        assert!(!p.take(token::IMU));
+        p.mark(token::IMU);
+        p.mark(token::CLOCK);
+        assert!(p.take(token::IMU));
+        assert!(!p.take(token::IMU), "taken once");
+        assert!(p.take(token::CLOCK));
+        assert_eq!(p, Pending::default());
+        // a token no subscription has is ignored, not a panic
+        p.mark(Token(40));
+        assert!(!p.take(Token(40)));
+        assert_eq!(p, Pending::default());
+        let mut all = Pending::ALL;
+        for t in 0..8 {
+            assert!(all.take(Token(t)), "{t}");
+        }
+    }
 
     #[test]
     fn topic_names_map_to_dds_names() {
