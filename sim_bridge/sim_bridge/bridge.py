@@ -748,7 +748,9 @@ class Bridge:
             if duration_s is not None and ticks * sim.control_period_s >= duration_s - 1e-9:
                 break
             pacer.wait()
-            self._handle_resets()
+            if self._handle_resets():
+                # sim time went back to 0: a window spanning it would report a wrong factor
+                window_wall, window_sim = time.perf_counter(), sim.time_ns
             for source, cmd in self.io.take_all_commands(0.0):
                 if self.handle_any(source, cmd):
                     self._note_age((sim.time_ns - msgs.ns_from_time(cmd.header.stamp)) * 1e-6)

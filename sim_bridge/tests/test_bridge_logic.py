@@ -218,6 +218,33 @@ def test_realtime_diagnoses_a_silent_command_topic_once(caplog):
     assert caplog.text.count("DIAGNOSIS") == 1
 
 
+def test_realtime_factor_window_restarts_at_a_reset(caplog):
+    """After a reset the factor is reported over sim time since the reset, not over a window
+    that began before it (which logged nothing for as long as the sim had run, then ~0)."""
+    io = FakeIO()
+    b = Bridge(Sim(), io, BridgeOptions(report_every_s=0.1))
+    real_take = io.take_resets
+    done = []
+
+    def take_resets():
+        if not done and b.sim.time_s >= 0.35:  # after three reports
+            done.append(True)
+            io.resets.append(msgs.String(data=""))
+        return real_take()
+
+    io.take_resets = take_resets
+    with caplog.at_level(logging.INFO, logger="sim_bridge"):
+        b.run_realtime(duration_s=0.8)
+    factors = [
+        float(r.getMessage().split()[2])
+        for r in caplog.records
+        if "real-time factor" in r.getMessage()
+    ]
+    assert b.stats.resets == 1
+    assert len(factors) >= 6, factors  # reports go on right after the reset …
+    assert min(factors) > 0.5, factors  # … each over its own 0.1 s
+
+
 def test_republishing_a_tick_keeps_lockstep_deterministic():
     """A republished sample is the same sample: noise is drawn once per tick."""
     from sim_bridge.sim import NoiseConfig, SimConfig
