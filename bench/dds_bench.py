@@ -513,6 +513,14 @@ def inner_jitter(a: argparse.Namespace) -> None:
             "p99": ns["p99"] / fs["p99"] if fs.get("p99") else None,
             "within_1.25x": bool(ns["p50"] <= 1.25 * fs["p50"] and ns["p99"] <= 1.25 * fs["p99"]),
         }
+        # The node's own wait without its work: node / this is the work's share, this / sleep
+        # the wait mechanism's.
+        ps = res["floor"].get("poll_then_sleep", {}).get("period_error_us", {})
+        if ps.get("p50") and ps.get("p99"):
+            res["node_over_poll_then_sleep"] = {
+                "p50": ns["p50"] / ps["p50"],
+                "p99": ns["p99"] / ps["p99"],
+            }
     write_json(Path(a.out), res)
     np.save(Path(a.out).with_suffix(".npy"), err.astype(np.int64))
     io.close()

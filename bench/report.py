@@ -348,7 +348,11 @@ def main() -> None:
         )
         for k, lab in (
             ("sleep", "floor: absolute-deadline `thread::sleep` loop"),
-            ("mio_poll", "floor: absolute-deadline `mio::Poll` loop (the node's mechanism)"),
+            (
+                "poll_then_sleep",
+                "floor: `mio::Poll` until 1.5 ms before, then `thread::sleep` (the node's wait, without its work)",
+            ),
+            ("mio_poll", "floor: absolute-deadline `mio::Poll` loop (before 2026-12-15)"),
         ):
             f = j.get("floor", {}).get(k)
             if f:

@@ -2,8 +2,10 @@
 //! node's real-time loop. Two absolute-deadline loops run side by side for the same duration:
 //!
 //! * `sleep`: `std::thread::sleep(deadline - now)` (clock_nanosleep, nanosecond timeout);
-//! * `mio_poll`: `mio::Poll::poll(timeout = deadline - now)` then re-poll until the deadline is
-//!   reached — the mechanism `policy_node`'s real-time loop uses (epoll, millisecond timeout).
+//! * `poll_then_sleep`: `mio::Poll::poll` until [`EARLY_WAKE`] before the deadline (epoll,
+//!   millisecond timeout), then `thread::sleep` the rest: the wait of `policy_node`'s real-time
+//!   loop, without its work (so node vs this loop is the node's work, this loop vs `sleep` the
+//!   mechanism's cost).
 //!
 //! For each wake-up it records the lateness behind the deadline and the period error
 //! |Δt − period|; a wake-up more than one period late is an overrun.
@@ -16,6 +18,7 @@
 use anyhow::Result;
 use clap::Parser;
 use policy_node::realtime::{self, InForce, RealtimeSettings};
+use policy_node::schedule::EARLY_WAKE;
 use reemc_bench::{write_samples, Stats};
 use ros2_client::dds::rustdds::mio1::{Events, Poll};
 use serde_json::json;
@@ -49,7 +52,7 @@ struct Run {
     overruns: u64,
 }
 
-fn run(period: Duration, ticks: usize, use_poll: bool) -> Result<Run> {
+fn run(period: Duration, ticks: usize, poll_first: bool) -> Result<Run> {
     let mut poll = Poll::new()?;
     let mut events = Events::with_capacity(4);
     let start = Instant::now();
@@ -66,10 +69,11 @@ fn run(period: Duration, ticks: usize, use_poll: bool) -> Result<Run> {
             if now >= deadline {
                 break;
             }
-            if use_poll {
-                poll.poll(&mut events, Some(deadline - now))?;
+            let rem = deadline - now;
+            if poll_first && rem > EARLY_WAKE {
+                poll.poll(&mut events, Some(rem - EARLY_WAKE))?;
             } else {
-                std::thread::sleep(deadline - now);
+                std::thread::sleep(rem);
             }
         }
         let now = Instant::now();
@@ -119,13 +123,13 @@ fn main() -> Result<()> {
     let mut res = serde_json::Map::new();
     res.insert(
         "realtime".into(),
-        json!({"sleep": in_force, "mio_poll": poll_in_force, "summary": in_force.to_string()}),
+        json!({"sleep": in_force, "poll_then_sleep": poll_in_force, "summary": in_force.to_string()}),
     );
-    for (k, r) in [("sleep", &s), ("mio_poll", &p)] {
+    for (k, r) in [("sleep", &s), ("poll_then_sleep", &p)] {
         let late = Stats::from_ns(&r.lateness_ns);
         let err = Stats::from_ns(&r.period_err_ns);
         println!(
-            "{k:8}: period error {err}; lateness {late}; overruns {}",
+            "{k:15}: period error {err}; lateness {late}; overruns {}",
             r.overruns
         );
         res.insert(
@@ -139,7 +143,7 @@ fn main() -> Result<()> {
             path,
             &[
                 ("sleep_period_err", &s.period_err_ns),
-                ("mio_poll_period_err", &p.period_err_ns),
+                ("poll_then_sleep_period_err", &p.period_err_ns),
             ],
         )?;
     }
