@@ -9,7 +9,8 @@ time in five), published at 20 Hz like a joystick; a 0.2 s push of 40-120 N in a
 horizontal direction every 15-40 s; 2-3 ticks without sensors every 10-30 s (below the node's
 0.1 s sensor timeout). It reports falls (base below 0.55 m; the harness then resets the sim and
 the node and goes on), RSS of both processes every 5 s and its growth after the first minute
-(target <= 5 %), CPU per tick of both, the node's overruns and the bridge's late ticks, every
+(target <= 5 %), CPU per tick of both, the node's overruns (against those of a bare sleep loop
+beside it, `rt_floor`: the machine's own stalls) and the bridge's late ticks, every
 safety transition, /cmd_vel messages sent vs counted by the node (lost or repeated), and
 /joint_commands stamps (gaps, repeats). The plot shows them over time.
 
@@ -40,6 +41,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import REPO, cpu_ns, machine, rss_kib, write_json  # noqa: E402
 
 NODE_BIN = REPO / "target" / "release" / "policy_node"
+FLOOR_BIN = REPO / "target" / "release" / "rt_floor"  # cargo build --release -p reemc_bench
 POLICY = REPO / "weights" / "reemc_walk_v1"
 FALL_Z = 0.55  # base height (m): below it the robot is down
 SAMPLE_EVERY_S = 5.0
@@ -185,6 +187,15 @@ def inner(a: argparse.Namespace) -> None:
     nlog = (out / "policy_node.log").open("w")
     bridge = proctree.popen(bridge_argv, stdout=blog, stderr=subprocess.STDOUT, env=env, cwd=REPO)
     node = proctree.popen(node_argv, stdout=nlog, stderr=subprocess.STDOUT, env=env, cwd=REPO)
+    # A witness of the machine itself: a bare absolute-deadline sleep loop at the node's period
+    # and nice, beside it for the whole soak. Its overruns are stalls no program could avoid,
+    # so the node's own overruns can be told from the host's.
+    witness = None
+    if FLOOR_BIN.exists():
+        witness_argv = [str(FLOOR_BIN), "--period-s", str(period), "--duration-s", str(duration)]
+        witness_argv += ["--out", str(out / "rt_floor.json")]
+        (out / "rt_floor.json").unlink(missing_ok=True)
+        witness = proctree.popen(witness_argv, stdout=subprocess.DEVNULL, cwd=REPO)
 
     # /cmd_vel is reliable and volatile: what is written before the node matches is not for it
     end = time.monotonic() + 60.0
@@ -282,6 +293,7 @@ def inner(a: argparse.Namespace) -> None:
                     gt_stamp_s = 1e9
             if now >= next_sample:
                 row: dict[str, Any] = {"t": round(t, 2)}
+                row["node_overruns"] = last_state.get("loop", {}).get("overruns")
                 ticks = {"node": int(last_state.get("counters", {}).get("ticks", 0))}
                 ticks["bridge"] = gt_count
                 for who, p in (("bridge", bridge), ("node", node)):
@@ -304,7 +316,12 @@ def inner(a: argparse.Namespace) -> None:
                     last_state = json.loads(s.data)
             for m in jc_r.take(0.0, max_samples=1024):
                 jc_stamps.append(msgs.ns_from_time(m.header.stamp))
+        if witness is not None:
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                witness.wait(timeout=30.0)  # it ran for `duration` from about when the node did
     finally:
+        if witness is not None:
+            proctree.stop(witness, timeout_s=2.0)
         proctree.stop(node, timeout_s=5.0, sig=signal.SIGINT)
         proctree.stop(bridge, timeout_s=15.0, sig=signal.SIGINT)
         blog.close()
@@ -341,6 +358,7 @@ def inner(a: argparse.Namespace) -> None:
         },
         "node_loop": loop,
         "node_counters": counters,
+        "machine_stalls": stall_witness(out / "rt_floor.json"),
         "bridge": {
             k: bstats.get(k)
             for k in (
@@ -393,6 +411,21 @@ def inner(a: argparse.Namespace) -> None:
             }
         )
     )
+
+
+def stall_witness(path: Path) -> dict[str, Any] | str:
+    """What the bare sleep loop beside the soak saw: overruns (> 1 period late) and lateness."""
+    if not path.exists():
+        return f"no witness: {FLOOR_BIN} not built or did not finish"
+    f = json.loads(path.read_text())["sleep"]
+    late = f["lateness_us"]
+    return {
+        "what": "rt_floor's absolute-deadline thread::sleep loop at the node's period, beside",
+        "overruns": f["overruns"],
+        "ticks": f["ticks"],
+        "lateness_us_p99": late["p99"],
+        "lateness_us_max": late["max"],
+    }
 
 
 def _median(v: list[float]) -> float | None:
