@@ -196,6 +196,7 @@ def inner(a: argparse.Namespace) -> None:
         witness_argv += ["--out", str(out / "rt_floor.json")]
         (out / "rt_floor.json").unlink(missing_ok=True)
         witness = proctree.popen(witness_argv, stdout=subprocess.DEVNULL, cwd=REPO)
+    witness_t0 = time.monotonic()
 
     # /cmd_vel is reliable and volatile: what is written before the node matches is not for it
     end = time.monotonic() + 60.0
@@ -358,7 +359,7 @@ def inner(a: argparse.Namespace) -> None:
         },
         "node_loop": loop,
         "node_counters": counters,
-        "machine_stalls": stall_witness(out / "rt_floor.json"),
+        "machine_stalls": stall_witness(out / "rt_floor.json", witness_t0 - t_start, samples),
         "bridge": {
             k: bstats.get(k)
             for k in (
@@ -413,19 +414,42 @@ def inner(a: argparse.Namespace) -> None:
     )
 
 
-def stall_witness(path: Path) -> dict[str, Any] | str:
-    """What the bare sleep loop beside the soak saw: overruns (> 1 period late) and lateness."""
+def stall_witness(
+    path: Path, offset_s: float, samples: list[dict[str, Any]]
+) -> dict[str, Any] | str:
+    """What the bare sleep loop beside the soak saw (overruns, > 1 period late, and lateness),
+    its overruns on the soak's clock (`offset_s`: the witness's start on it), and the node's
+    overruns split by whether the witness stalled in the same 5 s sample window."""
     if not path.exists():
         return f"no witness: {FLOOR_BIN} not built or did not finish"
     f = json.loads(path.read_text())["sleep"]
     late = f["lateness_us"]
+    at = [round(x + offset_s, 2) for x in f.get("overrun_at_s", [])]
     return {
         "what": "rt_floor's absolute-deadline thread::sleep loop at the node's period, beside",
         "overruns": f["overruns"],
+        "overrun_at_s": at,
         "ticks": f["ticks"],
         "lateness_us_p99": late["p99"],
         "lateness_us_max": late["max"],
+        "node_overruns": node_overruns_by_stall(samples, at),
     }
+
+
+def node_overruns_by_stall(samples: list[dict[str, Any]], stalls_s: list[float]) -> dict[str, int]:
+    """The node's overruns (cumulative in the samples) in windows where the witness also
+    overran (1 s of slack each side) and in the others."""
+    out = {"with_a_machine_stall": 0, "without": 0}
+    prev_t, prev = 0.0, 0
+    for row in samples:
+        n = row.get("node_overruns")
+        if n is None:
+            continue
+        if n > prev:
+            hit = any(prev_t - 1.0 <= x <= row["t"] + 1.0 for x in stalls_s)
+            out["with_a_machine_stall" if hit else "without"] += n - prev
+        prev_t, prev = row["t"], n
+    return out
 
 
 def _median(v: list[float]) -> float | None:

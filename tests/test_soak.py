@@ -95,6 +95,16 @@ def test_stamp_gaps_and_rss_growth():
     assert soak.rss_growth(rows[:2], "x") is None
 
 
+def test_node_overruns_are_told_from_machine_stalls():
+    soak = _soak_module()
+    rows = [{"t": 0.0}, {"t": 5.0, "node_overruns": 0}, {"t": 10.0, "node_overruns": 2}]
+    rows += [{"t": 15.0, "node_overruns": 2}, {"t": 20.0, "node_overruns": 5}]
+    # the witness stalled at 7.3 s (inside 5-10 s), not in 15-20 s
+    assert soak.node_overruns_by_stall(rows, [7.3]) == {"with_a_machine_stall": 2, "without": 3}
+    assert soak.node_overruns_by_stall(rows, []) == {"with_a_machine_stall": 0, "without": 5}
+    assert soak.node_overruns_by_stall(rows, [20.5]) == {"with_a_machine_stall": 3, "without": 2}
+
+
 def _kind(reason: object) -> object:
     """A transition's reason kind (`/policy/state` writes `{"kind": ..., ...}`)."""
     return reason.get("kind") if isinstance(reason, dict) else reason

@@ -50,6 +50,8 @@ struct Run {
     lateness_ns: Vec<u64>,
     period_err_ns: Vec<u64>,
     overruns: u64,
+    /// When each overrun was seen (s since the loop started), to line up with other logs.
+    overrun_at_s: Vec<f64>,
 }
 
 fn run(period: Duration, ticks: usize, poll_first: bool) -> Result<Run> {
@@ -62,6 +64,7 @@ fn run(period: Duration, ticks: usize, poll_first: bool) -> Result<Run> {
         lateness_ns: Vec::with_capacity(ticks),
         period_err_ns: Vec::with_capacity(ticks),
         overruns: 0,
+        overrun_at_s: Vec::new(),
     };
     for _ in 0..ticks {
         loop {
@@ -80,6 +83,7 @@ fn run(period: Duration, ticks: usize, poll_first: bool) -> Result<Run> {
         let late = now - deadline;
         if late > period {
             r.overruns += 1;
+            r.overrun_at_s.push((now - start).as_secs_f64());
             let skipped = (late.as_nanos() / period.as_nanos()) as u32;
             deadline += period * skipped;
         }
@@ -134,7 +138,8 @@ fn main() -> Result<()> {
         );
         res.insert(
             k.into(),
-            json!({"period_error_us": err, "lateness_us": late, "overruns": r.overruns, "ticks": ticks}),
+            json!({"period_error_us": err, "lateness_us": late, "overruns": r.overruns,
+                "overrun_at_s": r.overrun_at_s, "ticks": ticks}),
         );
     }
     std::fs::write(&a.out, serde_json::to_string_pretty(&res)?)?;
