@@ -71,15 +71,21 @@ impl Pending {
     /// Every subscription: a full drain.
     pub const ALL: Pending = Pending(u32::MAX);
 
+    /// `token`'s bit; none for a token beyond the set (no subscription has one).
+    fn bit(token: Token) -> u32 {
+        u32::try_from(token.0)
+            .ok()
+            .and_then(|t| 1u32.checked_shl(t))
+            .unwrap_or(0)
+    }
+
     pub fn mark(&mut self, token: Token) {
-        if token.0 < 32 {
-            self.0 |= 1 << token.0;
-        }
+        self.0 |= Self::bit(token);
     }
 
     /// Whether `token` was in the set; it is not any more.
     fn take(&mut self, token: Token) -> bool {
-        let bit = 1u32.checked_shl(token.0 as u32).unwrap_or(0);
+        let bit = Self::bit(token);
         let had = self.0 & bit != 0;
         self.0 &= !bit;
         had
@@ -586,6 +592,12 @@ mod tests {
         p.mark(Token(40));
         assert!(!p.take(Token(40)));
         assert_eq!(p, Pending::default());
+        p.mark(token::JOINT_STATES);
+        assert!(
+            !p.take(Token(1 << 32)),
+            "not joint_states' bit 0 by truncation"
+        );
+        assert!(p.take(token::JOINT_STATES));
         let mut all = Pending::ALL;
         for t in 0..8 {
             assert!(all.take(Token(t)), "{t}");
