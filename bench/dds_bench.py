@@ -19,8 +19,9 @@ RustDDS echo and the bridge as its children. Every child and the namespace have 
   error is taken from the stamps the node writes on `/joint_commands` right after each drain;
   overruns and the real-time settings in force from the node's `/policy/state`; `rt_floor`
   (OS timer floor: nanosleep and mio poll loops) runs over exactly the node's measured window,
-  with the same real-time settings (`--fifo`, `--cpus`, `--lock-memory`); the ratio node /
-  floor is in `node_over_floor`.
+  with the same real-time settings (`--fifo`, `--cpus`, `--lock-memory`), its loops just
+  before the node's tick phase (`--floor-phase`); the ratio node / floor is in
+  `node_over_floor`, and that of two identical floor loops in `floor_twin_over_floor`.
 * lockstep: `sim_bridge --lockstep` with the node (fall checks off so it runs the policy the
   whole time) vs with `dds_echo`; simulated seconds per wall second and both processes' RSS.
 """
@@ -333,6 +334,27 @@ def rt_settings(a: argparse.Namespace) -> tuple[list[str], list[str]]:
     return node, floor
 
 
+def stamp_phase(stamps_ns: list[int], period_ns: int) -> int:
+    """One instant at the ticks' phase: the last stamp moved by the circular median of the
+    stamps' phases around it (robust to a late tick, and to the phase wrapping at 0)."""
+    ph = np.asarray(stamps_ns, dtype=np.int64) % period_ns
+    d = (ph - ph[-1] + period_ns // 2) % period_ns - period_ns // 2
+    return int(stamps_ns[-1] + np.median(d))
+
+
+def wall_minus_monotonic_ns() -> int:
+    """`CLOCK_REALTIME − CLOCK_MONOTONIC` now, from the tightest of a few paired reads."""
+    best: tuple[int, int] | None = None
+    for _ in range(20):
+        m0 = time.monotonic_ns()
+        w = time.time_ns()
+        m1 = time.monotonic_ns()
+        if best is None or m1 - m0 < best[0]:
+            best = (m1 - m0, w - (m0 + m1) // 2)
+    assert best is not None
+    return best[1]
+
+
 def inner_jitter(a: argparse.Namespace) -> None:
     """The node and the floor, paired: the floor's `duration` seconds are the node's measured
     window (it starts once the node walks and is fed), both at the same nice and real-time
@@ -404,13 +426,21 @@ def inner_jitter(a: argparse.Namespace) -> None:
         wait_matched(io, node)
         th.start()
         settle = time.monotonic() + 3.0  # stand-up, WALKING, caches warm
+        phase_wall: int | None = None  # one of the node's ticks on the wall clock
         while time.monotonic() < settle:
             collect()
-            if a.feed_phase_ms >= 0 and not align and len(stamps) >= 50:
-                # the node's deadline phase on the wall clock (circular median of its stamps)
-                ph = np.asarray(stamps[-40:], dtype=np.int64) % round(p_ns)
-                d = (ph - ph[-1] + round(p_ns / 2)) % round(p_ns) - round(p_ns / 2)
-                align.append(int(stamps[-1] + np.median(d)))
+            if phase_wall is None and len(stamps) >= 50:
+                phase_wall = stamp_phase(stamps[-40:], round(p_ns))
+                if a.feed_phase_ms >= 0:
+                    align.append(phase_wall)
+        if phase_wall is None:
+            raise SystemExit(f"policy_node published {len(stamps)} commands in 3 s of settling")
+        # the floor at the node's phase of the monotonic clock (rt_floor's doc: why)
+        floor_align = (
+            ["--align-monotonic-ns", str(phase_wall - wall_minus_monotonic_ns())]
+            if a.floor_phase == "node"
+            else []
+        )
         floor = Child(
             "rt_floor",
             [
@@ -424,6 +454,7 @@ def inner_jitter(a: argparse.Namespace) -> None:
                 "--samples",
                 str(floor_out.with_suffix(".samples.json")),
                 *floor_rt,
+                *floor_align,
             ],
             logdir,
         )
@@ -512,6 +543,20 @@ def inner_jitter(a: argparse.Namespace) -> None:
             "p50": ns["p50"] / fs["p50"] if fs.get("p50") else None,
             "p99": ns["p99"] / fs["p99"] if fs.get("p99") else None,
             "within_1.25x": bool(ns["p50"] <= 1.25 * fs["p50"] and ns["p99"] <= 1.25 * fs["p99"]),
+        }
+        # Two identical loops in the same window: how far apart identical code lands here.
+        tw = res["floor"].get("sleep_twin", {}).get("period_error_us", {})
+        if tw.get("p50") and tw.get("p99") and fs.get("p50") and fs.get("p99"):
+            res["floor_twin_over_floor"] = {
+                "what": "the floor's second, identical thread::sleep loop (0.3 ms earlier) over "
+                "the first: the spread two identical loops show in this run",
+                "p50": tw["p50"] / fs["p50"],
+                "p99": tw["p99"] / fs["p99"],
+            }
+        res["floor_phase"] = {
+            "asked": a.floor_phase,
+            "node_stamp_phase_wall_ns": phase_wall,
+            "floor": res["floor"].get("phase"),
         }
         # The node's own wait without its work: node / this is the work's share, this / sleep
         # the wait mechanism's.
@@ -643,6 +688,13 @@ def main() -> None:
         help="publish the sensors this long before the node's deadlines (default 10: mid-period;"
         " 0.5: just before the tick, the worst case; negative: free-running, the phase then set"
         " by when discovery ended)",
+    )
+    j.add_argument(
+        "--floor-phase",
+        choices=("node", "free"),
+        default="node",
+        help="node: the floor's loops just before the node's tick phase (default; where in the "
+        "period a loop wakes sets its p99 on a VM); free: the phase the floor starts at",
     )
     j.add_argument(
         "--quiet-timeout", type=float, default=30.0, help="wait for other DDS processes (s)"

@@ -348,6 +348,7 @@ def main() -> None:
         )
         for k, lab in (
             ("sleep", "floor: absolute-deadline `thread::sleep` loop"),
+            ("sleep_twin", "floor: the same loop again, 0.3 ms earlier (identical code)"),
             (
                 "poll_then_sleep",
                 "floor: `mio::Poll` until 1.5 ms before, then `thread::sleep` (the node's wait, without its work)",
@@ -368,6 +369,14 @@ def main() -> None:
                 f"Node / `thread::sleep` floor, same window: p50 {r['p50']:.2f}×, p99 {r['p99']:.2f}× "
                 f"(target ≤ 1.25× both: {'met' if r['within_1.25x'] else 'missed'} in this run)."
             )
+            tw = j.get("floor_twin_over_floor")
+            if tw:
+                w(
+                    f"Identical loops, same window (twin / `thread::sleep` floor): p50 {tw['p50']:.2f}×, "
+                    f"p99 {tw['p99']:.2f}×: the resolution of the ratio above in this run."
+                )
+            ph = j.get("floor_phase") or {}
+            w(f"Floor phase: {ph.get('asked', 'free (before 2026-12-15 evening)')}.")
             w("")
         st = j.get("settings")
         if st:

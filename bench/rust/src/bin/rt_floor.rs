@@ -1,11 +1,21 @@
 //! The operating system's own wake-up jitter at the node's control period: the floor for the
-//! node's real-time loop. Two absolute-deadline loops run side by side for the same duration:
+//! node's real-time loop. Three absolute-deadline loops run side by side for the same duration:
 //!
 //! * `sleep`: `std::thread::sleep(deadline - now)` (clock_nanosleep, nanosecond timeout);
+//! * `sleep_twin`: the same loop again, [`TWIN_LEAD`] earlier: two identical loops in the same
+//!   window, so their ratio is how far apart identical code lands on this host in this run (the
+//!   resolution of any node-vs-floor ratio);
 //! * `poll_then_sleep`: `mio::Poll::poll` until [`EARLY_WAKE`] before the deadline (epoll,
 //!   millisecond timeout), then `thread::sleep` the rest: the wait of `policy_node`'s real-time
 //!   loop, without its work (so node vs this loop is the node's work, this loop vs `sleep` the
 //!   mechanism's cost).
+//!
+//! Where in the period a deadline falls matters on a VM: host activity at a fixed phase of the
+//! monotonic clock makes loops at some phases far noisier at p99 than at others (BENCHMARKS §4).
+//! `--align-monotonic-ns` (a `CLOCK_MONOTONIC` instant of one of the node's ticks) puts the
+//! loops at the node's phase, each a little before it ([`SLEEP_LEAD`] and the others), so they
+//! see the host at the same phase as the node without waking while it works. Without it they
+//! run at whatever phase they start.
 //!
 //! For each wake-up it records the lateness behind the deadline and the period error
 //! |Δt − period|; a wake-up more than one period late is an overrun.
@@ -24,6 +34,12 @@ use ros2_client::dds::rustdds::mio1::{Events, Poll};
 use serde_json::json;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
+
+/// How long before the aligned instant each loop's deadlines fall: apart by more than a
+/// wake-up takes, so the three loops and the node do not queue behind each other.
+const SLEEP_LEAD: Duration = Duration::from_micros(300);
+const TWIN_LEAD: Duration = Duration::from_micros(600);
+const POLL_LEAD: Duration = Duration::from_micros(900);
 
 #[derive(Parser)]
 struct Args {
@@ -44,6 +60,10 @@ struct Args {
     /// mlockall (current and future), as the node's `lock_memory`.
     #[arg(long)]
     lock_memory: bool,
+    /// A `CLOCK_MONOTONIC` instant (ns) at the node's tick phase: the loops' deadlines are put
+    /// just before that phase (absent: the phase they start at).
+    #[arg(long)]
+    align_monotonic_ns: Option<i64>,
 }
 
 struct Run {
@@ -54,11 +74,33 @@ struct Run {
     overrun_at_s: Vec<f64>,
 }
 
-fn run(period: Duration, ticks: usize, poll_first: bool) -> Result<Run> {
+/// `CLOCK_MONOTONIC` now, in ns (the clock `Instant` reads on Linux, as a number other
+/// processes can share).
+fn monotonic_ns() -> Result<i128> {
+    let t = nix::time::clock_gettime(nix::time::ClockId::CLOCK_MONOTONIC)?;
+    Ok(i128::from(t.tv_sec()) * 1_000_000_000 + i128::from(t.tv_nsec()))
+}
+
+/// How far ahead of `now_ns` the next `align_ns + k·period` lies that is at least one period
+/// ahead (so every loop, its lead taken off, still starts in the future).
+fn ahead_to_phase_ns(align_ns: i128, now_ns: i128, period_ns: i128) -> i128 {
+    (align_ns - now_ns - period_ns).rem_euclid(period_ns) + period_ns
+}
+
+/// The instant the loops' phase is taken from, and it on `CLOCK_MONOTONIC`: at the aligned
+/// phase, or one period ahead when not aligned.
+fn phase_instant(period: Duration, align_ns: Option<i64>) -> Result<(Instant, i128)> {
+    let (now, now_ns) = (Instant::now(), monotonic_ns()?);
+    let p = period.as_nanos() as i128;
+    let ahead = align_ns.map_or(p, |a| ahead_to_phase_ns(a.into(), now_ns, p));
+    Ok((now + Duration::from_nanos(ahead as u64), now_ns + ahead))
+}
+
+fn run(period: Duration, ticks: usize, poll_first: bool, first: Instant) -> Result<Run> {
     let mut poll = Poll::new()?;
     let mut events = Events::with_capacity(4);
     let start = Instant::now();
-    let mut deadline = start + period;
+    let mut deadline = first;
     let mut last: Option<Instant> = None;
     let mut r = Run {
         lateness_ns: Vec::with_capacity(ticks),
@@ -111,25 +153,50 @@ fn main() -> Result<()> {
         lock_memory: false,
         ..settings.clone()
     };
-    let h = std::thread::spawn(move || {
-        let f = realtime::apply(&thread_only, &mut realtime::Linux);
-        run(period, ticks, true).map(|r| (r, f))
-    });
+    let (phase, phase_ns) = phase_instant(period, a.align_monotonic_ns)?;
+    let spawn = |poll_first: bool, lead: Duration| {
+        let s = thread_only.clone();
+        std::thread::spawn(move || {
+            let f = realtime::apply(&s, &mut realtime::Linux);
+            run(period, ticks, poll_first, phase - lead).map(|r| (r, f))
+        })
+    };
+    let hp = spawn(true, POLL_LEAD);
+    let ht = spawn(false, TWIN_LEAD);
     let in_force: InForce = realtime::apply(&settings, &mut realtime::Linux);
-    let s = run(period, ticks, false)?;
-    let (p, poll_in_force) = h
-        .join()
-        .map_err(|_| anyhow::anyhow!("poll thread panicked"))??;
+    let s = run(period, ticks, false, phase - SLEEP_LEAD)?;
+    let join = |h: std::thread::JoinHandle<Result<(Run, InForce)>>| {
+        h.join()
+            .map_err(|_| anyhow::anyhow!("a floor thread panicked"))?
+    };
+    let (p, poll_in_force) = join(hp)?;
+    let (t, twin_in_force) = join(ht)?;
     println!("real-time settings in force: {in_force}");
-    for r in in_force.refused.iter().chain(&poll_in_force.refused) {
+    for r in in_force
+        .refused
+        .iter()
+        .chain(&poll_in_force.refused)
+        .chain(&twin_in_force.refused)
+    {
         println!("refused (running without it): {r}");
     }
     let mut res = serde_json::Map::new();
     res.insert(
         "realtime".into(),
-        json!({"sleep": in_force, "poll_then_sleep": poll_in_force, "summary": in_force.to_string()}),
+        json!({"sleep": in_force, "sleep_twin": twin_in_force, "poll_then_sleep": poll_in_force,
+            "summary": in_force.to_string()}),
     );
-    for (k, r) in [("sleep", &s), ("poll_then_sleep", &p)] {
+    let first = |lead: Duration| (phase_ns - lead.as_nanos() as i128) as i64;
+    res.insert(
+        "phase".into(),
+        json!({"aligned_to_monotonic_ns": a.align_monotonic_ns,
+            "lead_us": {"sleep": SLEEP_LEAD.as_micros() as u64,
+                "sleep_twin": TWIN_LEAD.as_micros() as u64,
+                "poll_then_sleep": POLL_LEAD.as_micros() as u64},
+            "first_deadline_monotonic_ns": {"sleep": first(SLEEP_LEAD),
+                "sleep_twin": first(TWIN_LEAD), "poll_then_sleep": first(POLL_LEAD)}}),
+    );
+    for (k, r) in [("sleep", &s), ("sleep_twin", &t), ("poll_then_sleep", &p)] {
         let late = Stats::from_ns(&r.lateness_ns);
         let err = Stats::from_ns(&r.period_err_ns);
         println!(
@@ -148,9 +215,31 @@ fn main() -> Result<()> {
             path,
             &[
                 ("sleep_period_err", &s.period_err_ns),
+                ("sleep_twin_period_err", &t.period_err_ns),
                 ("poll_then_sleep_period_err", &p.period_err_ns),
             ],
         )?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::ahead_to_phase_ns;
+
+    #[test]
+    fn the_phase_is_the_aligned_ones_and_a_period_or_more_ahead() {
+        let p = 20_000_000;
+        for (align, now) in [
+            (0, 0),
+            (0, 1),
+            (5, 3),
+            (-7, 1_000_000_123),
+            (i64::MAX.into(), 17),
+        ] {
+            let a = ahead_to_phase_ns(align, now, p);
+            assert!((p..2 * p).contains(&a), "{align} {now}: {a}");
+            assert_eq!((now + a - align).rem_euclid(p), 0, "{align} {now}");
+        }
+    }
 }
