@@ -19,8 +19,8 @@ RustDDS echo and the bridge as its children. Every child and the namespace have 
   error is taken from the stamps the node writes on `/joint_commands` right after each drain;
   overruns and the real-time settings in force from the node's `/policy/state`; `rt_floor`
   (OS timer floor: nanosleep and mio poll loops) runs over exactly the node's measured window,
-  with the same real-time settings (`--fifo`, `--cpus`, `--lock-memory`), its loops just
-  before the node's tick phase (`--floor-phase`); the ratio node / floor is in
+  with the same real-time settings (`--fifo`, `--cpus`, `--lock-memory`), its loops laid out
+  milliseconds from the node's tick (`--floor-phase`); the ratio node / floor is in
   `node_over_floor`, and that of two identical floor loops in `floor_twin_over_floor`.
 * lockstep: `sim_bridge --lockstep` with the node (fall checks off so it runs the policy the
   whole time) vs with `dds_echo`; simulated seconds per wall second and both processes' RSS.
@@ -435,7 +435,8 @@ def inner_jitter(a: argparse.Namespace) -> None:
                     align.append(phase_wall)
         if phase_wall is None:
             raise SystemExit(f"policy_node published {len(stamps)} commands in 3 s of settling")
-        # the floor at the node's phase of the monotonic clock (rt_floor's doc: why)
+        # the floor's loops laid out around the node's tick on the monotonic clock (rt_floor's
+        # doc: why)
         floor_align = (
             ["--align-monotonic-ns", str(phase_wall - wall_minus_monotonic_ns())]
             if a.floor_phase == "node"
@@ -548,8 +549,8 @@ def inner_jitter(a: argparse.Namespace) -> None:
         tw = res["floor"].get("sleep_twin", {}).get("period_error_us", {})
         if tw.get("p50") and tw.get("p99") and fs.get("p50") and fs.get("p99"):
             res["floor_twin_over_floor"] = {
-                "what": "the floor's second, identical thread::sleep loop (0.3 ms earlier) over "
-                "the first: the spread two identical loops show in this run",
+                "what": "the floor's second, identical thread::sleep loop (half a period later) "
+                "over the first: the spread two identical loops show in this run",
                 "p50": tw["p50"] / fs["p50"],
                 "p99": tw["p99"] / fs["p99"],
             }
@@ -693,8 +694,9 @@ def main() -> None:
         "--floor-phase",
         choices=("node", "free"),
         default="node",
-        help="node: the floor's loops just before the node's tick phase (default; where in the "
-        "period a loop wakes sets its p99 on a VM); free: the phase the floor starts at",
+        help="node: the floor's loops laid out around the node's tick phase, each milliseconds "
+        "from it and from the feed (default; a wake-up right after another one is faster on a "
+        "VM); free: around the phase the floor starts at",
     )
     j.add_argument(
         "--quiet-timeout", type=float, default=30.0, help="wait for other DDS processes (s)"

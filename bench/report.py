@@ -348,7 +348,7 @@ def main() -> None:
         )
         for k, lab in (
             ("sleep", "floor: absolute-deadline `thread::sleep` loop"),
-            ("sleep_twin", "floor: the same loop again, 0.3 ms earlier (identical code)"),
+            ("sleep_twin", "floor: the same loop again, half a period later (identical code)"),
             (
                 "poll_then_sleep",
                 "floor: `mio::Poll` until 1.5 ms before, then `thread::sleep` (the node's wait, without its work)",
@@ -376,7 +376,17 @@ def main() -> None:
                     f"p99 {tw['p99']:.2f}×: the resolution of the ratio above in this run."
                 )
             ph = j.get("floor_phase") or {}
-            w(f"Floor phase: {ph.get('asked', 'free (before 2026-12-15 evening)')}.")
+            at = ((ph.get("floor") or {}).get("at_fraction_of_period")) or {}
+            w(
+                "Floor phase: "
+                + (
+                    "around the node's tick, its loops at "
+                    + ", ".join(f"`{k}` {v:g}" for k, v in sorted(at.items()))
+                    + " of a period after it."
+                    if ph.get("asked") == "node"
+                    else "free-running (the phase it started at)."
+                )
+            )
             w("")
         st = j.get("settings")
         if st:

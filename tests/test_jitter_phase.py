@@ -1,6 +1,7 @@
-"""The jitter benchmark puts the OS floor at the node's tick phase (issue 15): where in the period a
-loop wakes sets its p99 on a VM, so a floor at another phase measures another host. These check
-the phase estimate from the node's stamps and the clock conversion it goes through."""
+"""The jitter benchmark lays the OS floor's loops out around the node's tick (issue 15): on a VM a
+wake-up that comes right after another one is faster, so a floor bunched with itself or next to
+the node measures another wake-up than the node's. These check the node's phase estimate from its
+stamps and the clock conversion it goes through (rt_floor's own unit test checks the layout)."""
 
 from __future__ import annotations
 

@@ -2,7 +2,7 @@
 //! node's real-time loop. Three absolute-deadline loops run side by side for the same duration:
 //!
 //! * `sleep`: `std::thread::sleep(deadline - now)` (clock_nanosleep, nanosecond timeout);
-//! * `sleep_twin`: the same loop again, [`TWIN_LEAD`] earlier: two identical loops in the same
+//! * `sleep_twin`: the same loop again, half a period later: two identical loops in the same
 //!   window, so their ratio is how far apart identical code lands on this host in this run (the
 //!   resolution of any node-vs-floor ratio);
 //! * `poll_then_sleep`: `mio::Poll::poll` until [`EARLY_WAKE`] before the deadline (epoll,
@@ -10,16 +10,13 @@
 //!   loop, without its work (so node vs this loop is the node's work, this loop vs `sleep` the
 //!   mechanism's cost).
 //!
-//! Where in the period a deadline falls matters on a VM: host activity at a fixed phase of the
-//! monotonic clock makes loops at some phases far noisier at p99 than at others (BENCHMARKS §4).
-//! `--align-monotonic-ns` (a `CLOCK_MONOTONIC` instant of one of the node's ticks) puts the
-//! loops at the node's phase, each a little before it ([`SLEEP_LEAD`] and the others), so they
-//! see the host at the same phase as the node without waking while it works. Without it they
-//! run at whatever phase they start.
-//!
-//! For each wake-up it records the lateness behind the deadline and the period error
-//! |Δt − period|; a wake-up more than one period late is an overrun.
-//! `rt_floor --period-s 0.02 --duration-s 300 --out x.json`
+//! Each loop wakes alone, milliseconds from the others and from the node's tick
+//! ([`SLEEP_AT`] and the others: fractions of the period after the phase). On a VM a wake-up
+//! that comes within a few hundred µs of another one on the same vCPU is faster and steadier
+//! (the vCPU has not been put to sleep yet), so loops bunched together, or a floor just before
+//! the node, would each measure another wake-up than the node's (BENCHMARKS §4).
+//! `--align-monotonic-ns` (a `CLOCK_MONOTONIC` instant of one of the node's ticks) takes the
+//! phase from the node, so the layout around its tick is known; without it, from the start.
 //!
 //! `--sched-fifo-priority`, `--cpu-affinity`, `--lock-memory`: the node's real-time settings
 //! (applied to both loops' threads through `policy_node::realtime`, with the same fallback), so
@@ -35,11 +32,12 @@ use serde_json::json;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-/// How long before the aligned instant each loop's deadlines fall: apart by more than a
-/// wake-up takes, so the three loops and the node do not queue behind each other.
-const SLEEP_LEAD: Duration = Duration::from_micros(300);
-const TWIN_LEAD: Duration = Duration::from_micros(600);
-const POLL_LEAD: Duration = Duration::from_micros(900);
+/// Where in the period each loop's deadlines fall, after the phase (the node's tick when
+/// aligned): apart from each other, from the node's tick (0) and from the jitter benchmark's
+/// sensor feed (mid-period) by a quarter or an eighth of a period (5 and 2.5 ms at 50 Hz).
+const SLEEP_AT: f64 = 0.25;
+const POLL_AT: f64 = 0.375;
+const TWIN_AT: f64 = 0.75;
 
 #[derive(Parser)]
 struct Args {
@@ -60,8 +58,8 @@ struct Args {
     /// mlockall (current and future), as the node's `lock_memory`.
     #[arg(long)]
     lock_memory: bool,
-    /// A `CLOCK_MONOTONIC` instant (ns) at the node's tick phase: the loops' deadlines are put
-    /// just before that phase (absent: the phase they start at).
+    /// A `CLOCK_MONOTONIC` instant (ns) at the node's tick phase: the loops' deadlines are laid
+    /// out around that phase (absent: around the phase they start at).
     #[arg(long)]
     align_monotonic_ns: Option<i64>,
 }
@@ -82,7 +80,7 @@ fn monotonic_ns() -> Result<i128> {
 }
 
 /// How far ahead of `now_ns` the next `align_ns + k·period` lies that is at least one period
-/// ahead (so every loop, its lead taken off, still starts in the future).
+/// ahead.
 fn ahead_to_phase_ns(align_ns: i128, now_ns: i128, period_ns: i128) -> i128 {
     (align_ns - now_ns - period_ns).rem_euclid(period_ns) + period_ns
 }
@@ -154,17 +152,19 @@ fn main() -> Result<()> {
         ..settings.clone()
     };
     let (phase, phase_ns) = phase_instant(period, a.align_monotonic_ns)?;
-    let spawn = |poll_first: bool, lead: Duration| {
+    let at = |frac: f64| phase + period.mul_f64(frac);
+    let spawn = |poll_first: bool, frac: f64| {
         let s = thread_only.clone();
+        let first = at(frac);
         std::thread::spawn(move || {
             let f = realtime::apply(&s, &mut realtime::Linux);
-            run(period, ticks, poll_first, phase - lead).map(|r| (r, f))
+            run(period, ticks, poll_first, first).map(|r| (r, f))
         })
     };
-    let hp = spawn(true, POLL_LEAD);
-    let ht = spawn(false, TWIN_LEAD);
+    let hp = spawn(true, POLL_AT);
+    let ht = spawn(false, TWIN_AT);
     let in_force: InForce = realtime::apply(&settings, &mut realtime::Linux);
-    let s = run(period, ticks, false, phase - SLEEP_LEAD)?;
+    let s = run(period, ticks, false, at(SLEEP_AT))?;
     let join = |h: std::thread::JoinHandle<Result<(Run, InForce)>>| {
         h.join()
             .map_err(|_| anyhow::anyhow!("a floor thread panicked"))?
@@ -186,15 +186,14 @@ fn main() -> Result<()> {
         json!({"sleep": in_force, "sleep_twin": twin_in_force, "poll_then_sleep": poll_in_force,
             "summary": in_force.to_string()}),
     );
-    let first = |lead: Duration| (phase_ns - lead.as_nanos() as i128) as i64;
+    let first = |frac: f64| (phase_ns + period.mul_f64(frac).as_nanos() as i128) as i64;
     res.insert(
         "phase".into(),
         json!({"aligned_to_monotonic_ns": a.align_monotonic_ns,
-            "lead_us": {"sleep": SLEEP_LEAD.as_micros() as u64,
-                "sleep_twin": TWIN_LEAD.as_micros() as u64,
-                "poll_then_sleep": POLL_LEAD.as_micros() as u64},
-            "first_deadline_monotonic_ns": {"sleep": first(SLEEP_LEAD),
-                "sleep_twin": first(TWIN_LEAD), "poll_then_sleep": first(POLL_LEAD)}}),
+            "at_fraction_of_period": {"sleep": SLEEP_AT, "sleep_twin": TWIN_AT,
+                "poll_then_sleep": POLL_AT},
+            "first_deadline_monotonic_ns": {"sleep": first(SLEEP_AT),
+                "sleep_twin": first(TWIN_AT), "poll_then_sleep": first(POLL_AT)}}),
     );
     for (k, r) in [("sleep", &s), ("sleep_twin", &t), ("poll_then_sleep", &p)] {
         let late = Stats::from_ns(&r.lateness_ns);
@@ -225,7 +224,19 @@ fn main() -> Result<()> {
 
 #[cfg(test)]
 mod tests {
-    use super::ahead_to_phase_ns;
+    use super::{ahead_to_phase_ns, POLL_AT, SLEEP_AT, TWIN_AT};
+
+    #[test]
+    fn each_loop_wakes_an_eighth_of_a_period_or_more_from_every_other_wake_up() {
+        // the node's tick at 0 (= 1), the sensor feed at mid-period, and the three loops
+        let at = [0.0, 0.5, SLEEP_AT, POLL_AT, TWIN_AT];
+        for (i, a) in at.iter().enumerate() {
+            for b in &at[i + 1..] {
+                let d = (a - b).rem_euclid(1.0);
+                assert!(d.min(1.0 - d) >= 0.125, "{a} and {b}");
+            }
+        }
+    }
 
     #[test]
     fn the_phase_is_the_aligned_ones_and_a_period_or_more_ahead() {
