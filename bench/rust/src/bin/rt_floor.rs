@@ -13,8 +13,9 @@
 //! Each loop wakes alone, milliseconds from the others and from the node's tick
 //! ([`SLEEP_AT`] and the others: fractions of the period after the phase). On a VM a wake-up
 //! that comes within a few hundred µs of another one on the same vCPU is faster and steadier
-//! (the vCPU has not been put to sleep yet), so loops bunched together, or a floor just before
-//! the node, would each measure another wake-up than the node's (BENCHMARKS §4).
+//! (likely because the host has not yet descheduled the vCPU; the guest cannot see that), so
+//! loops bunched together, or a floor just before the node, would each measure another wake-up
+//! than the node's (BENCHMARKS §4).
 //! `--align-monotonic-ns` (a `CLOCK_MONOTONIC` instant of one of the node's ticks) takes the
 //! phase from the node, so the layout around its tick is known; without it, from the start.
 //!
