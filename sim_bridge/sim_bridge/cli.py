@@ -6,6 +6,7 @@ import argparse
 import dataclasses
 import json
 import logging
+import math
 import os
 import signal
 import sys
@@ -112,6 +113,20 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         metavar="J=A,...",
         help="initial joint angles overriding the 'stand' keyframe",
+    )
+    g.add_argument(
+        "--init-yaw-deg",
+        type=float,
+        default=0.0,
+        metavar="DEG",
+        help="initial heading of the base (a robot turned on the spot)",
+    )
+    g.add_argument(
+        "--harness",
+        type=float,
+        default=None,
+        metavar="CLEARANCE_M",
+        help="hang the robot in a harness: base held fixed, feet this far above the floor",
     )
     g.add_argument("--friction", type=float, default=None, help="floor sliding friction")
     g.add_argument(
@@ -346,6 +361,7 @@ def main(argv: list[str] | None = None) -> int:
         pushes=tuple(Push.parse(x) for x in args.push),
         # --friction and --joint-offset are folded into the variant (cli_variant)
         variant=variant,
+        harness_clearance_m=args.harness,
     )
     if play is not None:
         cfg = scenario_sim_config(play.scenario, cfg)
@@ -383,7 +399,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     bridge = Bridge(sim, io, opts, play=play)
     seed = play.scenario.seed if play is not None and args.seed is None else args.seed or 0
-    bridge.reset(seed=seed, pose=args.init_pose)
+    bridge.reset(seed=seed, pose=args.init_pose, base_yaw=math.radians(args.init_yaw_deg))
     bridge.publish_variant()
     if play is not None:
         log.info("scenario %r (%.1f s)", play.scenario.name, play.scenario.duration_s)

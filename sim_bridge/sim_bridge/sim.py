@@ -26,6 +26,7 @@ import mujoco
 import numpy as np
 import numpy.typing as npt
 
+from sim_bridge import harness
 from sim_bridge.model import MODEL_PATH, STAND_KEY
 from sim_bridge.variant import Variant, set_floor_friction
 
@@ -180,6 +181,14 @@ class SimConfig:
     #: `faults.command_latency_s`, `floor_friction` and `joint_offsets` add to (friction:
     #: overrides) what it says
     variant: Variant = field(default_factory=Variant)
+    #: the robot hangs in a harness (sim_bridge.harness): base held where reset puts it, the
+    #: lowest foot point this far (m) above the floor; None: free, standing on the floor
+    harness_clearance_m: float | None = None
+
+    def __post_init__(self) -> None:
+        c = self.harness_clearance_m
+        if c is not None and not (math.isfinite(c) and c >= 0.0):
+            raise ValueError(f"harness clearance must be finite and >= 0 m, got {c}")
 
 
 # --------------------------------------------------------------------------------------------
@@ -302,11 +311,15 @@ class Sim:
         """`model`: the MJCF as loaded (default: `config.model_path`). A non-nominal variant
         plays a copy of it (`base_model` keeps the original for a Sim built again)."""
         self.config = config or SimConfig()
-        self.base_model = (
-            model
-            if model is not None
-            else mujoco.MjModel.from_xml_path(str(self.config.model_path))
-        )
+        hung = self.config.harness_clearance_m is not None
+        if model is not None:
+            self.base_model = model
+        elif hung:
+            self.base_model = harness.harness_model(self.config.model_path)
+        else:
+            self.base_model = mujoco.MjModel.from_xml_path(str(self.config.model_path))
+        if hung and harness.harness_id(self.base_model) < 0:
+            raise ModelError("a harness was asked for but the model given has no harness weld")
         self.variant = self.config.variant
         # the nominal variant leaves the model untouched (bit-identical physics to before)
         self.model = (
@@ -461,11 +474,18 @@ class Sim:
         mujoco.mju_axisAngle2Quat(quat, np.array([0.0, 0.0, 1.0]), base_yaw)
         d.qpos[self._root_q + 3 : self._root_q + 7] = quat
         d.qvel[:] = 0.0
+        clearance = self.config.harness_clearance_m
         if base_height is not None:
             d.qpos[self._root_q + 2] = base_height
         else:
             mujoco.mj_kinematics(m, d)
-            d.qpos[self._root_q + 2] -= self._lowest_contact_point_z()
+            d.qpos[self._root_q + 2] -= self._lowest_contact_point_z() - (clearance or 0.0)
+        if clearance is not None:  # the harness holds the base where it is now
+            harness.hold(
+                m,
+                d.qpos[self._root_q : self._root_q + 3],
+                d.qpos[self._root_q + 3 : self._root_q + 7],
+            )
         self.targets = q.copy()
         d.ctrl[:] = self.targets
         d.xfrc_applied[:] = 0.0
