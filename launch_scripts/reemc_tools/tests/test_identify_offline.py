@@ -5,7 +5,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -18,9 +17,7 @@ from reemc_tools.identify.cli import main
 from reemc_tools.identify.mount_fit import RestSegment, SoleKinematics, fit_mount, rpy_matrix, rz
 from reemc_tools.identify.recording import IdentifyError, StateSample
 from reemc_tools.identify.replay import Replay, ServoParams, windows_over
-
-sys.path.insert(0, str(Path(__file__).parent))
-from _synthetic import record, write_bag
+from reemc_tools.identify.synthetic import record, write_bag
 
 
 def test_replay_plays_the_bridges_robot_exactly() -> None:

@@ -64,11 +64,12 @@ def run(a: argparse.Namespace) -> int:
     tmp = Path(tempfile.mkdtemp(prefix="identify_"))
     try:
         if a.sim:
-            from reemc_tools.identify import selftest
-
-            if a.variant is None:
-                raise IdentifyError("--sim needs --variant FILE")
-            bags = selftest.record(a.variant, tmp / "bags", a.policy, a.seed)
+            # the DDS self-test needs the node to play `excite` (policy_node/src/excitation.rs),
+            # which is not wired into the node's tick yet
+            raise IdentifyError(
+                "--sim: the self-test over DDS is not available yet (the node's excitation is "
+                "not wired into its tick); the offline sweep is bench/identify_sweep.py"
+            )
         if not bags:
             raise IdentifyError("no bag given")
         recs = [bagio.load(b, names, a.imu_topic) for b in bags]
@@ -81,10 +82,6 @@ def run(a: argparse.Namespace) -> int:
 
             report.plot_fit(out.replay, ServoParams(), out.servo.params, stage / "joints_fit.png")
             plots.append("joints_fit.png")
-        if a.sim:
-            out.ident["self_test"] = selftest.compare(out.ident, recs, period)
-            if a.bags == [] and (tmp / "bags").exists():
-                shutil.copytree(tmp / "bags", stage / "bags")
         report.write(stage, out.ident, period, plots)
         a.out.parent.mkdir(parents=True, exist_ok=True)
         shutil.move(str(stage), str(a.out))

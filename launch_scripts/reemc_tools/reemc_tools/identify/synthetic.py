@@ -1,6 +1,7 @@
-"""Synthetic recordings for the identification's offline tests: the bridge's `Sim` (no DDS)
-plays a variant, a multi-sine (a stand-in for the node's excitation, not a copy of it) moves
-the legs about the default pose, and the samples are kept as a bag would hold them."""
+"""Synthetic recordings for the identification's offline tests and sweep: the bridge's `Sim`
+(no DDS, no node) plays a variant, the excitation's shape moves the legs about the default pose
+(`multisine`, the oracle of policy_node/src/excitation.rs), and the samples are kept as a bag
+holds them (`write_bag`). The DDS self-test (`identify --sim`) is the real thing."""
 
 from __future__ import annotations
 
