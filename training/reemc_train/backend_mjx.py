@@ -18,6 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from brax.envs.base import Env, State
+from brax.envs.wrappers.training import wrap as wrap_for_training
 from brax.training.agents.ppo import losses as ppo_losses
 from brax.training.agents.ppo import networks as ppo_networks
 from brax.training.agents.ppo import train as ppo
@@ -25,8 +26,9 @@ from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 from mujoco import mjx
 
-from reemc_train import actuation, mdp
+from reemc_train import actuation, mdp, privileged
 from reemc_train.config import PPOConfig
+from reemc_train.networks import make_networks
 from reemc_train.robot import Robot, load_robot
 from reemc_train.robot_state import StateLayout, robot_consts, robot_state_from_arrays
 from reemc_train.run_folder import (
@@ -54,8 +56,13 @@ def patch_jax_for_brax() -> None:
 
 
 class ReemcMjxEnv(Env):
-    def __init__(self, robot: Robot, cfg: mdp.EnvConfig) -> None:
-        self.robot, self.cfg = robot, cfg
+    def __init__(self, robot: Robot, cfg: mdp.EnvConfig, critic_obs: bool = False) -> None:
+        """`critic_obs`: observations are Brax's dict, the actor's 45 numbers under
+        `privileged.ACTOR_KEY` and the critic's privileged vector under `CRITIC_KEY` (the
+        physics draws read back from the per-env model Brax's randomisation installs)."""
+        self.robot, self.cfg, self.critic_obs = robot, cfg, critic_obs
+        self._nominal = {k: np.asarray(v) for k, v in privileged.model_fields(robot.model).items()}
+        self._dof = np.asarray(robot.qvel_adr)
         self.rc = robot_consts(robot, cfg)
         self.lay = StateLayout(robot)
         self.sys = mjx.put_model(robot.model)
@@ -67,8 +74,25 @@ class ReemcMjxEnv(Env):
         self._depth = actuation.history_depth(lat_hi, self._sub)
 
     @property
-    def observation_size(self) -> int:
+    def observation_size(self) -> Any:
+        if self.critic_obs:
+            return {
+                privileged.ACTOR_KEY: (mdp.OBS_SIZE,),
+                privileged.CRITIC_KEY: (privileged.CRITIC_SIZE,),
+            }
         return mdp.OBS_SIZE
+
+    def _with_critic(
+        self, obs: jax.Array, rs: mdp.RobotState, ms: mdp.MdpState, latency: jax.Array, push
+    ) -> Any:
+        if not self.critic_obs:
+            return obs
+        phys = privileged.physics_features(
+            self._nominal, privileged.model_fields(self.sys), self._dof, jnp
+        )
+        lat_s = latency * self.robot.model.opt.timestep
+        priv = privileged.critic_observation(self.rc, rs, ms, obs, phys, lat_s, push)
+        return {privileged.ACTOR_KEY: obs, privileged.CRITIC_KEY: priv}
 
     @property
     def action_size(self) -> int:
@@ -94,10 +118,12 @@ class ReemcMjxEnv(Env):
         rs = robot_state_from_arrays(self.lay, self._state_vec(d), d.sensordata)
         ms = mdp.reset_mdp(self.cfg, self.rc, rs, k_mdp)
         obs = mdp.observation(self.cfg, self.rc, rs, ms, k_obs)
+        latency = mdp.latency_draw(self.cfg.dr, k_lat)
+        obs = self._with_critic(obs, rs, ms, latency, jnp.zeros(2))
         info = {
             "ms": ms,
             "history": jnp.tile(self._default, (self._depth, 1)),
-            "latency": mdp.latency_draw(self.cfg.dr, k_lat),
+            "latency": latency,
         }
         metrics = {f"reward/{k}": jnp.zeros(()) for k in mdp.REWARD_NAMES}
         return State(d, obs, jnp.zeros(()), jnp.zeros(()), metrics, info)
@@ -118,9 +144,10 @@ class ReemcMjxEnv(Env):
         # keep what Brax's wrappers put in the metrics dict; the scan carry must keep its shape
         metrics = {**state.metrics, **{f"reward/{k}": v for k, v in out.terms.items()}}
         # time limits are Brax's EpisodeWrapper's job; `done` here means a real termination
+        obs = self._with_critic(out.obs, rs, out.ms, state.info["latency"], out.push)
         return state.replace(
             pipeline_state=d,
-            obs=out.obs,
+            obs=obs,
             reward=out.reward,
             done=out.done.astype(jnp.float32),
             metrics=metrics,
@@ -146,9 +173,13 @@ def randomization_fn(robot: Robot, cfg: mdp.EnvConfig, sys: mjx.Model, rng: jax.
             sys.actuator_gainprm.at[:, 0].set(kp),
             sys.actuator_biasprm.at[:, 1].set(-kp).at[:, 2].set(-kd),
             jnp.stack([-limit, limit], axis=1),
+            sys.dof_damping.at[dof].multiply(ps.damping_scale),
+            sys.dof_armature.at[dof].multiply(ps.armature_scale),
+            sys.dof_frictionloss.at[dof].add(ps.frictionloss),
         )
 
-    fr, mass, inertia, gain, bias, force = one(rng)
+    dof = jnp.asarray(robot.qvel_adr)
+    fr, mass, inertia, gain, bias, force, damping, armature, frictionloss = one(rng)
     fields = {
         "pair_friction": fr,
         "body_mass": mass,
@@ -157,6 +188,14 @@ def randomization_fn(robot: Robot, cfg: mdp.EnvConfig, sys: mjx.Model, rng: jax.
         "actuator_biasprm": bias,
         "actuator_forcerange": force,
     }
+    dr = cfg.dr
+    # the drive's draws only where configured: a v1/v2 configuration keeps its model as it was
+    if dr.joint_damping_scale is not None:
+        fields["dof_damping"] = damping
+    if dr.armature_scale is not None:
+        fields["dof_armature"] = armature
+    if dr.frictionloss_nm is not None:
+        fields["dof_frictionloss"] = frictionloss
     sys_v = sys.tree_replace(fields)
     in_axes = jax.tree.map(lambda _: None, sys)
     in_axes = in_axes.tree_replace({k: 0 for k in fields})
@@ -176,14 +215,26 @@ def train_mjx(
     Brax params triple (the exporter reads either route's checkpoint)."""
     patch_jax_for_brax()
     robot = load_robot()
-    env = ReemcMjxEnv(robot, env_cfg)
+    critic = ppo_cfg.critic == "privileged"
+    env = ReemcMjxEnv(robot, env_cfg, critic_obs=critic)
+    net_factory = functools.partial(make_networks_factory, ppo_cfg=ppo_cfg)
     # Brax counts steps (and time) from 0 again when it restores params: a resumed run adds the
     # checkpoint's, so metrics, provenance and `--steps` (the total) go on where it stopped
     restore, done_steps, done_wall = None, 0, 0.0
+    restore_value = True
     if (run / "checkpoint.pkl").exists():  # continue any route's checkpoint (CPU runs too)
         ts, _ = load_checkpoint(run / "checkpoint.pkl")
         restore, done_steps, done_wall = brax_params(ts), int(ts.env_steps), float(ts.wall_s)
         print(f"resuming from {run / 'checkpoint.pkl'} ({done_steps:,} steps before)")
+        if critic and not isinstance(restore[0].mean, dict):
+            # the actor of a symmetric run and a new critic (the value network's input differs)
+            print("the privileged critic starts: a new value network, the actor kept")
+            restore = (
+                critic_normalizer(env, env_cfg, robot, restore, net_factory, seed),
+                restore[1],
+                restore[2],
+            )
+            restore_value = False
     if steps <= done_steps:
         print(f"already at {done_steps:,} steps, past --steps {steps:,} (a total): nothing to do")
         return
@@ -216,7 +267,6 @@ def train_mjx(
         if deadline is not None and time.time() > deadline:
             raise TimeoutError("wall-clock budget reached")
 
-    net_factory = functools.partial(make_networks_factory, ppo_cfg=ppo_cfg)
     episode_length = int(
         prof.get("episode_length", round(env_cfg.episode_s / robot.control_period_s))
     )
@@ -228,6 +278,7 @@ def train_mjx(
             episode_length=episode_length,
             num_eval_envs=int(prof.get("num_eval_envs", 128)),
             restore_params=restore,
+            restore_value_fn=restore_value,
             num_envs=ppo_cfg.num_envs,
             batch_size=int(prof.get("batch_size", 256)),
             num_minibatches=ppo_cfg.num_minibatches,
@@ -257,14 +308,69 @@ def train_mjx(
 
 
 def make_networks_factory(
-    obs_size: int, action_size: int, preprocess_observations_fn: Any, ppo_cfg: PPOConfig
+    obs_size: Any, action_size: int, preprocess_observations_fn: Any, ppo_cfg: PPOConfig
 ):
-    return ppo_networks.make_ppo_networks(
-        obs_size,
-        action_size,
-        preprocess_observations_fn=preprocess_observations_fn,
-        policy_hidden_layer_sizes=ppo_cfg.policy_hidden,
-        value_hidden_layer_sizes=ppo_cfg.value_hidden,
+    """Brax's `network_factory`: the networks of `networks.make_networks` (its normaliser is
+    Brax's `running_statistics.normalize`, the one `normalize_observations=True` passes)."""
+    del preprocess_observations_fn
+    return make_networks(ppo_cfg, obs_size, action_size)
+
+
+def critic_normalizer(
+    env: ReemcMjxEnv,
+    env_cfg: mdp.EnvConfig,
+    robot: Robot,
+    params: tuple[Any, Any, Any],
+    net_factory: Any,
+    seed: int,
+    n_envs: int = 256,
+    n_steps: int = 100,
+) -> Any:
+    """The normaliser of a symmetric run with the critic's key added, its statistics measured
+    on a short rollout of the kept actor in the randomised envs (the count is shared with the
+    actor's: a new key's statistics would never move from zero, `ppo_native.to_asymmetric`)."""
+    norm, policy, _ = params
+    k = jax.random.split(jax.random.PRNGKey(seed + 7), 3)
+    rand = None
+    if env_cfg.dr.enabled:
+        rand = functools.partial(
+            randomization_fn, robot, env_cfg, rng=jax.random.split(k[0], n_envs)
+        )
+    wrapped = wrap_for_training(
+        env,
+        episode_length=round(env_cfg.episode_s / robot.control_period_s),
+        randomization_fn=rand,
+    )
+    a, c = privileged.ACTOR_KEY, privileged.CRITIC_KEY
+    p = privileged.CRITIC_SIZE
+    dict_norm = norm.replace(
+        mean={a: jnp.asarray(norm.mean), c: jnp.zeros(p)},
+        summed_variance={a: jnp.asarray(norm.summed_variance), c: jnp.zeros(p)},
+        std={a: jnp.asarray(norm.std), c: jnp.ones(p)},
+    )
+    net = net_factory(env.observation_size, env.action_size, None)
+    act = ppo_networks.make_inference_fn(net)((dict_norm, policy))
+
+    @jax.jit
+    def rollout(key: jax.Array) -> jax.Array:
+        state = wrapped.reset(jax.random.split(key, n_envs))
+
+        def step(carry: Any, key: jax.Array):
+            action, _ = act(carry.obs, key)
+            nxt = wrapped.step(carry, action)
+            return nxt, nxt.obs[c]
+
+        _, seen = jax.lax.scan(step, state, jax.random.split(key, n_steps))
+        return seen
+
+    x = np.asarray(rollout(k[1]), np.float64).reshape(-1, p)
+    mean, var = x.mean(axis=0), x.var(axis=0)
+    cnt = norm.count
+    count = float(cnt.hi) * 2.0**32 + float(cnt.lo) if hasattr(cnt, "hi") else float(cnt)
+    return dict_norm.replace(
+        mean={a: dict_norm.mean[a], c: jnp.asarray(mean, jnp.float32)},
+        summed_variance={a: dict_norm.summed_variance[a], c: jnp.asarray(var * count)},
+        std={a: dict_norm.std[a], c: jnp.asarray(np.clip(np.sqrt(var), 1e-6, 1e6), jnp.float32)},
     )
 
 

@@ -17,7 +17,7 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
-from reemc_train import actuation, mdp
+from reemc_train import actuation, box_draw, mdp, privileged
 from reemc_train.robot import Robot
 from reemc_train.robot_state import (
     StateLayout,
@@ -45,7 +45,19 @@ def randomize_model(robot: Robot, cfg: mdp.EnvConfig, key: jax.Array) -> mujoco.
     m.actuator_biasprm[:, 2] = -kd
     limit = robot.effort_limits(ps.effort_blend)
     m.actuator_forcerange[:] = np.stack([-limit, limit], axis=1)
+    dof = robot.qvel_adr
+    m.dof_damping[dof] = robot.model.dof_damping[dof] * ps.damping_scale
+    m.dof_armature[dof] = robot.model.dof_armature[dof] * ps.armature_scale
+    m.dof_frictionloss[dof] = robot.model.dof_frictionloss[dof] + ps.frictionloss
     return m
+
+
+def variant_scenario(robot: Robot, cfg: mdp.EnvConfig, key: jax.Array) -> np.ndarray:
+    """The box scenario `randomize_model(robot, cfg, key)` followed (`box_draw`); zeros (the
+    nominal) when the draw is not a mixture."""
+    if not (cfg.dr.enabled and cfg.dr.box_draw == "mixture"):
+        return np.zeros(len(box_draw.AXES), np.float32)
+    return np.asarray(mdp.physics_scenario(cfg, key, robot.mass), np.float32)
 
 
 class NativeEnv:
@@ -59,8 +71,13 @@ class NativeEnv:
         seed: int = 0,
         nthread: int = 2,
         n_variants: int = 32,
+        critic_obs: bool = False,
     ) -> None:
+        """`critic_obs`: observations are Brax's dict, the actor's 45 numbers under
+        `privileged.ACTOR_KEY` and the critic's privileged vector under `CRITIC_KEY`."""
         self.robot, self.cfg, self.n = robot, cfg, num_envs
+        self.critic_obs = critic_obs
+        self._nominal = privileged.model_fields(robot.model)
         self.rc = robot_consts(robot, cfg)
         self.lay = StateLayout(robot)
         self.np_rng = np.random.default_rng(seed)
@@ -90,24 +107,55 @@ class NativeEnv:
         )
         self.variants = [randomize_model(self.robot, self.cfg, k) for k in keys]
         self.models = [self.variants[i % self.n_variants] for i in range(self.n)]
+        scen = np.stack([variant_scenario(self.robot, self.cfg, k) for k in keys])
+        self.scenario = jnp.asarray(scen[np.arange(self.n) % self.n_variants])
+        feats = [
+            privileged.physics_features(
+                self._nominal, privileged.model_fields(v), self.robot.qvel_adr, np
+            )
+            for v in self.variants
+        ]
+        per_env = [feats[i % self.n_variants] for i in range(self.n)]
+        # (n, ...) per field: what each env's model runs, for the critic
+        self.phys = privileged.PhysicsFeatures(
+            *(
+                jnp.asarray(np.stack([np.asarray(f[j]) for f in per_env]), jnp.float32)
+                for j in range(len(privileged.PhysicsFeatures._fields))
+            )
+        )
 
     def _build_fns(self) -> None:
         cfg, rc, lay, robot = self.cfg, self.rc, self.lay, self.robot
 
-        def reset_one(state: jax.Array, rng: jax.Array) -> tuple[mdp.MdpState, jax.Array]:
+        sub_dt = robot.model.opt.timestep
+        critic = self.critic_obs
+
+        def with_critic(obs, rs, ms, phys, latency, push):
+            if not critic:
+                return obs
+            priv = privileged.critic_observation(rc, rs, ms, obs, phys, latency * sub_dt, push)
+            return {privileged.ACTOR_KEY: obs, privileged.CRITIC_KEY: priv}
+
+        mixture = cfg.dr.enabled and cfg.dr.box_draw == "mixture"
+
+        def reset_one(state: jax.Array, rng: jax.Array, phys, latency, scenario):
             rs = robot_state_at_rest(lay, robot, state)
             k1, k2 = jax.random.split(rng)
-            ms = mdp.reset_mdp(cfg, rc, rs, k1)
-            return ms, mdp.observation(cfg, rc, rs, ms, k2)
+            ms = mdp.reset_mdp(cfg, rc, rs, k1, scenario if mixture else None)
+            obs = mdp.observation(cfg, rc, rs, ms, k2)
+            return ms, with_critic(obs, rs, ms, phys, latency, jnp.zeros(2))
 
-        def step_one(state: jax.Array, sens: jax.Array, ms: mdp.MdpState, action: jax.Array):
+        def step_one(state, sens, ms: mdp.MdpState, action: jax.Array, phys, latency):
             rs = robot_state_from_arrays(lay, state, sens)
-            return mdp.step_mdp(cfg, rc, rs, ms, action)
+            out = mdp.step_mdp(cfg, rc, rs, ms, action)
+            return out._replace(obs=with_critic(out.obs, rs, out.ms, phys, latency, out.push))
 
         self._reset = jax.jit(jax.vmap(reset_one))
         self._step = jax.jit(jax.vmap(step_one))
         self._target = jax.jit(jax.vmap(lambda a: mdp.action_to_target(rc, a)))
-        self._latency = jax.jit(jax.vmap(lambda k: mdp.latency_draw(cfg.dr, k)))
+        self._latency = jax.jit(
+            jax.vmap(lambda k, p: mdp.latency_draw(cfg.dr, k, p if mixture else None))
+        )
 
     def initial_states(self, n: int) -> np.ndarray:
         r, m = self.robot, self.robot.model
@@ -131,15 +179,21 @@ class NativeEnv:
         self.history[ended] = self.robot.default_q
         self.latency[ended] = self._draw_latency(n)[ended]
         self.key, k = jax.random.split(self.key)
-        return self._reset(jnp.asarray(self.state), jax.random.split(k, n))
+        return self._reset(
+            jnp.asarray(self.state),
+            jax.random.split(k, n),
+            self.phys,
+            jnp.asarray(self.latency),
+            self.scenario,
+        )
 
     def _draw_latency(self, n: int) -> np.ndarray:
         dr = self.cfg.dr
-        if dr.box_full_prob >= 1.0:  # v1's draw, from the same generator as before
+        if dr.box_full_prob >= 1.0 and dr.box_draw != "mixture":  # v1's draw, as before
             lo, hi = dr.latency_substeps if dr.enabled else (0, 0)
             return self.np_rng.integers(lo, hi + 1, n)
         keys = jax.random.split(jax.random.PRNGKey(int(self.np_rng.integers(2**31))), n)
-        return np.asarray(self._latency(keys), np.int64)
+        return np.asarray(self._latency(keys, self.scenario), np.int64)
 
     def reset(self) -> jax.Array:
         self.ms, self.obs = self._fresh(np.ones(self.n, dtype=bool))
@@ -165,7 +219,14 @@ class NativeEnv:
         )
         self.state = st[:, -1].copy()
         self.state[:, 0] = 0.0  # time is not part of the MDP; keep it from growing
-        out = self._step(jnp.asarray(self.state), jnp.asarray(sd[:, -1]), self.ms, action)
+        out = self._step(
+            jnp.asarray(self.state),
+            jnp.asarray(sd[:, -1]),
+            self.ms,
+            action,
+            self.phys,
+            jnp.asarray(self.latency),
+        )
         push = np.asarray(out.push)
         if np.any(push):
             self.state[:, self.lay.qvel0 : self.lay.qvel0 + 2] += push
@@ -177,6 +238,6 @@ class NativeEnv:
             ms = jax.tree.map(
                 lambda a, b: jnp.where(m.reshape((-1,) + (1,) * (a.ndim - 1)), b, a), ms, rms
             )
-            obs = jnp.where(m[:, None], robs, obs)
+            obs = jax.tree.map(lambda a, b: jnp.where(m[:, None], b, a), obs, robs)
         self.ms, self.obs = ms, obs
         return obs, out

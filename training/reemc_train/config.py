@@ -74,6 +74,12 @@ class PPOConfig:
     value_hidden: tuple[int, ...] = (128, 128, 128, 128)
     nthread: int = 2
     redraw_variants_every: int = 50  # iterations
+    # the value network's input: "actor" (the actor's 45 numbers, the paper's and v1's) or
+    # "privileged" (the asymmetric actor-critic: `privileged.CRITIC_SEGMENTS`, training only)
+    critic: str = "actor"
+    # the policy's parameters stay as they are until this many env steps (a new critic warms up
+    # on the actor's own experience before its advantages move the actor); 0: never frozen
+    policy_frozen_until: int = 0
 
 
 def config_dict(env_cfg: mdp.EnvConfig, ppo_cfg: PPOConfig, prof: dict[str, Any]) -> dict[str, Any]:

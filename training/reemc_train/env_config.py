@@ -117,6 +117,18 @@ class DomainRandomization:
     # extreme at once; 1.0 draws the whole range always (as v1's ranges were drawn).
     box_full_prob: float = 1.0
     box_inner: float = 0.5
+    # "independent": each axis drawn on its own as above; "mixture": the axes coupled in one
+    # scenario per physics variant, shaped like what the box asks (`box_draw.py`), with these
+    # weights of (nominal, one axis far, half corner, inner)
+    box_draw: str = "independent"
+    box_mixture: tuple[float, float, float, float] = (0.2, 0.4, 0.3, 0.1)
+    # Drive properties the box does not name and nobody identified on a real REEM-C (MuJoCo
+    # Playground's G1 draws friction loss x0.5-2 and armature x1-1.05): per joint, joint damping
+    # and rotor armature times a factor drawn here, and a friction loss (N m) drawn here (the
+    # MJCF has none, so a factor would stay 0). None: the MJCF's, as v1 and v2 trained.
+    joint_damping_scale: tuple[float, float] | None = None
+    armature_scale: tuple[float, float] | None = None
+    frictionloss_nm: tuple[float, float] | None = None
 
 
 # Domain randomisation over the whole robustness box (sim_bridge/box.py, DESIGN.md §9), each
@@ -143,6 +155,18 @@ BOX_DR = DomainRandomization(
     # of reemc_walk_v2 (its changes.json); each axis whole a quarter of the time, else its inner
     # half, trains on what the box asks (one axis at an extreme, corners at half)
     box_full_prob=0.25,
+)
+
+
+# The box drawn as it is asked (`box_draw`: nominal, one axis far, half corners), with the drive
+# properties nobody identified randomised too: joint damping x0.5-2 (the MJCF's 1 N m s/rad is a
+# guess), rotor armature x0.8-1.25 (0.2 kg m^2 likewise), friction loss 0-0.6 N m per joint.
+BOX_MIXTURE_DR = dataclasses.replace(
+    BOX_DR,
+    box_draw="mixture",
+    joint_damping_scale=(0.5, 2.0),
+    armature_scale=(0.8, 1.25),
+    frictionloss_nm=(0.0, 0.6),
 )
 
 

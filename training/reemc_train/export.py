@@ -24,7 +24,7 @@ from brax.training.agents.ppo import networks as ppo_networks
 from safetensors.numpy import save_file
 from sim_bridge.model import MODEL_PATH
 
-from reemc_train import mdp
+from reemc_train import mdp, privileged
 from reemc_train.config import PPOConfig, env_config_from_dict, ppo_config_from_dict
 from reemc_train.networks import make_networks
 from reemc_train.robot import Robot, load_robot
@@ -171,6 +171,18 @@ def test_vectors(
     }
 
 
+def actor_params(params: tuple[Any, Any, Any]) -> tuple[Any, Any, Any]:
+    """The actor's view of either critic's parameters: with the privileged critic the
+    normaliser holds a dict, and only the actor's key (the contract's 45 numbers) is exported."""
+    norm, policy, value = params
+    if isinstance(norm.mean, dict):
+        k = privileged.ACTOR_KEY
+        norm = norm.replace(
+            mean=norm.mean[k], summed_variance=norm.summed_variance[k], std=norm.std[k]
+        )
+    return norm, policy, value
+
+
 def write_policy(
     out: Path,
     params: tuple[Any, Any, Any],
@@ -180,6 +192,7 @@ def write_policy(
     name: str | None = None,
 ) -> None:
     robot = load_robot()
+    params = actor_params(params)
     out.mkdir(parents=True, exist_ok=True)
     name = name or out.name
     (out / "policy.json").write_text(json.dumps(contract(robot, cfg, ppo, name), indent=1) + "\n")

@@ -18,8 +18,10 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from reemc_train import box_draw
 from reemc_train.env_config import BOX_CMD_CHANGE_S as BOX_CMD_CHANGE_S
 from reemc_train.env_config import BOX_DR as BOX_DR
+from reemc_train.env_config import BOX_MIXTURE_DR as BOX_MIXTURE_DR
 from reemc_train.env_config import PAPER_CLOCK as PAPER_CLOCK
 from reemc_train.env_config import PAPER_REWARDS as PAPER_REWARDS
 from reemc_train.env_config import WALK_CLOCK as WALK_CLOCK
@@ -130,6 +132,9 @@ class PhysicsSample(NamedTuple):
     kp_scale: jax.Array  # (nu,)
     kd_scale: jax.Array  # (nu,)
     effort_blend: jax.Array  # (nu,) 0 = the URDF's effort limit, 1 = the MJCF's
+    damping_scale: jax.Array  # (nu,) joint damping / the MJCF's
+    armature_scale: jax.Array  # (nu,)
+    frictionloss: jax.Array  # (nu,) N m
 
 
 def box_uniform(
@@ -151,11 +156,70 @@ def box_uniform(
     )
 
 
+def _drive(dr: DomainRandomization, nu: int, rng: jax.Array) -> tuple[jax.Array, ...]:
+    """Joint damping and armature factors and friction loss (keys apart from every other draw)."""
+    k = jax.random.split(jax.random.fold_in(rng, 23), 3)
+
+    def u(key: jax.Array, r: tuple[float, float] | None, none: float) -> jax.Array:
+        if r is None:
+            return jnp.full((nu,), none)
+        return jax.random.uniform(key, (nu,), minval=r[0], maxval=r[1])
+
+    return (
+        u(k[0], dr.joint_damping_scale, 1.0),
+        u(k[1], dr.armature_scale, 1.0),
+        u(k[2], dr.frictionloss_nm, 0.0),
+    )
+
+
+def _mass_split(total: jax.Array, model_mass: float, mass_scale: jax.Array, base_add: jax.Array):
+    """A whole-robot mass: below the model's every link scaled, above it a payload on the base."""
+    mass_scale = (mass_scale * jnp.minimum(total / model_mass, 1.0)).at[0].set(1.0)
+    return mass_scale, base_add + jnp.maximum(total - model_mass, 0.0)
+
+
+def sample_physics_scenario(
+    cfg: EnvConfig, nbody: int, nu: int, rng: jax.Array, model_mass: float, p: jax.Array
+) -> PhysicsSample:
+    """One draw of the physics axes at a scenario's positions `p` (`box_draw`)."""
+    dr = cfg.dr
+    rg = box_draw.training_ranges(dr, model_mass)
+    k = jax.random.split(jax.random.fold_in(rng, 31), 4)
+    mass_scale = (
+        jax.random.uniform(k[0], (nbody,), minval=dr.mass_scale[0], maxval=dr.mass_scale[1])
+        .at[0]
+        .set(1.0)
+    )
+    mass_scale, base_add = _mass_split(
+        box_draw.value(rg, p[box_draw.IDX["mass_kg"]], "mass_kg"),
+        model_mass,
+        mass_scale,
+        jnp.zeros(()),
+    )
+    damping, armature, frictionloss = _drive(dr, nu, rng)
+    return PhysicsSample(
+        friction=box_draw.value(rg, p[box_draw.IDX["friction"]], "friction"),
+        mass_scale=mass_scale,
+        base_mass_add=base_add,
+        kp_scale=box_draw.per_joint(rg, p, "kp_scale", k[1], nu),
+        kd_scale=box_draw.per_joint(rg, p, "kd_scale", k[2], nu),
+        effort_blend=box_draw.per_joint(rg, p, "effort_blend", k[3], nu),
+        damping_scale=damping,
+        armature_scale=armature,
+        frictionloss=frictionloss,
+    )
+
+
 def sample_physics(
     cfg: EnvConfig, nbody: int, nu: int, rng: jax.Array, model_mass: float = 0.0
 ) -> PhysicsSample:
-    """One draw. `model_mass` (the MJCF's whole-robot mass) is needed with `whole_mass_kg`."""
+    """One draw. `model_mass` (the MJCF's whole-robot mass) is needed with `whole_mass_kg`.
+    With `box_draw` "mixture" the axes follow one scenario drawn from `rng`
+    (`physics_scenario`)."""
     dr = cfg.dr
+    if dr.enabled and dr.box_draw == "mixture":
+        p = physics_scenario(cfg, rng, model_mass)
+        return sample_physics_scenario(cfg, nbody, nu, rng, model_mass, p)
     k = jax.random.split(rng, 5)
     # keys of the box's axes apart, so every draw of a v1 configuration stays as it was
     kb = jax.random.split(jax.random.fold_in(rng, 11), 2)
@@ -171,10 +235,9 @@ def sample_physics(
     if dr.whole_mass_kg is not None:
         assert model_mass > 0.0, "whole_mass_kg needs the model's mass"
         total = box_uniform(dr, kb[0], dr.whole_mass_kg, model_mass)
-        mass_scale = mass_scale * jnp.minimum(total / model_mass, 1.0)
-        mass_scale = mass_scale.at[0].set(1.0)
-        base_add = base_add + jnp.maximum(total - model_mass, 0.0)
+        mass_scale, base_add = _mass_split(total, model_mass, mass_scale, base_add)
     blend = jnp.ones((nu,)) if dr.effort_blend is None else b(kb[1], dr.effort_blend, (nu,))
+    damping, armature, frictionloss = _drive(dr, nu, rng)
     return PhysicsSample(
         friction=b(k[0], dr.friction),
         mass_scale=mass_scale,
@@ -182,18 +245,54 @@ def sample_physics(
         kp_scale=b(k[3], dr.kp_scale, (nu,)),
         kd_scale=b(k[4], dr.kd_scale, (nu,)),
         effort_blend=blend,
+        damping_scale=damping,
+        armature_scale=armature,
+        frictionloss=frictionloss,
     )
 
 
-def imu_mount(cfg: EnvConfig, rng: jax.Array) -> jax.Array:
-    """A per-episode IMU mounting error: roll and pitch each uniform in +-imu_tilt_deg."""
+def physics_scenario(cfg: EnvConfig, rng: jax.Array, model_mass: float) -> jax.Array:
+    """The scenario a physics draw from `rng` follows (`box_draw`); the backends give the same
+    one to the per-episode draws of the envs on that variant."""
+    rg = box_draw.training_ranges(cfg.dr, model_mass)
+    return box_draw.scenario(cfg.dr, rg, jax.random.fold_in(rng, 29))
+
+
+def _mixture(dr: DomainRandomization, scenario: jax.Array | None) -> bool:
+    return dr.enabled and dr.box_draw == "mixture" and scenario is not None
+
+
+def _scenario_jitter(key: jax.Array, p: jax.Array) -> jax.Array:
+    """An episode's position near its variant's (a scenario is not one exact point)."""
+    j = box_draw.JOINT_JITTER
+    return jnp.clip(p + jax.random.uniform(key, p.shape, minval=-j, maxval=j), -1.0, 1.0)
+
+
+def imu_mount(cfg: EnvConfig, rng: jax.Array, scenario: jax.Array | None = None) -> jax.Array:
+    """A per-episode IMU mounting error: roll and pitch each uniform in +-imu_tilt_deg (or at
+    the scenario's positions)."""
+    if _mixture(cfg.dr, scenario):
+        assert scenario is not None
+        rg = box_draw.training_ranges(cfg.dr, 1.0)
+        p = _scenario_jitter(rng, scenario)
+        r = jnp.deg2rad(box_draw.value(rg, p[box_draw.IDX["imu_roll_deg"]], "imu_roll_deg"))
+        pt = jnp.deg2rad(box_draw.value(rg, p[box_draw.IDX["imu_pitch_deg"]], "imu_pitch_deg"))
+        return quat_from_rpy(r, pt, jnp.zeros(()))
     lim = jnp.deg2rad(cfg.dr.imu_tilt_deg) * cfg.dr.enabled
     r, p = box_uniform(cfg.dr, rng, (-1.0, 1.0), 0.0, (2,)) * lim
     return quat_from_rpy(r, p, jnp.zeros(()))
 
 
-def latency_draw(dr: DomainRandomization, key: jax.Array) -> jax.Array:
-    """Substeps of latency for an episode (inner box: toward 0, the nominal)."""
+def latency_draw(
+    dr: DomainRandomization, key: jax.Array, scenario: jax.Array | None = None
+) -> jax.Array:
+    """Substeps of latency for an episode (inner box: toward 0, the nominal; or at the
+    scenario's position)."""
+    if _mixture(dr, scenario):
+        assert scenario is not None
+        rg = box_draw.training_ranges(dr, 1.0)
+        p = _scenario_jitter(key, scenario)[box_draw.IDX["latency_periods"]]
+        return jnp.floor(box_draw.value(rg, p, "latency_periods")).astype(jnp.int32)
     lo, hi = dr.latency_substeps if dr.enabled else (0, 0)
     if dr.box_full_prob >= 1.0:
         return jax.random.randint(key, (), lo, hi + 1)
@@ -210,10 +309,23 @@ def _next_command_tick(
     return tick + jnp.maximum(gap.astype(jnp.int32), 1)
 
 
-def reset_mdp(cfg: EnvConfig, rc: RobotConsts, rs: RobotState, rng: jax.Array) -> MdpState:
+def reset_mdp(
+    cfg: EnvConfig,
+    rc: RobotConsts,
+    rs: RobotState,
+    rng: jax.Array,
+    scenario: jax.Array | None = None,
+) -> MdpState:
+    """A new episode's MDP memory. `scenario`: the positions of the env's physics variant in
+    the box (`box_draw`), for the per-episode axes when the draw is a mixture."""
     k_cmd, k_push, k_next = jax.random.split(rng, 3)
     k_imu, k_noise, k_change = jax.random.split(jax.random.fold_in(rng, 7), 3)
     noise_lo, noise_hi = cfg.dr.noise_scale
+    noise = box_uniform(cfg.dr, k_noise, (noise_lo, noise_hi), 1.0)
+    if _mixture(cfg.dr, scenario):
+        assert scenario is not None
+        p = _scenario_jitter(k_noise, scenario)[box_draw.IDX["noise_scale"]]
+        noise = box_draw.value(box_draw.training_ranges(cfg.dr, 1.0), p, "noise_scale")
     return MdpState(
         command=sample_command(cfg, k_cmd),
         tick=jnp.zeros((), jnp.int32),
@@ -225,8 +337,8 @@ def reset_mdp(cfg: EnvConfig, rc: RobotConsts, rs: RobotState, rng: jax.Array) -
         segment_rewarded=jnp.ones((), bool),  # standing still in double support earns nothing
         next_push_tick=_next_push(cfg, rc, jnp.zeros((), jnp.int32), k_push),
         rng=k_next,
-        imu_quat=imu_mount(cfg, k_imu),
-        noise_scale=box_uniform(cfg.dr, k_noise, (noise_lo, noise_hi), 1.0),
+        imu_quat=imu_mount(cfg, k_imu, scenario),
+        noise_scale=noise,
         next_cmd_tick=_next_command_tick(cfg, rc, jnp.zeros((), jnp.int32), k_change),
     )
 

@@ -22,7 +22,7 @@ from brax.training.acme import running_statistics, specs
 from brax.training.agents.ppo import losses as ppo_losses
 from brax.training.agents.ppo import networks as ppo_networks
 
-from reemc_train import mdp
+from reemc_train import mdp, privileged
 from reemc_train.backend_native import NativeEnv
 from reemc_train.config import PPOConfig
 from reemc_train.networks import make_networks
@@ -33,10 +33,29 @@ def make_optimizer(cfg: PPOConfig) -> optax.GradientTransformation:
     return optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), optax.adam(cfg.learning_rate))
 
 
+def obs_shapes(cfg: PPOConfig) -> Any:
+    """The observation's shape: the actor's vector, or Brax's dict with the critic's beside it."""
+    if cfg.critic == "actor":
+        return mdp.OBS_SIZE
+    if cfg.critic == "privileged":
+        return {
+            privileged.ACTOR_KEY: (mdp.OBS_SIZE,),
+            privileged.CRITIC_KEY: (privileged.CRITIC_SIZE,),
+        }
+    raise ValueError(f"critic: 'actor' or 'privileged', got {cfg.critic!r}")
+
+
+def _obs_spec(shapes: Any) -> Any:
+    f32 = jnp.dtype("float32")
+    if isinstance(shapes, dict):
+        return {k: specs.Array(v, f32) for k, v in shapes.items()}
+    return specs.Array((shapes,), f32)
+
+
 def initial_state(
     net: ppo_networks.PPONetworks,
     optimizer: optax.GradientTransformation,
-    obs_size: int,
+    obs_size: Any,
     seed: int,
 ) -> TrainState:
     """A fresh run: initialised networks, an empty observation normaliser, step 0."""
@@ -47,12 +66,80 @@ def initial_state(
     )
     return TrainState(
         params=params,
-        normalizer=running_statistics.init_state(specs.Array((obs_size,), jnp.dtype("float32"))),
+        normalizer=running_statistics.init_state(_obs_spec(obs_size)),
         opt_state=optimizer.init(params),
         env_steps=0,
         iteration=0,
         wall_s=0.0,
         key=key,
+    )
+
+
+def needs_critic(ts: TrainState, cfg: PPOConfig) -> bool:
+    """A checkpoint of the symmetric actor-critic resumed with the privileged critic."""
+    return cfg.critic == "privileged" and not isinstance(ts.normalizer.mean, dict)
+
+
+def to_asymmetric(
+    ts: TrainState, net: ppo_networks.PPONetworks, optimizer: optax.GradientTransformation
+) -> TrainState:
+    """Keep the actor and its normaliser; a new value network on the privileged observation.
+
+    The normaliser's count is shared by every key (Brax), and after 400M steps a new key's
+    statistics would never move from zero: the critic's are set from the first batch instead
+    (`critic_stats`). The optimiser starts afresh: its moments belong to the old value network.
+    """
+    key, kv = jax.random.split(ts.key)
+    params = ppo_losses.PPONetworkParams(policy=ts.params.policy, value=net.value_network.init(kv))
+    n = ts.normalizer
+    p = privileged.CRITIC_SIZE
+    normalizer = n.replace(
+        mean={privileged.ACTOR_KEY: jnp.asarray(n.mean), privileged.CRITIC_KEY: jnp.zeros(p)},
+        summed_variance={
+            privileged.ACTOR_KEY: jnp.asarray(n.summed_variance),
+            privileged.CRITIC_KEY: jnp.zeros(p),
+        },
+        std={privileged.ACTOR_KEY: jnp.asarray(n.std), privileged.CRITIC_KEY: jnp.ones(p)},
+    )
+    return ts._replace(
+        params=params, normalizer=normalizer, opt_state=optimizer.init(params), key=key
+    )
+
+
+class CriticStats:
+    """Mean and variance of the critic's observation over the batches seen so far (Chan's
+    parallel update), kept apart from Brax's normaliser, whose count is shared with the actor's
+    400M samples: a new key's statistics set from the first batch alone would be those of robots
+    standing at their episodes' start."""
+
+    def __init__(self) -> None:
+        self.n, self.mean, self.m2 = 0, None, None
+
+    def add(self, critic_obs: jax.Array) -> tuple[jax.Array, jax.Array]:
+        x = np.asarray(critic_obs, np.float64).reshape(-1, critic_obs.shape[-1])
+        nb, mb = len(x), x.mean(axis=0)
+        m2b = ((x - mb) ** 2).sum(axis=0)
+        if self.mean is None:
+            self.n, self.mean, self.m2 = nb, mb, m2b
+        else:
+            n = self.n + nb
+            d = mb - self.mean
+            self.mean = self.mean + d * nb / n
+            self.m2 = self.m2 + m2b + d**2 * self.n * nb / n
+            self.n = n
+        return jnp.asarray(self.mean, jnp.float32), jnp.asarray(self.m2 / self.n, jnp.float32)
+
+
+def critic_stats(normalizer: Any, mean: jax.Array, var: jax.Array) -> Any:
+    """The critic's normaliser statistics set to (mean, var), as if the whole count had seen
+    them."""
+    c = normalizer.count
+    count = float(c.hi) * 2.0**32 + float(c.lo) if hasattr(c, "hi") else float(c)
+    k = privileged.CRITIC_KEY
+    return normalizer.replace(
+        mean={**normalizer.mean, k: mean},
+        summed_variance={**normalizer.summed_variance, k: var * count},
+        std={**normalizer.std, k: jnp.clip(jnp.sqrt(var), 1e-6, 1e6)},
     )
 
 
@@ -66,11 +153,17 @@ def train(
     deadline: float | None = None,
 ) -> TrainState:
     """Run PPO until `total_steps` env steps (or the wall-clock `deadline`, a time.time())."""
-    obs_size, nu = mdp.OBS_SIZE, env.robot.nu
+    obs_size, nu = obs_shapes(cfg), env.robot.nu
+    assert env.critic_obs == (cfg.critic == "privileged"), "the env's observations and the critic"
     net = make_networks(cfg, obs_size, nu)
     make_policy = ppo_networks.make_inference_fn(net)
     optimizer = make_optimizer(cfg)
     ts = initial_state(net, optimizer, obs_size, seed) if resume is None else resume
+    fill_critic_stats = needs_critic(ts, cfg)
+    if fill_critic_stats:
+        print("the privileged critic starts: a new value network, the actor kept")
+        ts = to_asymmetric(ts, net, optimizer)
+    stats = CriticStats()
 
     loss_fn = functools.partial(
         ppo_losses.compute_ppo_loss,
@@ -88,9 +181,14 @@ def train(
     def act(normalizer: Any, policy_params: Any, obs: jax.Array, key: jax.Array):
         return make_policy((normalizer, policy_params))(obs, key)
 
-    @jax.jit
+    @functools.partial(jax.jit, static_argnames="frozen")
     def update(
-        ts_params: Any, normalizer: Any, opt_state: Any, data: types.Transition, key: jax.Array
+        ts_params: Any,
+        normalizer: Any,
+        opt_state: Any,
+        data: types.Transition,
+        key: jax.Array,
+        frozen: bool = False,
     ):
         normalizer = running_statistics.update(normalizer, data.observation)
 
@@ -99,6 +197,8 @@ def train(
             key, k = jax.random.split(key)
             (_, metrics), grads = grad_fn(params, normalizer, mb, k)
             upd, opt_state = optimizer.update(grads, opt_state)
+            if frozen:  # the critic warms up: Adam still tracks the actor's gradients
+                upd = upd.replace(policy=jax.tree.map(jnp.zeros_like, upd.policy))
             return (optax.apply_updates(params, upd), opt_state, key), metrics
 
         def epoch(carry: Any, _: Any):
@@ -161,7 +261,9 @@ def train(
                 ep_return[ended] = 0
                 ep_len[ended] = 0
             obs = next_obs
-        stack = [jnp.stack(c, axis=1) for c in zip(*rows, strict=True)]  # [B, T, ...]
+        stack = [
+            jax.tree.map(lambda *x: jnp.stack(x, axis=1), *c) for c in zip(*rows, strict=True)
+        ]  # [B, T, ...]
         o, a, rew, done, trunc, nobs, logp, dist = stack
         data = types.Transition(
             observation=o,
@@ -174,9 +276,15 @@ def train(
                 "state_extras": {"truncation": trunc.astype(jnp.float32)},
             },
         )
+        frozen = ts.env_steps < cfg.policy_frozen_until
+        if fill_critic_stats:
+            # over the first batch, and over every batch while the actor is frozen
+            mean, var = stats.add(o[privileged.CRITIC_KEY])
+            ts = ts._replace(normalizer=critic_stats(ts.normalizer, mean, var))
+            fill_critic_stats = frozen
         tu = time.time()
         params, normalizer, opt_state, lm = update(
-            ts.params, ts.normalizer, ts.opt_state, data, k_upd
+            ts.params, ts.normalizer, ts.opt_state, data, k_upd, frozen=frozen
         )
         jax.block_until_ready(params)
         t_upd = time.time() - tu
@@ -203,6 +311,7 @@ def train(
             "episode_return": float(np.mean(done_returns)) if done_returns else float("nan"),
             "episode_length": float(np.mean(done_lens)) if done_lens else float("nan"),
             "fall_share": falls / ends if ends else float("nan"),
+            "policy_frozen": float(frozen),
             **{f"loss/{k}": float(v) for k, v in lm.items()},
             **{f"reward/{n}": term_sums[n] / cfg.unroll_length for n in mdp.REWARD_NAMES},
         }

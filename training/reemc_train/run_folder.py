@@ -240,6 +240,15 @@ def change_run(
     return env_cfg
 
 
+def log_ppo_change(run: Path, steps: int, old: PPOConfig, new: PPOConfig) -> None:
+    """Record a change of the learner (e.g. the critic's input) in changes.json."""
+    o, n = dataclasses.asdict(old), dataclasses.asdict(new)
+    diff = {k: [o[k], v] for k, v in n.items() if o[k] != v}
+    if diff:
+        entry = {"at_env_steps": steps, "time": _now(), "ppo": diff}
+        log_change(run, {**entry, "note": os.environ.get("REEMC_CHANGE_NOTE", "")})
+
+
 def init_from(run: Path, source: Path, env_cfg: mdp.EnvConfig) -> PPOConfig:
     """Start `run` from `source`'s checkpoint: copy it with its metrics and changes, and log
     the new environment configuration as a change at the checkpoint's steps. The networks and

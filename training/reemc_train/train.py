@@ -40,6 +40,7 @@ from reemc_train.run_folder import (
     hardware,
     init_from,
     load_checkpoint,
+    log_ppo_change,
     plot_curves,
     save_checkpoint,
 )
@@ -67,6 +68,7 @@ def run_native(
         ppo_cfg.num_envs,
         seed=seed + (resume.iteration if resume else 0),
         nthread=ppo_cfg.nthread,
+        critic_obs=ppo_cfg.critic == "privileged",
     )
     log = MetricsLog(run / "metrics.csv")
     # rows logged after the checkpoint we resume from belong to iterations that will be redone
@@ -148,10 +150,12 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--no-dr", action="store_true", help="train without domain randomisation")
     p.add_argument(
         "--dr",
-        choices=["v1", "box"],
+        choices=["v1", "box", "box-mixture"],
         default="v1",
         help="a new run's randomisation: v1 (reemc_walk_v1's narrow ranges, default) or box "
-        "(the whole robustness box of sim_bridge/box.py, commands changing every 1-3 s)",
+        "(the whole robustness box of sim_bridge/box.py, commands changing every 1-3 s) or "
+        "box-mixture (the box drawn as it is asked: nominal, one axis far, half corners; "
+        "joint damping, armature and friction loss randomised too)",
     )
     p.add_argument(
         "--init-from",
@@ -159,6 +163,20 @@ def main(argv: list[str] | None = None) -> None:
         metavar="RUN",
         help="a new run starts from this run's checkpoint (fine-tuning; its metrics and "
         "changes come along, the new configuration is logged in changes.json)",
+    )
+    p.add_argument(
+        "--critic",
+        choices=["actor", "privileged"],
+        help="a new run's value-network input: the actor's observation (default) or privileged "
+        "state (asymmetric actor-critic; with --init-from, the actor is kept and a new value "
+        "network starts)",
+    )
+    p.add_argument(
+        "--critic-warmup-steps",
+        type=float,
+        default=0.0,
+        help="with --critic privileged: env steps the actor stays frozen while the new critic "
+        "learns",
     )
     p.add_argument("--checkpoint-every", type=int, default=10, help="iterations")
     p.add_argument("--minutes", type=float, help="stop (and checkpoint) after this wall time")
@@ -181,14 +199,16 @@ def main(argv: list[str] | None = None) -> None:
         if a.set_reward or a.set:
             env_cfg = change_run(run, saved, env_cfg, a.set_reward, a.set)
     else:
-        dr = mdp.BOX_DR if a.dr == "box" else mdp.DomainRandomization()
+        dr = {"box": mdp.BOX_DR, "box-mixture": mdp.BOX_MIXTURE_DR}.get(
+            a.dr, mdp.DomainRandomization()
+        )
         env_cfg = mdp.EnvConfig(
             clock=mdp.WALK_CLOCK if a.clock == "walk" else mdp.PAPER_CLOCK,
             rewards=mdp.WALK_REWARDS if a.rewards == "walk" else mdp.PAPER_REWARDS,
             dr=dataclasses.replace(dr, enabled=not a.no_dr),
             stand_at_zero_command=a.rewards == "walk",
             cmd_extreme_prob=mdp.WALK_CMD_EXTREME_PROB if a.rewards == "walk" else 0.0,
-            cmd_change_s=mdp.BOX_CMD_CHANGE_S if a.dr == "box" else None,
+            cmd_change_s=mdp.BOX_CMD_CHANGE_S if a.dr.startswith("box") else None,
         )
         ppo_cfg = PPOConfig(
             num_envs=prof["num_envs"],
@@ -198,6 +218,15 @@ def main(argv: list[str] | None = None) -> None:
         )
         if a.init_from:
             ppo_cfg = init_from(run, a.init_from, env_cfg)
+        if a.critic:
+            start = int(load_checkpoint(run / "checkpoint.pkl")[0].env_steps) if a.init_from else 0
+            warm = int(a.critic_warmup_steps)
+            old_ppo = ppo_cfg
+            ppo_cfg = dataclasses.replace(
+                ppo_cfg, critic=a.critic, policy_frozen_until=start + warm if warm else 0
+            )
+            if a.init_from:
+                log_ppo_change(run, start, old_ppo, ppo_cfg)
         cfg_file.write_text(json.dumps(config_dict(env_cfg, ppo_cfg, prof), indent=1))
 
     deadline = time.time() + 60 * a.minutes if a.minutes else None
