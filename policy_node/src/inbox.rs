@@ -5,7 +5,7 @@
 use crate::clock::ControllerClock;
 use crate::command::{from_twist, CommandError};
 use crate::observation::SensorError;
-use crate::safety::Operator;
+use crate::safety::{Operator, Request};
 use crate::schedule::Arrivals;
 use crate::tick::Controller;
 use msgs::builtin_interfaces::Time;
@@ -80,8 +80,8 @@ impl<'a> Inbox<'a> {
         self.ctl.on_base_height(z, now);
     }
 
-    pub fn operator(&mut self, op: Operator) {
-        self.ctl.on_operator(op);
+    pub fn operator(&mut self, op: Operator) -> Request {
+        self.ctl.on_operator(op)
     }
 
     /// A message on some subscription that could not be decoded.

@@ -6,6 +6,7 @@
 //! * [`gait_clock`]: the phase and its sin/cos inputs;
 //! * [`command`]: velocity command clamping, rate limiting and staleness;
 //! * [`safety`]: the WAITING → STANDING → WALKING → DAMPING state machine and target guards;
+//!   [`safety_table`]: every input × mode, the table the tests and the README read;
 //! * [`tick`]: one control step combining all of them, with no I/O;
 //! * [`clock`], [`schedule`], [`inbox`]: the controller's clock, when it ticks (real-time
 //!   deadlines, the lockstep rules) and how messages reach it, pure and testable;
@@ -18,6 +19,7 @@ pub mod clock;
 pub mod command;
 pub mod config;
 pub mod contract;
+pub mod estop_log;
 pub mod gait_clock;
 pub mod imu_mount;
 pub mod inbox;
@@ -33,6 +35,7 @@ pub mod ros_args;
 pub mod ros_names;
 pub mod ros_params;
 pub mod safety;
+pub mod safety_table;
 pub mod schedule;
 pub mod target_rate;
 #[doc(hidden)]

@@ -138,6 +138,13 @@ fn realtime_loop(
         } else {
             rt.state_if_due(clock.now(Instant::now()));
         }
+        // An engaged e-stop damps at once (issue 23): the tick that publishes DAMPING's
+        // targets runs when the sample arrives, not at the next deadline.
+        if clock.ready() && rt.ctl.estop_pending() {
+            rt.stats.estop_ticks += 1;
+            let now = clock.now(Instant::now());
+            rt.tick(now, clock.output_stamp(wall_time()));
+        }
     }
     Ok(())
 }

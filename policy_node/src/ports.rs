@@ -4,10 +4,11 @@
 
 use crate::command::{CommandError, RefusalLog};
 use crate::config::{LoopMode, NodeConfig};
+use crate::estop_log::EstopLog;
 use crate::inbox::Inbox;
 use crate::payload;
 use crate::realtime::InForce;
-use crate::safety::Operator;
+use crate::safety::{Operator, Request};
 use crate::schedule::LoopStats;
 use crate::tick::{Controller, Status, TickReport};
 use crate::trajectory::ControllerMap;
@@ -257,6 +258,8 @@ pub struct Ports {
     /// Joint names of `/joint_commands`, in policy order.
     names: Vec<String>,
     refusals: RefusalLog,
+    /// The e-stop's changes in the log, bounded.
+    estop_log: EstopLog,
 }
 
 impl Ports {
@@ -372,6 +375,7 @@ impl Ports {
             action: publisher(node, c, &c.action_topic, ty::FLOAT32_ARRAY, DEBUG_OUT_QOS)?,
             names: joint_names,
             refusals: RefusalLog::default(),
+            estop_log: EstopLog::default(),
         })
     }
 
@@ -397,25 +401,45 @@ impl Ports {
     }
 
     /// Feed everything that has arrived into the controller: `/clock` first (it times the
-    /// rest), the emergency stop, then velocity commands, sensors, operator requests, base
-    /// height. Commands come before sensors because in lockstep the sensors' stamps move the
-    /// clock: a Twist sent after tick k's answer is timed at tick k whether the node wakes for
-    /// it alone or only together with tick k+1's sensors (how busy the host is must not decide
-    /// when a command goes stale). Only the `pending` subscriptions are taken from; each
-    /// leaves the set (unless the bound on one drain left samples behind).
+    /// rest), operator requests, the emergency stop, then velocity commands, sensors, base
+    /// height. Operator requests come before the e-stop: samples of two topics taken in one
+    /// drain have lost their order, and a request judged before an e-stop change that may
+    /// have come first is judged conservatively (a `reset` or `walk` sent after a release is
+    /// refused as if still engaged; one sent before an engage is forgotten by it). Commands
+    /// come before sensors because in lockstep the sensors' stamps move the clock: a Twist
+    /// sent after tick k's answer is timed at tick k whether the node wakes for it alone or
+    /// only together with tick k+1's sensors (how busy the host is must not decide when a
+    /// command goes stale). Only the `pending` subscriptions are taken from; each leaves the
+    /// set (unless the bound on one drain left samples behind).
     pub fn drain(&mut self, inbox: &mut Inbox<'_>, pending: &mut Pending) {
         if let Some(s) = self.clock.as_mut() {
             s.drain(inbox, pending, |i, m| i.clock(m.clock, Instant::now()));
         }
+        self.operator
+            .drain(inbox, pending, |i, m| match m.data.parse::<Operator>() {
+                Ok(op) => match i.operator(op) {
+                    Request::Accepted => info!("operator request: {op:?}"),
+                    Request::NoEffect => {
+                        info!(
+                            "operator request: {op:?} (nothing to do in {})",
+                            i.ctl.pending_mode()
+                        )
+                    }
+                    Request::Refused(why) => warn!("operator request: {op:?} refused: {why}"),
+                },
+                Err(err) => warn!("{err}"),
+            });
+        let estop_log = &mut self.estop_log;
+        if let Some(line) = estop_log.flush(Instant::now()) {
+            warn!("{line}");
+        }
         if let Some(s) = self.estop.as_mut() {
             s.drain(inbox, pending, |i, m| {
-                if m.data != i.ctl.estop() {
-                    warn!(
-                        "emergency stop {}",
-                        if m.data { "ENGAGED" } else { "released" }
-                    );
+                if i.ctl.on_estop(m.data) {
+                    if let Some(line) = estop_log.change(m.data, Instant::now()) {
+                        warn!("{line}");
+                    }
                 }
-                i.ctl.on_estop(m.data);
             });
         }
         let refusals = &mut self.refusals;
@@ -438,18 +462,6 @@ impl Ports {
                 debug!("rejected Imu: {err}");
             }
         });
-        self.operator
-            .drain(inbox, pending, |i, m| match m.data.parse::<Operator>() {
-                Ok(op) if op == Operator::Reset && i.ctl.estop() => {
-                    warn!("operator request: Reset refused: the emergency stop is engaged");
-                    i.operator(op); // the controller refuses it too
-                }
-                Ok(op) => {
-                    info!("operator request: {op:?}");
-                    i.operator(op);
-                }
-                Err(err) => warn!("{err}"),
-            });
         if let Some(s) = self.height.as_mut() {
             s.drain(inbox, pending, |i, m| {
                 i.base_height(m.pose.pose.position.z, Instant::now())

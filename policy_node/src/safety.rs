@@ -10,6 +10,14 @@
 //! positions (the PD then only damps: "soften") while joint data is fresh and valid, and hold the
 //! last targets otherwise; `hold` mode always holds.
 //!
+//! Intent does not outlive a stop (issue 23; ISO 13850: resetting an emergency stop must not by
+//! itself start motion): entering DAMPING forgets every pending request, a `walk` received in
+//! DAMPING or while the e-stop is engaged is refused, and `reset` forgets a `walk` received
+//! before it. Requests and e-stop samples take effect in the order they arrive
+//! ([`ModeMachine::request`], [`ModeMachine::estop_sample`]): any engaged sample, however short,
+//! latches DAMPING for the next tick ([`ModeMachine::apply_pending`]) even if a release came
+//! since. `safety_table.rs` has every input × mode.
+//!
 //! Every target leaving the node is finite and inside the contract's `[lower, upper]`.
 
 use crate::contract::Contract;
@@ -87,6 +95,38 @@ impl std::str::FromStr for Operator {
     }
 }
 
+/// What became of an operator request.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Request {
+    /// It changes the mode (at the next tick at the latest) or is remembered (`walk`).
+    Accepted,
+    /// Nothing to do in this mode (`stop` in DAMPING, `reset` outside it, `walk` while
+    /// walking); a `reset` still forgets a remembered `walk`.
+    NoEffect,
+    /// Refused (logged and counted by the caller).
+    Refused(Refusal),
+}
+
+/// Why a request was refused.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Refusal {
+    /// `walk` or `reset` while the emergency stop is engaged.
+    EstopEngaged,
+    /// `walk` in DAMPING: only a `walk` after the `reset` counts.
+    Damping,
+}
+
+impl std::fmt::Display for Refusal {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Refusal::EstopEngaged => "the emergency stop is engaged",
+            Refusal::Damping => "DAMPING; send reset first, then walk",
+        })
+    }
+}
+
 /// Why a transition happened.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
@@ -154,16 +194,26 @@ impl std::fmt::Display for Transition {
 }
 
 /// The mode state machine: the mode, since when, and every rule that changes it. The
-/// controller supplies the facts (faults, fall checks, the targets' guard) in tick order.
+/// controller supplies the facts (faults, fall checks, the targets' guard) in tick order, and
+/// the operator's requests and the e-stop's samples as they arrive.
 #[derive(Debug, Clone, Default)]
 pub struct ModeMachine {
     mode: Mode,
     since: f64,
+    /// A `walk` received since the latest `reset` and the latest DAMPING, not used yet.
     walk_requested: bool,
     last: Option<Transition>,
     count: u64,
     /// STANDING began at the default pose: no ramp, only the settle time.
     ramp_skipped: bool,
+    /// The e-stop's latest sample (true = engaged).
+    estop: bool,
+    /// What the requests and e-stop samples since the last tick ask of the next one, folded
+    /// in their order: enter DAMPING (for this reason), and then leave it by `reset`.
+    pending_damp: Option<Reason>,
+    pending_reset: bool,
+    /// An engaged e-stop sample arrived since the last tick.
+    estop_edge: bool,
 }
 
 impl ModeMachine {
@@ -199,32 +249,130 @@ impl ModeMachine {
         self.mode = to;
         self.since = now;
         self.ramp_skipped = false;
+        if to == Mode::Damping {
+            // entering DAMPING forgets every pending request
+            self.walk_requested = false;
+        }
         self.count += 1;
         self.last = Some(t.clone());
         out.push(t);
     }
 
-    /// The emergency stop, before anything else in a tick: engaged damps from any mode and
-    /// latches like an operator `stop` (the caller refuses `reset` while it stays engaged).
-    pub fn emergency_stop(&mut self, engaged: bool, now: f64, out: &mut Vec<Transition>) {
-        if engaged && self.mode != Mode::Damping {
-            self.go(Mode::Damping, Reason::EmergencyStop, now, out);
+    /// The e-stop's latest sample.
+    pub fn estop(&self) -> bool {
+        self.estop
+    }
+
+    /// A `walk` is remembered (received since the latest `reset` and DAMPING, not used yet).
+    pub fn walk_requested(&self) -> bool {
+        self.walk_requested
+    }
+
+    /// The mode the requests and e-stop samples received since the last tick lead to: the
+    /// next tick starts from it.
+    pub fn pending_mode(&self) -> Mode {
+        if self.pending_reset {
+            Mode::Waiting
+        } else if self.pending_damp.is_some() {
+            Mode::Damping
+        } else {
+            self.mode
         }
     }
 
-    /// An operator request, first in a tick (requests are deliberate): `stop` damps, `reset`
-    /// leaves DAMPING, `walk` is remembered until STANDING can use it.
-    pub fn operator(&mut self, op: Option<Operator>, now: f64, out: &mut Vec<Transition>) {
+    /// An engaged e-stop sample awaits the next tick, which will damp (the real-time loop
+    /// ticks at once for it).
+    pub fn estop_pending(&self) -> bool {
+        self.estop_edge && self.mode != Mode::Damping
+    }
+
+    fn damp_pending(&mut self, reason: Reason) {
+        self.pending_damp = Some(reason);
+        self.pending_reset = false;
+        self.walk_requested = false;
+    }
+
+    /// An operator request, as it arrives, from the mode the requests before it lead to
+    /// ([`ModeMachine::pending_mode`]): `stop` damps; `reset` leaves DAMPING (refused while the
+    /// e-stop is engaged) and forgets a remembered `walk` in any mode; `walk` is remembered
+    /// until STANDING can use it, and refused in DAMPING or while the e-stop is engaged. The
+    /// mode changes at the next tick ([`ModeMachine::apply_pending`]).
+    pub fn request(&mut self, op: Operator) -> Request {
+        let damping = self.pending_mode() == Mode::Damping;
         match op {
-            Some(Operator::Stop) if self.mode != Mode::Damping => {
-                self.go(Mode::Damping, Reason::OperatorStop, now, out)
+            Operator::Stop if damping => Request::NoEffect,
+            Operator::Stop => {
+                self.damp_pending(Reason::OperatorStop);
+                Request::Accepted
             }
-            Some(Operator::Reset) if self.mode == Mode::Damping => {
-                self.go(Mode::Waiting, Reason::OperatorReset, now, out)
+            Operator::Reset => {
+                self.walk_requested = false;
+                if !damping {
+                    Request::NoEffect
+                } else if self.estop {
+                    Request::Refused(Refusal::EstopEngaged)
+                } else {
+                    self.pending_reset = true;
+                    Request::Accepted
+                }
             }
-            Some(Operator::Walk) => self.walk_requested = true,
-            _ => {}
+            Operator::Walk if self.estop => Request::Refused(Refusal::EstopEngaged),
+            Operator::Walk if damping => Request::Refused(Refusal::Damping),
+            Operator::Walk if self.pending_mode() == Mode::Walking => Request::NoEffect,
+            Operator::Walk => {
+                self.walk_requested = true;
+                Request::Accepted
+            }
         }
+    }
+
+    /// An e-stop sample, as it arrives: engaged damps from any mode at the next tick, latched
+    /// however soon a release follows; while it stays engaged `walk` and `reset` are refused.
+    /// Returns whether the level changed.
+    pub fn estop_sample(&mut self, engaged: bool) -> bool {
+        let changed = engaged != self.estop;
+        self.estop = engaged;
+        self.estop_edge |= engaged;
+        if engaged && self.pending_mode() != Mode::Damping {
+            self.damp_pending(Reason::EmergencyStop);
+        }
+        changed
+    }
+
+    /// First in a tick: what the requests and e-stop samples since the last tick asked for,
+    /// in their order: DAMPING, then `reset` (DAMPING → WAITING). A `walk` received after that
+    /// `reset` stays remembered.
+    pub fn apply_pending(&mut self, now: f64, out: &mut Vec<Transition>) {
+        let walk = self.walk_requested;
+        self.estop_edge = false;
+        if let Some(reason) = self.pending_damp.take() {
+            if self.mode != Mode::Damping {
+                self.go(Mode::Damping, reason, now, out);
+            }
+        }
+        if self.estop && self.mode != Mode::Damping {
+            self.go(Mode::Damping, Reason::EmergencyStop, now, out);
+        }
+        if std::mem::take(&mut self.pending_reset) && self.mode == Mode::Damping && !self.estop {
+            self.go(Mode::Waiting, Reason::OperatorReset, now, out);
+        }
+        self.walk_requested = walk && self.mode != Mode::Damping;
+    }
+
+    /// An e-stop sample applied at once, as first in a tick ([`ModeMachine::estop_sample`],
+    /// then [`ModeMachine::apply_pending`]).
+    pub fn emergency_stop(&mut self, engaged: bool, now: f64, out: &mut Vec<Transition>) {
+        self.estop_sample(engaged);
+        self.apply_pending(now, out);
+    }
+
+    /// An operator request applied at once, as first in a tick ([`ModeMachine::request`], then
+    /// [`ModeMachine::apply_pending`]).
+    pub fn operator(&mut self, op: Option<Operator>, now: f64, out: &mut Vec<Transition>) {
+        if let Some(op) = op {
+            self.request(op);
+        }
+        self.apply_pending(now, out);
     }
 
     /// The sensors' verdict: WAITING → STANDING when there is no `fault` (true: the ramp
@@ -300,7 +448,8 @@ pub struct SafetyParams {
     /// Extra time holding the default pose after the ramp before walking (s).
     pub stand_settle_s: f64,
     /// At STANDING's start every joint within this of the default pose (rad): no ramp from a
-    /// noisy sample of a pose the robot already holds; 0 = always ramp.
+    /// noisy sample of a pose the robot already holds; 0 = always ramp (even from a pose
+    /// exactly at the default).
     pub stand_snap_rad: f64,
     /// Go from STANDING to WALKING by itself (otherwise wait for an operator `walk`).
     pub auto_walk: bool,
@@ -312,6 +461,12 @@ pub struct SafetyParams {
 }
 
 impl SafetyParams {
+    /// STANDING skips its ramp from a measured pose at most `max_off_rad` from the default on
+    /// every joint: only within `stand_snap_rad`, and never when that is 0 (issue 23.3).
+    pub fn snaps(&self, max_off_rad: f64) -> bool {
+        self.stand_snap_rad > 0.0 && max_off_rad <= self.stand_snap_rad
+    }
+
     /// Defaults, with the fall thresholds taken from the contract's `safety_hints` when present.
     pub fn from_contract(c: &Contract) -> SafetyParams {
         let hints = c.safety_hints;

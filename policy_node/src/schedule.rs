@@ -27,6 +27,9 @@ pub struct LoopStats {
     pub max_tick_us: u64,
     /// Lockstep: answers sent again because the peer re-sent a tick already answered.
     pub repeated_answers: u64,
+    /// Real time: ticks run at once on an engaged e-stop, between deadlines (its damping
+    /// targets go out when the sample arrives, not at the next deadline).
+    pub estop_ticks: u64,
     /// Real time, per tick: how late the loop woke after its deadline …
     pub wake_late_us: MicrosHistogram,
     /// … and how long the drain before the tick took. Together they are the tick's start

@@ -16,7 +16,7 @@ use crate::observation::{
 };
 use crate::safety::{
     action_to_targets_into, clamp_targets, interpolate, ramp_fraction, DampingBehavior, Mode,
-    ModeMachine, Operator, Reason, SafetyParams, Transition,
+    ModeMachine, Operator, Reason, Request, SafetyParams, Transition,
 };
 use crate::target_rate::{RateCounters, RateLimiter};
 use msgs::builtin_interfaces::Time;
@@ -37,6 +37,12 @@ pub struct Counters {
     /// Messages on any subscription that could not be decoded (e.g. a non-UTF-8 string).
     pub undecodable_msgs: u64,
     pub transitions: u64,
+    /// E-stop samples that engaged it (from released), and that released it: every change.
+    pub estop_engaged: u64,
+    pub estop_released: u64,
+    /// Operator requests refused (`walk` in DAMPING or while the e-stop is engaged, `reset`
+    /// while it is engaged).
+    pub refused_requests: u64,
 }
 
 /// What a tick did. Targets, observation and action are read with the accessors.
@@ -80,11 +86,8 @@ pub struct Controller {
     /// Latest invalid sensor message, cleared by the next valid one of the same kind.
     joint_error: Option<SensorError>,
     imu_error: Option<SensorError>,
-    operator: Option<Operator>,
     /// The IMU frame in `base_link` (identity: it reports in `base_link`).
     imu_mount: ImuMount,
-    /// The latest emergency-stop state (true = engaged).
-    estop: bool,
     /// How fast STANDING and WALKING targets may move; `None` = not limited.
     rate: Option<RateLimiter>,
 
@@ -124,9 +127,7 @@ impl Controller {
             base_height: None,
             joint_error: None,
             imu_error: None,
-            operator: None,
             imu_mount: ImuMount::IDENTITY,
-            estop: false,
             rate: None,
             k: 0,
             have_targets: false,
@@ -221,15 +222,33 @@ impl Controller {
         self.counters.undecodable_msgs += 1;
     }
 
-    /// An operator request; applied on the next tick.
-    pub fn on_operator(&mut self, op: Operator) {
-        self.operator = Some(op);
+    /// An operator request, judged as it arrives (`ModeMachine::request`): the mode changes
+    /// on the next tick; a refusal is counted.
+    pub fn on_operator(&mut self, op: Operator) -> Request {
+        let r = self.machine.request(op);
+        if matches!(r, Request::Refused(_)) {
+            self.counters.refused_requests += 1;
+        }
+        r
     }
 
-    /// The emergency-stop state (std_msgs/Bool): engaged damps on the next tick and refuses an
-    /// operator `reset` until it is released.
-    pub fn on_estop(&mut self, engaged: bool) {
-        self.estop = engaged;
+    /// An emergency-stop sample (std_msgs/Bool): engaged damps on the next tick at the latest,
+    /// latched even if a release follows before it, and refuses `walk` and `reset` until it is
+    /// released. Returns whether the state changed (every change is counted).
+    pub fn on_estop(&mut self, engaged: bool) -> bool {
+        let changed = self.machine.estop_sample(engaged);
+        match (changed, engaged) {
+            (true, true) => self.counters.estop_engaged += 1,
+            (true, false) => self.counters.estop_released += 1,
+            _ => {}
+        }
+        changed
+    }
+
+    /// An engaged e-stop sample awaits the next tick (which damps): the real-time loop ticks
+    /// at once for it.
+    pub fn estop_pending(&self) -> bool {
+        self.machine.estop_pending()
     }
 
     // ---- outputs --------------------------------------------------------------------------
@@ -238,9 +257,14 @@ impl Controller {
         self.machine.mode()
     }
 
+    /// The mode the requests received since the last tick lead to (the next tick starts there).
+    pub fn pending_mode(&self) -> Mode {
+        self.machine.pending_mode()
+    }
+
     /// The latest emergency-stop state.
     pub fn estop(&self) -> bool {
-        self.estop
+        self.machine.estop()
     }
 
     pub fn policy(&self) -> &Policy {
@@ -310,7 +334,7 @@ impl Controller {
             imu_error: self.imu_error.as_ref().map(|e| e.to_string()),
             last_transition: self.machine.last_transition(),
             counters: self.counters(),
-            estop: self.estop,
+            estop: self.machine.estop(),
             target_rate: self.rate.as_ref().map(RateLimiter::counters),
         }
     }
@@ -386,12 +410,9 @@ impl Controller {
         let mut transitions = Vec::new();
         let dt = self.policy.contract.control_period_s;
 
-        // The mode first (safety.rs has the rules), from the facts of this tick.
-        self.machine
-            .emergency_stop(self.estop, now, &mut transitions);
-        let op = self.operator.take();
-        let op = op.filter(|o| !(self.estop && *o == Operator::Reset));
-        self.machine.operator(op, now, &mut transitions);
+        // The mode first (safety.rs has the rules): the requests and e-stop samples since the
+        // last tick, in their order, then the facts of this tick.
+        self.machine.apply_pending(now, &mut transitions);
         let (fault, fall) = (self.fault(now), self.fall(now));
         if self.machine.sensors(fault, fall, now, &mut transitions) {
             let pos = &self.joints.as_ref().expect("no fault ⇒ joints").value;
@@ -401,7 +422,7 @@ impl Controller {
                 .iter()
                 .zip(&self.defaults)
                 .map(|(q, d)| (q - d).abs());
-            if off.fold(0.0, f64::max) <= self.params.stand_snap_rad {
+            if self.params.snaps(off.fold(0.0, f64::max)) {
                 // already standing: a ramp from one noisy sample would move a robot that
                 // balances on a few millimetres of sole (0.016 rad at the ankles tips REEM-C)
                 self.stand_from.copy_from_slice(&self.defaults);
