@@ -29,10 +29,13 @@ DT_NS = 20_000_000
 CMD = (0.4, 0.0, 0.2)
 CONTROLLERS = ("/left_leg_controller/command", "/right_leg_controller/command")
 # The PAL file stands up slowly and waits for `walk`; here both runs use the same fast start,
-# and the same target rate limit (on in the PAL file, off by default)
+# and the same target rate limit (on in the PAL file, off by default). The same snap too: the
+# bridge starts exactly at the default pose, where the default profile snaps (0.05 rad) and
+# the PAL file's 0 ramps (issue 23: 0 always ramps; before, `<=` snapped there as well).
 SAME_START = [
     "stand_ramp_s:=0.3",
     "stand_settle_s:=0.1",
+    "stand_snap_rad:=0.05",
     "auto_walk:=true",
     "cmd_timeout_s:=1000",
     "target_rate_limit:=true",
