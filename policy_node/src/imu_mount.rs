@@ -91,6 +91,16 @@ impl ImuMount {
         }
     }
 
+    /// `R_m` itself.
+    pub fn rotation(&self) -> UnitQuaternion<f64> {
+        self.q
+    }
+
+    /// The mount `delta · R_m`: a correction expressed in `base_link` (the IMU check's `apply`).
+    pub fn pre_rotated(&self, delta: UnitQuaternion<f64>) -> ImuMount {
+        ImuMount { q: delta * self.q }
+    }
+
     pub fn is_identity(&self) -> bool {
         self.q.angle() == 0.0
     }

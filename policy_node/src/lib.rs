@@ -5,6 +5,9 @@
 //! * [`observation`]: sensor messages → samples in policy order → the observation vector;
 //! * [`gait_clock`]: the phase and its sin/cos inputs;
 //! * [`command`]: velocity command clamping, rate limiting and staleness;
+//! * [`excitation`]: the identification's multi-sine about the default pose (operator `excite`);
+//! * [`mjcf`], [`kinematics`], [`imu_check`]: the MJCF's body tree, the legs' forward
+//!   kinematics, and the start-up check of the IMU mount against gravity;
 //! * [`safety`]: the WAITING → STANDING → WALKING → DAMPING state machine and target guards;
 //!   [`safety_table`]: every input × mode, the table the tests and the README read;
 //! * [`tick`]: one control step combining all of them, with no I/O;
@@ -20,9 +23,12 @@ pub mod command;
 pub mod config;
 pub mod contract;
 pub mod estop_log;
+pub mod excitation;
 pub mod gait_clock;
+pub mod imu_check;
 pub mod imu_mount;
 pub mod inbox;
+pub mod kinematics;
 pub mod logger;
 pub mod mjcf;
 pub mod mlp;
