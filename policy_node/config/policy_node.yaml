@@ -25,7 +25,7 @@ policy_node:
     sensor_timeout_s: 0.1
     stand_ramp_s: 2.0
     stand_settle_s: 0.5
-    stand_snap_rad: 0.05                      # at the default pose already (rad): no ramp
+    stand_snap_rad: 0.05                      # at the default pose already (rad): no ramp; 0 = always ramp
     auto_walk: true
     max_tilt_rad: -1.0                        # < 0: the contract's safety_hints.max_tilt_rad
     min_base_height_m: -1.0                   # < 0: the contract's safety_hints.min_base_height_m
@@ -43,6 +43,13 @@ policy_node:
     lock_memory: false                        # mlockall (current and future pages)
     # a real robot (see config/reemc_pal.yaml)
     imu_mount: []                             # IMU frame in base_link: [] | [roll, pitch, yaw] | [x, y, z, w]
+    imu_mount_check: check                    # imu_mount vs gravity from the legs (needs mjcf_path): check | apply | off
+    imu_mount_check_limit_deg: 2.0            # check: walk refused beyond this
+    imu_mount_check_window_s: 0.5             # gravity averaged this long once STANDING holds the default pose
+    # identification (launch_scripts/identify): `excite` on the operator topic plays it while STANDING
+    excitation_enabled: false                 # off: `excite` is refused
+    excitation_amplitude_rad: 0.03            # peak offset of every leg joint (<= 0.03)
+    excitation_duration_s: 12.0               # including the 1 s tapers at both ends
     estop_topic: ""                           # std_msgs/Bool, true = emergency stop; "" = not subscribed
     target_rate_limit: false                  # limit how fast targets move (on in reemc_pal.yaml)
     target_max_rate: []                       # rad/s; [] = URDF limits (profiles/reemc_velocity_limits.yaml)

@@ -116,6 +116,8 @@ pub enum Refusal {
     EstopEngaged,
     /// `walk` in DAMPING: only a `walk` after the `reset` counts.
     Damping,
+    /// `walk` after the IMU mount check found the configured `imu_mount` wrong (imu_check.rs).
+    ImuMountCheck,
 }
 
 impl std::fmt::Display for Refusal {
@@ -123,6 +125,10 @@ impl std::fmt::Display for Refusal {
         f.write_str(match self {
             Refusal::EstopEngaged => "the emergency stop is engaged",
             Refusal::Damping => "DAMPING; send reset first, then walk",
+            Refusal::ImuMountCheck => {
+                "the IMU mount check failed: the configured imu_mount disagrees with gravity \
+                 from the legs (see imu_mount_check in /policy/state)"
+            }
         })
     }
 }
@@ -714,6 +720,94 @@ mod tests {
         m.operator(Some(Operator::Reset), 0.7, &mut out);
         assert!(m.sensors(None, None, 0.8, &mut out));
         assert!(!m.stand(&manual, 9.0, &mut out), "the old request was used");
+    }
+
+    #[test]
+    fn intent_does_not_outlive_a_stop() {
+        let manual = SafetyParams {
+            auto_walk: false,
+            ..params()
+        };
+        // walk in DAMPING (after stop): refused; after reset the robot stands and waits
+        let (mut m, mut out) = machine_in(Mode::Damping);
+        assert_eq!(
+            m.request(Operator::Walk),
+            Request::Refused(Refusal::Damping)
+        );
+        assert_eq!(m.request(Operator::Reset), Request::Accepted);
+        m.apply_pending(1.0, &mut out);
+        assert!(m.sensors(None, None, 1.0, &mut out));
+        assert!(
+            !m.stand(&manual, 9.0, &mut out),
+            "nobody asked to walk since the reset"
+        );
+        // walk while the e-stop is engaged: refused, also once released
+        let (mut m, mut out) = machine_in(Mode::Standing);
+        m.estop_sample(true);
+        assert_eq!(
+            m.request(Operator::Walk),
+            Request::Refused(Refusal::EstopEngaged)
+        );
+        assert_eq!(
+            m.request(Operator::Reset),
+            Request::Refused(Refusal::EstopEngaged)
+        );
+        m.estop_sample(false);
+        assert_eq!(
+            m.request(Operator::Walk),
+            Request::Refused(Refusal::Damping)
+        );
+        m.apply_pending(1.0, &mut out);
+        assert_eq!(m.mode(), Mode::Damping);
+        // a walk remembered in STANDING is forgotten by a fault's DAMPING, and by a reset
+        let (mut m, mut out) = machine_in(Mode::Standing);
+        m.request(Operator::Walk);
+        m.sensors(Some(Reason::StaleImu { age_s: 1.0 }), None, 0.1, &mut out);
+        assert!(!m.walk_requested());
+        let (mut m, _) = machine_in(Mode::Standing);
+        m.request(Operator::Walk);
+        assert_eq!(m.request(Operator::Reset), Request::NoEffect);
+        assert!(!m.walk_requested());
+        // stop, reset, walk before one tick: the walk came after the reset and counts
+        let (mut m, mut out) = machine_in(Mode::Walking);
+        m.request(Operator::Stop);
+        m.request(Operator::Reset);
+        assert_eq!(m.request(Operator::Walk), Request::Accepted);
+        m.apply_pending(2.0, &mut out);
+        let to: Vec<Mode> = out.iter().map(|t| t.to).collect();
+        assert_eq!(to, [Mode::Damping, Mode::Waiting]);
+        assert!(m.walk_requested());
+    }
+
+    #[test]
+    fn an_estop_pulse_between_ticks_latches() {
+        let (mut m, mut out) = machine_in(Mode::Walking);
+        assert!(m.estop_sample(true));
+        assert!(m.estop_pending());
+        assert!(m.estop_sample(false));
+        assert_eq!(m.pending_mode(), Mode::Damping);
+        m.apply_pending(1.0, &mut out);
+        assert_eq!((m.mode(), out.len()), (Mode::Damping, 1));
+        assert_eq!(out[0].reason, Reason::EmergencyStop);
+        assert!(!m.estop_pending());
+        // released: a reset leaves, as after `stop`
+        m.request(Operator::Reset);
+        m.apply_pending(1.1, &mut out);
+        assert_eq!(m.mode(), Mode::Waiting);
+    }
+
+    #[test]
+    fn snap_zero_always_ramps() {
+        let p = SafetyParams {
+            stand_snap_rad: 0.0,
+            ..params()
+        };
+        assert!(!p.snaps(0.0), "0: ramp even from the default pose exactly");
+        let p = SafetyParams {
+            stand_snap_rad: 0.05,
+            ..p
+        };
+        assert!(p.snaps(0.0) && p.snaps(0.05) && !p.snaps(0.051));
     }
 
     #[test]
