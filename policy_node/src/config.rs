@@ -10,6 +10,8 @@
 
 use crate::command::CommandParams;
 use crate::contract::Contract;
+use crate::excitation::ExcitationParams;
+use crate::imu_check::{CheckMode, CheckParams, MountCheck, Soles};
 use crate::imu_mount::ImuMount;
 use crate::realtime::RealtimeSettings;
 use crate::ros_args::Remap;
@@ -54,7 +56,7 @@ pub struct NodeConfig {
     pub state_topic: String,
     pub observation_topic: String,
     pub action_topic: String,
-    /// std_msgs/String: `walk`, `stop`, `reset`.
+    /// std_msgs/String: `walk`, `stop`, `reset`, `excite`.
     pub operator_topic: String,
     /// nav_msgs/Odometry whose pose z is the base height (fall check); empty = off.
     pub base_height_topic: String,
@@ -94,6 +96,20 @@ pub struct NodeConfig {
     /// The IMU frame's rotation in `base_link`: `[]` (it reports in `base_link`), `[roll,
     /// pitch, yaw]` (rad, URDF rpy) or `[x, y, z, w]`.
     pub imu_mount: Vec<f64>,
+    /// The configured `imu_mount` against gravity from the legs once STANDING holds the default
+    /// pose (`imu_check.rs`, needs `mjcf_path`): `check` refuses `walk` past the limit,
+    /// `apply` corrects roll and pitch, `off`.
+    pub imu_mount_check: CheckMode,
+    /// Largest mount error `check` accepts (deg).
+    pub imu_mount_check_limit_deg: f64,
+    /// Gravity is averaged over this long (s) before the check decides.
+    pub imu_mount_check_window_s: f64,
+    /// The identification's excitation (`excite` on the operator topic) may be played.
+    pub excitation_enabled: bool,
+    /// Its peak offset of every leg joint (rad, at most 0.03).
+    pub excitation_amplitude_rad: f64,
+    /// Its length including both 1 s tapers (s).
+    pub excitation_duration_s: f64,
     /// std_msgs/Bool; `true` = emergency stop: DAMPING at once, latched (an operator `reset`
     /// is refused while it stays true). Empty = not subscribed.
     pub estop_topic: String,
@@ -151,6 +167,12 @@ impl Default for NodeConfig {
             cpu_affinity: Vec::new(),
             lock_memory: false,
             imu_mount: Vec::new(),
+            imu_mount_check: CheckMode::Check,
+            imu_mount_check_limit_deg: 2.0,
+            imu_mount_check_window_s: 0.5,
+            excitation_enabled: false,
+            excitation_amplitude_rad: crate::excitation::MAX_AMPLITUDE_RAD,
+            excitation_duration_s: 12.0,
             estop_topic: String::new(),
             // off by default: training had no such limit, so on our stand-in it would only
             // make the node's targets differ from the policy's (the parity tests); a real
@@ -317,6 +339,18 @@ impl NodeConfig {
             name: "imu_mount".into(),
             detail: e.to_string(),
         })?;
+        self.excitation()
+            .check()
+            .map_err(|e| ConfigError::Invalid {
+                name: "excitation".into(),
+                detail: e,
+            })?;
+        self.mount_check_params()
+            .check()
+            .map_err(|e| ConfigError::Invalid {
+                name: "imu_mount_check".into(),
+                detail: e,
+            })?;
         if self
             .target_max_rate
             .iter()
@@ -394,7 +428,48 @@ impl NodeConfig {
         } else {
             None
         };
-        Ok(ctl.with_imu_mount(mount).with_rate_limit(rate))
+        Ok(ctl
+            .with_imu_mount(mount)
+            .with_rate_limit(rate)
+            .with_excitation(self.excitation()))
+    }
+
+    /// The `excitation*` parameters.
+    pub fn excitation(&self) -> ExcitationParams {
+        ExcitationParams {
+            enabled: self.excitation_enabled,
+            amplitude_rad: self.excitation_amplitude_rad,
+            duration_s: self.excitation_duration_s,
+        }
+    }
+
+    /// The `imu_mount_check*` parameters.
+    pub fn mount_check_params(&self) -> CheckParams {
+        CheckParams {
+            mode: self.imu_mount_check,
+            limit_rad: self.imu_mount_check_limit_deg.to_radians(),
+            window_s: self.imu_mount_check_window_s,
+        }
+    }
+
+    /// The IMU mount check from the robot's MJCF (`None` when `imu_mount_check` is off).
+    pub fn mount_check(
+        &self,
+        mjcf: &Path,
+        policy_joints: &[String],
+    ) -> Result<Option<MountCheck>, ConfigError> {
+        let p = self.mount_check_params();
+        if p.mode == CheckMode::Off {
+            return Ok(None);
+        }
+        let invalid = |detail: String| ConfigError::Invalid {
+            name: "imu_mount_check".into(),
+            detail,
+        };
+        let tree = crate::mjcf::body_tree_of(mjcf).map_err(|e| invalid(e.to_string()))?;
+        let soles = Soles::from_tree(&tree, policy_joints)
+            .map_err(|e| invalid(format!("the legs' kinematics in {}: {e}", mjcf.display())))?;
+        Ok(Some(MountCheck::new(p, soles)))
     }
 
     /// The JointTrajectoryControllers of `controller_joints`, checked against the policy.
@@ -803,7 +878,7 @@ mod tests {
         assert!(e.iter().any(|(k, _)| k == "policy_dir"));
         assert!(e.iter().any(|(k, _)| k == "cmd_max_rate"));
         assert!(e.iter().any(|(k, _)| k == "cmd_stamp_tolerance_s"));
-        assert_eq!(e.len(), 38, "controller_joints is empty: no entry");
+        assert_eq!(e.len(), 44, "controller_joints is empty: no entry");
         let mut c = NodeConfig::default();
         c.set(
             "controller_joints.left_leg_controller",

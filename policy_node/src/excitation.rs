@@ -76,6 +76,12 @@ impl ExcitationParams {
     }
 }
 
+/// Is this `/policy/operator` payload the excitation's request (`excite`; case and surrounding
+/// white space ignored, as the other requests)?
+pub fn is_request(s: &str) -> bool {
+    s.trim().eq_ignore_ascii_case("excite")
+}
+
 /// Offset of joint `index` (policy order) at `t` seconds into an excitation of `duration_s`.
 pub fn offset(index: usize, t: f64, amplitude: f64, duration_s: f64) -> f64 {
     if !(0.0..=duration_s).contains(&t) {
@@ -195,6 +201,7 @@ impl Excitation {
                 None => {
                     self.phase = Phase::Running;
                     self.started_at = now;
+                    self.elapsed = 0.0;
                     self.refused = None;
                     self.count += 1;
                 }

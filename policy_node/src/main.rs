@@ -180,6 +180,25 @@ fn real_main(logger: &'static Logger) -> Result<()> {
     let (safety, cmd) = (cfg.safety(c), cfg.command());
     let ctl = Controller::new(policy, safety, cmd);
     let ctl = cfg.equip(ctl)?;
+    let ctl = if cfg.mjcf_path.is_empty() {
+        if cfg.imu_mount_check != policy_node::imu_check::CheckMode::Off {
+            warn!(
+                "imu_mount_check {:?} needs mjcf_path (the legs' kinematics): the IMU mount is \
+                 NOT checked",
+                cfg.imu_mount_check
+            );
+        }
+        ctl
+    } else {
+        let check = cfg.mount_check(&cfg.resolve(&cfg.mjcf_path, &cwd), &names)?;
+        ctl.with_mount_check(check)
+    };
+    if cfg.excitation_enabled && cfg.auto_walk {
+        warn!(
+            "excitation_enabled with auto_walk: STANDING walks as soon as it settles, before an \
+             `excite` can start; set auto_walk false to identify"
+        );
+    }
     if cli.check {
         println!(
             "policy ok: {} ({} joints); parameters ok",

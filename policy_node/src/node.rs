@@ -6,12 +6,13 @@
 
 use crate::clock::ControllerClock;
 use crate::config::{DiscoveryRange, LoopMode, NodeConfig};
+use crate::excitation::Phase as ExcitePhase;
 use crate::inbox::Inbox;
 use crate::ports::{wall_time, Pending, Ports};
 use crate::realtime::{self, InForce};
 use crate::safety::Mode;
 use crate::schedule::{Arrivals, Deadlines, Decision, Due, Lockstep, SensorState};
-use crate::tick::Controller;
+use crate::tick::{Controller, Note};
 use anyhow::{anyhow, Context as _, Result};
 use log::{error, info, warn};
 use msgs::builtin_interfaces::Time;
@@ -247,7 +248,15 @@ impl Runtime {
                 info!("{t}");
             }
         }
-        if !report.transitions.is_empty() {
+        let notes = self.ctl.take_notes();
+        for n in &notes {
+            match n {
+                Note::MountCheck(v) if !v.allows_walk() => warn!("{n}"),
+                Note::ExcitationRefused(_) | Note::Excitation(ExcitePhase::Aborted) => warn!("{n}"),
+                _ => info!("{n}"),
+            }
+        }
+        if !report.transitions.is_empty() || !notes.is_empty() {
             self.publish_state(now);
         } else {
             self.state_if_due(now);

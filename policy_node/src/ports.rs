@@ -5,6 +5,7 @@
 use crate::command::{CommandError, RefusalLog};
 use crate::config::{LoopMode, NodeConfig};
 use crate::estop_log::EstopLog;
+use crate::excitation;
 use crate::inbox::Inbox;
 use crate::payload;
 use crate::realtime::InForce;
@@ -415,8 +416,14 @@ impl Ports {
         if let Some(s) = self.clock.as_mut() {
             s.drain(inbox, pending, |i, m| i.clock(m.clock, Instant::now()));
         }
-        self.operator
-            .drain(inbox, pending, |i, m| match m.data.parse::<Operator>() {
+        self.operator.drain(inbox, pending, |i, m| {
+            if excitation::is_request(&m.data) {
+                // judged on the next tick (excitation.rs); a refusal is logged then
+                info!("operator request: excite");
+                i.ctl.on_excite();
+                return;
+            }
+            match m.data.parse::<Operator>() {
                 Ok(op) => match i.operator(op) {
                     Request::Accepted => info!("operator request: {op:?}"),
                     Request::NoEffect => {
@@ -427,8 +434,9 @@ impl Ports {
                     }
                     Request::Refused(why) => warn!("operator request: {op:?} refused: {why}"),
                 },
-                Err(err) => warn!("{err}"),
-            });
+                Err(err) => warn!("{err} (or excite)"),
+            }
+        });
         let estop_log = &mut self.estop_log;
         if let Some(line) = estop_log.flush(Instant::now()) {
             warn!("{line}");

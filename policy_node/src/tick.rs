@@ -7,7 +7,11 @@
 
 use crate::command::{CommandError, CommandFilter, CommandParams};
 use crate::contract::Policy;
+use crate::excitation::{
+    Excitation, ExcitationParams, ExcitationStatus, Phase as ExcitePhase, Situation,
+};
 use crate::gait_clock::{GaitClock, Support};
+use crate::imu_check::{CheckStatus, MountCheck, Verdict};
 use crate::imu_mount::ImuMount;
 use crate::mlp::Mlp;
 use crate::observation::{
@@ -16,7 +20,7 @@ use crate::observation::{
 };
 use crate::safety::{
     action_to_targets_into, clamp_targets, interpolate, ramp_fraction, DampingBehavior, Mode,
-    ModeMachine, Operator, Reason, Request, SafetyParams, Transition,
+    ModeMachine, Operator, Reason, Refusal, Request, SafetyParams, Transition,
 };
 use crate::target_rate::{RateCounters, RateLimiter};
 use msgs::builtin_interfaces::Time;
@@ -90,6 +94,15 @@ pub struct Controller {
     imu_mount: ImuMount,
     /// How fast STANDING and WALKING targets may move; `None` = not limited.
     rate: Option<RateLimiter>,
+    /// The identification's excitation (operator `excite`), played during STANDING.
+    excitation: Excitation,
+    /// The IMU mount checked against the legs' gravity once STANDING holds the default pose;
+    /// `None` = not checked (no MJCF, or `imu_mount_check` off).
+    mount_check: Option<MountCheck>,
+    /// This STANDING's ramp (s): 0 when it snapped to the default pose.
+    ramp_s: f64,
+    /// What the excitation and the IMU check did since the node last took them (its log).
+    notes: Vec<Note>,
 
     stand_from: Vec<f64>,
     k: u64,
@@ -129,6 +142,10 @@ impl Controller {
             imu_error: None,
             imu_mount: ImuMount::IDENTITY,
             rate: None,
+            excitation: Excitation::new(ExcitationParams::default()),
+            mount_check: None,
+            ramp_s: 0.0,
+            notes: Vec::new(),
             k: 0,
             have_targets: false,
             counters: Counters::default(),
@@ -138,6 +155,18 @@ impl Controller {
     /// The IMU's mounting in `base_link`; readings are turned into the base frame with it.
     pub fn with_imu_mount(mut self, mount: ImuMount) -> Controller {
         self.imu_mount = mount;
+        self
+    }
+
+    /// The excitation's parameters (off by default: `excite` is refused).
+    pub fn with_excitation(mut self, params: ExcitationParams) -> Controller {
+        self.excitation = Excitation::new(params);
+        self
+    }
+
+    /// Check the IMU mount against the legs' gravity once STANDING holds the default pose.
+    pub fn with_mount_check(mut self, check: Option<MountCheck>) -> Controller {
+        self.mount_check = check;
         self
     }
 
@@ -225,11 +254,27 @@ impl Controller {
     /// An operator request, judged as it arrives (`ModeMachine::request`): the mode changes
     /// on the next tick; a refusal is counted.
     pub fn on_operator(&mut self, op: Operator) -> Request {
-        let r = self.machine.request(op);
+        let refused_by_check = op == Operator::Walk
+            && self.pending_mode() == Mode::Standing
+            && self
+                .mount_check
+                .as_ref()
+                .is_some_and(MountCheck::refuses_walk);
+        let r = if refused_by_check {
+            Request::Refused(Refusal::ImuMountCheck)
+        } else {
+            self.machine.request(op)
+        };
         if matches!(r, Request::Refused(_)) {
             self.counters.refused_requests += 1;
         }
         r
+    }
+
+    /// The operator's `excite`: judged on the next tick (refused unless enabled, STANDING
+    /// settled, sensors fresh; see `excitation.rs`). A refusal is counted there.
+    pub fn on_excite(&mut self) {
+        self.excitation.request();
     }
 
     /// An emergency-stop sample (std_msgs/Bool): engaged damps on the next tick at the latest,
@@ -311,6 +356,21 @@ impl Controller {
         self.joints.as_ref().map(|j| j.value.stamp)
     }
 
+    /// The excitation's state.
+    pub fn excitation(&self) -> ExcitationStatus {
+        self.excitation.status()
+    }
+
+    /// What the excitation and the IMU check did since the last call (for the node's log).
+    pub fn take_notes(&mut self) -> Vec<Note> {
+        std::mem::take(&mut self.notes)
+    }
+
+    /// The IMU mount in use (corrected by `imu_mount_check: apply` once it has decided).
+    pub fn imu_mount(&self) -> &ImuMount {
+        &self.imu_mount
+    }
+
     /// Stamp of the newest valid IMU sample.
     pub fn imu_stamp(&self) -> Option<Time> {
         self.imu.as_ref().map(|i| i.value.stamp)
@@ -336,6 +396,8 @@ impl Controller {
             counters: self.counters(),
             estop: self.machine.estop(),
             target_rate: self.rate.as_ref().map(RateLimiter::counters),
+            excitation: self.excitation.status(),
+            imu_mount_check: self.mount_check.as_ref().map(MountCheck::status),
         }
     }
 
@@ -414,6 +476,7 @@ impl Controller {
         // last tick, in their order, then the facts of this tick.
         self.machine.apply_pending(now, &mut transitions);
         let (fault, fall) = (self.fault(now), self.fall(now));
+        let sensors_ok = fault.is_none() && fall.is_none();
         if self.machine.sensors(fault, fall, now, &mut transitions) {
             let pos = &self.joints.as_ref().expect("no fault ⇒ joints").value;
             self.stand_from.copy_from_slice(&pos.position);
@@ -422,14 +485,52 @@ impl Controller {
                 .iter()
                 .zip(&self.defaults)
                 .map(|(q, d)| (q - d).abs());
+            self.ramp_s = self.params.stand_ramp_s;
             if self.params.snaps(off.fold(0.0, f64::max)) {
                 // already standing: a ramp from one noisy sample would move a robot that
                 // balances on a few millimetres of sole (0.016 rad at the ankles tips REEM-C)
                 self.stand_from.copy_from_slice(&self.defaults);
                 self.machine.skip_ramp();
+                self.ramp_s = 0.0;
+            }
+            if let Some(c) = self.mount_check.as_mut() {
+                c.restart();
             }
         }
-        if self.machine.stand(&self.params, now, &mut transitions) {
+        // STANDING holding the default pose: how long since its ramp ended (s).
+        let held = (self.machine.mode() == Mode::Standing)
+            .then(|| now - self.machine.since() - self.ramp_s + 1e-9)
+            .filter(|h| *h >= 0.0);
+        if let (Some(_), true, Some(c)) = (held, sensors_ok, self.mount_check.as_mut()) {
+            if !self.excitation.holds_walk() {
+                let g = self
+                    .imu
+                    .as_ref()
+                    .expect("no fault ⇒ imu")
+                    .value
+                    .projected_gravity();
+                let q = &self
+                    .joints
+                    .as_ref()
+                    .expect("no fault ⇒ joints")
+                    .value
+                    .position;
+                if let Some((v, corrected)) = c.sample(now, g, q, &self.imu_mount) {
+                    if let Some(m) = corrected {
+                        self.imu_mount = m;
+                    }
+                    self.notes.push(Note::MountCheck(v));
+                }
+            }
+        }
+        // A `walk` (or auto_walk) waits while the excitation plays and until the IMU check has
+        // decided; after a verdict against the mount it never comes (on_operator refuses it).
+        let walk_held = self.excitation.holds_walk()
+            || self
+                .mount_check
+                .as_ref()
+                .is_some_and(MountCheck::holds_walk);
+        if !walk_held && self.machine.stand(&self.params, now, &mut transitions) {
             self.start_walking();
         }
 
@@ -451,6 +552,28 @@ impl Controller {
             }
             Mode::Damping => self.damping_targets(now),
         };
+
+        // The excitation about the default pose while STANDING holds it (ended by anything
+        // that leaves STANDING: DAMPING's targets are left alone).
+        let situation = Situation {
+            standing: self.machine.mode() == Mode::Standing,
+            settled: held.is_some_and(|h| h >= self.params.stand_settle_s),
+            sensors_ok,
+        };
+        let offsets = if situation.standing && proposed {
+            &mut self.scratch[..]
+        } else {
+            &mut []
+        };
+        let before = self.excitation.phase();
+        if let Some(why) = self.excitation.tick(situation, now, offsets) {
+            self.counters.refused_requests += 1;
+            self.notes.push(Note::ExcitationRefused(why));
+        }
+        let after = self.excitation.phase();
+        if after != before {
+            self.notes.push(Note::Excitation(after));
+        }
 
         // STANDING and WALKING targets move at most at the joints' rates; DAMPING's follow the
         // measured pose as they are (lagging behind a fall would push against it).
@@ -538,6 +661,58 @@ impl Controller {
     }
 }
 
+/// Something the node logs (and publishes `/policy/state` for at once).
+#[derive(Debug, Clone, PartialEq)]
+pub enum Note {
+    /// The excitation changed phase (running, done, aborted).
+    Excitation(ExcitePhase),
+    /// `excite` was refused, and why.
+    ExcitationRefused(String),
+    /// The IMU mount check decided.
+    MountCheck(Verdict),
+}
+
+impl std::fmt::Display for Note {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Note::Excitation(ExcitePhase::Running) => write!(f, "excitation: running"),
+            Note::Excitation(ExcitePhase::Done) => write!(f, "excitation: done"),
+            Note::Excitation(ExcitePhase::Aborted) => {
+                write!(f, "excitation: aborted (the node left STANDING)")
+            }
+            Note::Excitation(ExcitePhase::Idle) => write!(f, "excitation: idle"),
+            Note::ExcitationRefused(why) => write!(f, "operator request excite refused: {why}"),
+            Note::MountCheck(Verdict::Pass { error_deg }) => write!(
+                f,
+                "IMU mount check: configured imu_mount agrees with gravity from the legs \
+                 ({error_deg:.2} deg)"
+            ),
+            Note::MountCheck(Verdict::Fail {
+                error_deg,
+                limit_deg,
+            }) => write!(
+                f,
+                "IMU mount check FAILED: gravity through the configured imu_mount is \
+                 {error_deg:.2} deg off the legs' (limit {limit_deg:.2} deg): walk refused; \
+                 fix imu_mount (launch_scripts/identify measures it) or set imu_mount_check"
+            ),
+            Note::MountCheck(Verdict::Applied {
+                error_deg,
+                corrected_rpy_rad: [r, p, y],
+            }) => write!(
+                f,
+                "IMU mount check: corrected imu_mount by {error_deg:.2} deg to rpy [{r:.5}, \
+                 {p:.5}, {y:.5}] rad (imu_mount_check: apply)"
+            ),
+            Note::MountCheck(Verdict::SolesNotFlat { mismatch_deg }) => write!(
+                f,
+                "IMU mount check FAILED: the soles are not both flat ({mismatch_deg:.2} deg \
+                 apart), nothing to compare: walk refused"
+            ),
+        }
+    }
+}
+
 /// `/policy/state` payload.
 #[derive(Debug, Clone, Serialize)]
 pub struct Status<'a> {
@@ -558,4 +733,8 @@ pub struct Status<'a> {
     pub estop: bool,
     /// Target rate limit clips, when the limit is on.
     pub target_rate: Option<&'a RateCounters>,
+    /// The identification's excitation (`excite`).
+    pub excitation: ExcitationStatus,
+    /// The start-up IMU mount check; `null` when off.
+    pub imu_mount_check: Option<CheckStatus>,
 }
