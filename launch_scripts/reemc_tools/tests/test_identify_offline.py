@@ -173,3 +173,29 @@ def test_excitation_interval_errors_name_the_abort() -> None:
     rec = dataclasses.replace(rec, states=tuple(st[:61]))
     with pytest.raises(IdentifyError, match="did not complete"):
         segments.excitations(rec, None)
+
+
+def test_sim_bad_arguments_are_named_before_anything_starts(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """`--sim` judges its arguments before any namespace, process or DDS participant exists:
+    exit 2, the message names what, nothing written."""
+    good = tmp_path / "v.yaml"
+    good.write_text("name: v\nkp_scale: 1.1\n")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: b\nkp_scale: -1\n")
+    out = tmp_path / "out"
+    for args, word in [
+        (["--sim", "--out", str(out)], "--variant"),
+        (["--sim", "--variant", str(tmp_path / "none.yaml"), "--out", str(out)], "no such file"),
+        (["--sim", "--variant", str(bad), "--out", str(out)], "kp_scale"),
+        (["--sim", str(tmp_path), "--variant", str(good), "--out", str(out)], "no BAG"),
+        (["--sim", "--variant", str(good), "--excite-s", "1", "--out", str(out)], "excite-s"),
+        (["--sim", "--variant", str(good), "--policy", str(tmp_path), "--out", str(out)], "policy"),
+        (["--sim", "--variant", str(good), "--out", str(tmp_path)], "exists"),
+        ([str(tmp_path), "--variant", str(good), "--out", str(out)], "--variant is for --sim"),
+    ]:
+        assert main(args) == 2, args
+        err = capsys.readouterr().err
+        assert word in err, (args, err)
+    assert not out.exists()

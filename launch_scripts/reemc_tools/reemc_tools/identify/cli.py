@@ -1,6 +1,7 @@
 """`launch_scripts/identify BAG [BAG ...] --out DIR` and `identify --sim --variant FILE --out DIR`.
 
-Exit status: 0 identified (the report says inside or outside the box), 2 bad input or setup
+Exit status: 0 identified (the report says inside or outside the box; --sim: every value within
+the self-test's tolerance), 1 --sim outside a tolerance, 2 bad input or setup
 (the message names what; nothing is written).
 """
 
@@ -40,6 +41,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--variant", type=Path, default=None, help="--sim: the robot the bridge plays")
     p.add_argument("--policy", type=Path, default=None, help="--sim: policy folder")
     p.add_argument("--seed", type=int, default=0, help="--sim: bridge seed")
+    p.add_argument(
+        "--excite-s", type=float, default=12.0, help="--sim: the excitation's length (s)"
+    )
     return p
 
 
@@ -64,12 +68,9 @@ def run(a: argparse.Namespace) -> int:
     tmp = Path(tempfile.mkdtemp(prefix="identify_"))
     try:
         if a.sim:
-            # the DDS self-test needs the node to play `excite` (policy_node/src/excitation.rs),
-            # which is not wired into the node's tick yet
-            raise IdentifyError(
-                "--sim: the self-test over DDS is not available yet (the node's excitation is "
-                "not wired into its tick); the offline sweep is bench/identify_sweep.py"
-            )
+            return _sim(a, tmp)
+        if a.variant is not None:
+            raise IdentifyError("--variant is for --sim (the self-test)")
         if not bags:
             raise IdentifyError("no bag given")
         recs = [bagio.load(b, names, a.imu_topic) for b in bags]
@@ -96,8 +97,63 @@ def run(a: argparse.Namespace) -> int:
     return 0
 
 
+def check_sim_args(a: argparse.Namespace) -> None:
+    """--sim's arguments, judged before any process or namespace is made."""
+    if a.bags:
+        raise IdentifyError("--sim records its own bags: give no BAG")
+    if a.variant is None:
+        raise IdentifyError("--sim needs --variant FILE (the robot the bridge plays)")
+    if not a.variant.is_file():
+        raise IdentifyError(f"--variant {a.variant}: no such file")
+    from sim_bridge.variant import Variant
+
+    try:
+        Variant.load(a.variant)
+    except (ValueError, OSError) as e:
+        raise IdentifyError(f"--variant {a.variant}: {e}") from None
+    if not (a.excite_s >= 4.0 and a.excite_s <= 60.0):
+        raise IdentifyError(f"--excite-s {a.excite_s}: give 4 to 60 s")
+    if a.policy is not None and not (a.policy / "policy.json").is_file():
+        raise IdentifyError(f"--policy {a.policy}: no policy.json there")
+    if a.out.exists():
+        raise IdentifyError(f"{a.out} exists: give a new folder (nothing is overwritten)")
+
+
+def _sim(a: argparse.Namespace, tmp: Path) -> int:
+    from reemc_tools import netns
+    from reemc_tools.identify import selftest
+    from reemc_tools.topics import default_policy
+
+    check_sim_args(a)
+    if not netns.in_private_netns():
+        raise IdentifyError(
+            "--sim runs DDS participants only inside a private network namespace (unshare -n, "
+            "loopback up), and `unshare -n` is not permitted here"
+        )
+    policy = a.policy or default_policy()
+    stage = tmp / "out"
+    stage.mkdir()
+    s = selftest.selftest(
+        a.variant.resolve(), stage, policy.resolve(), a.seed, a.excite_s, a.per_joint
+    )
+    a.out.parent.mkdir(parents=True, exist_ok=True)
+    shutil.move(str(stage), str(a.out))
+    print(json.dumps({k: s[k] for k in ("identified", "error", "pass")}))
+    print(f"identify --sim: {'PASS' if s['pass'] else 'FAIL'}; wrote {a.out}/selftest.json")
+    return 0 if s["pass"] else 1
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     a = build_parser().parse_args(argv)
+    if a.sim:
+        from reemc_tools import netns
+
+        try:
+            check_sim_args(a)
+        except IdentifyError as e:
+            print(f"identify: {e}", file=sys.stderr)
+            return 2
+        netns.reexec_in_netns()
     try:
         return run(a)
     except IdentifyError as e:
