@@ -9,7 +9,12 @@
 #
 # Argument: minutes of training (default 9; leave a minute for start-up, JIT and export).
 # PROFILE=gpu-tiny runs the same path on a CPU in minutes (how it was tested before a lease).
-# DR=box (default) trains in the robustness box (reemc_walk_v2's randomisation), DR=v1 in v1's.
+# DR=box (default) trains in the robustness box (reemc_walk_v2's randomisation), DR=v1 in v1's,
+# DR=box-mixture in the box drawn as it is asked (training/reemc_train/box_draw.py).
+# CRITIC=privileged (default) trains the asymmetric actor-critic: the value network reads
+# privileged state (training/reemc_train/privileged.py). Resuming a symmetric checkpoint keeps
+# its actor and starts a new critic, its normaliser measured on a short rollout first;
+# CRITIC=actor is the paper's symmetric one. Brax's trainer has no frozen-actor warm-up.
 set -uo pipefail
 minutes="${1:-9}"
 profile="${PROFILE:-gpu}"
@@ -37,7 +42,7 @@ run="$out/run"
 if [ -n "${RESUME:-}" ]; then mkdir -p "$run"; cp "$RESUME"/checkpoint.pkl "$run"/; fi
 start=$(date +%s)
 python3 -m reemc_train.train --profile "$profile" --run "$run" --minutes "$minutes" --quiet \
-  --dr "${DR:-box}" \
+  --dr "${DR:-box}" --critic "${CRITIC:-privileged}" \
   ${STEPS:+--steps "$STEPS"} --export "$run/policy"
 rc=$?
 echo "train exit $rc after $(( $(date +%s) - start )) s"

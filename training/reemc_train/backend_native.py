@@ -18,6 +18,7 @@ import numpy as np
 from mujoco import rollout
 
 from reemc_train import actuation, box_draw, mdp, privileged
+from reemc_train.curriculum import Curriculum
 from reemc_train.robot import Robot
 from reemc_train.robot_state import (
     StateLayout,
@@ -27,14 +28,21 @@ from reemc_train.robot_state import (
 )
 
 
-def randomize_model(robot: Robot, cfg: mdp.EnvConfig, key: jax.Array) -> mujoco.MjModel:
-    """A model variant with one draw of `mdp.sample_physics` applied."""
+def randomize_model(
+    robot: Robot, cfg: mdp.EnvConfig, key: jax.Array, scenario: np.ndarray | None = None
+) -> mujoco.MjModel:
+    """A model variant with one draw of `mdp.sample_physics` applied (at `scenario`'s positions
+    in the box when one is given: the curriculum's)."""
     m = copy.deepcopy(robot.model)
     if not cfg.dr.enabled:
         return m
-    ps = jax.tree.map(
-        np.asarray, mdp.sample_physics(cfg, m.nbody, robot.nu, key, model_mass=robot.mass)
-    )
+    if scenario is not None:
+        draw = mdp.sample_physics_scenario(
+            cfg, m.nbody, robot.nu, key, robot.mass, jnp.asarray(scenario)
+        )
+    else:
+        draw = mdp.sample_physics(cfg, m.nbody, robot.nu, key, model_mass=robot.mass)
+    ps = jax.tree.map(np.asarray, draw)
     m.pair_friction[:, :2] = ps.friction
     m.body_mass[:] = robot.model.body_mass * ps.mass_scale
     m.body_inertia[:] = robot.model.body_inertia * ps.mass_scale[:, None]
@@ -50,6 +58,10 @@ def randomize_model(robot: Robot, cfg: mdp.EnvConfig, key: jax.Array) -> mujoco.
     m.dof_armature[dof] = robot.model.dof_armature[dof] * ps.armature_scale
     m.dof_frictionloss[dof] = robot.model.dof_frictionloss[dof] + ps.frictionloss
     return m
+
+
+# an episode still up at a redraw counts for the curriculum once it ran this long (5 s)
+ADR_MIN_TICKS = 250
 
 
 def variant_scenario(robot: Robot, cfg: mdp.EnvConfig, key: jax.Array) -> np.ndarray:
@@ -78,6 +90,14 @@ class NativeEnv:
         self.robot, self.cfg, self.n = robot, cfg, num_envs
         self.critic_obs = critic_obs
         self._nominal = privileged.model_fields(robot.model)
+        # the curriculum (box_draw "adr"): which boundary each variant probes, and which
+        # episodes ran wholly under the current variants (`epoch`)
+        self.adr = Curriculum() if cfg.dr.enabled and cfg.dr.box_draw == "adr" else None
+        self._ranges = np.asarray(box_draw.training_ranges(cfg.dr, robot.mass))
+        self.epoch = 0
+        self.ep_epoch = np.zeros(num_envs, np.int64)
+        self.ep_ticks = np.zeros(num_envs, np.int64)
+        self.probe = np.full(num_envs, -1, np.int64)
         self.rc = robot_consts(robot, cfg)
         self.lay = StateLayout(robot)
         self.np_rng = np.random.default_rng(seed)
@@ -105,10 +125,24 @@ class NativeEnv:
         keys = jax.random.split(
             jax.random.PRNGKey(int(self.np_rng.integers(2**31))), self.n_variants
         )
-        self.variants = [randomize_model(self.robot, self.cfg, k) for k in keys]
-        self.models = [self.variants[i % self.n_variants] for i in range(self.n)]
-        scen = np.stack([variant_scenario(self.robot, self.cfg, k) for k in keys])
-        self.scenario = jnp.asarray(scen[np.arange(self.n) % self.n_variants])
+        per_env = np.arange(self.n) % self.n_variants
+        if self.adr is not None:
+            if self.epoch > 0:  # episodes still up after long enough under the variants: survived
+                up = (self.ep_epoch == self.epoch) & (self.ep_ticks >= ADR_MIN_TICKS)
+                self.adr.record(self.probe[up], np.zeros(int(up.sum()), bool))
+                for line in self.adr.update():
+                    print(f"curriculum: {line}", flush=True)
+            scen, probe = self.adr.draw(self.n_variants, self.np_rng, self._ranges)
+            self.variants = [
+                randomize_model(self.robot, self.cfg, k, scen[i]) for i, k in enumerate(keys)
+            ]
+            self.probe = probe[per_env]
+        else:
+            self.variants = [randomize_model(self.robot, self.cfg, k) for k in keys]
+            scen = np.stack([variant_scenario(self.robot, self.cfg, k) for k in keys])
+        self.epoch += 1
+        self.models = [self.variants[i] for i in per_env]
+        self.scenario = jnp.asarray(scen[per_env])
         feats = [
             privileged.physics_features(
                 self._nominal, privileged.model_fields(v), self.robot.qvel_adr, np
@@ -177,6 +211,8 @@ class NativeEnv:
         fresh = self.initial_states(n)
         self.state[ended] = fresh[ended]
         self.history[ended] = self.robot.default_q
+        self.ep_epoch[ended] = self.epoch
+        self.ep_ticks[ended] = 0
         self.latency[ended] = self._draw_latency(n)[ended]
         self.key, k = jax.random.split(self.key)
         return self._reset(
@@ -231,6 +267,10 @@ class NativeEnv:
         if np.any(push):
             self.state[:, self.lay.qvel0 : self.lay.qvel0 + 2] += push
         ended = np.asarray(out.done | out.truncated)
+        self.ep_ticks += 1
+        if self.adr is not None and np.any(ended):
+            whole = ended & (self.ep_epoch == self.epoch)
+            self.adr.record(self.probe[whole], np.asarray(out.done)[whole])
         ms, obs = out.ms, out.obs
         if np.any(ended):
             rms, robs = self._fresh(ended)

@@ -119,7 +119,8 @@ class DomainRandomization:
     box_inner: float = 0.5
     # "independent": each axis drawn on its own as above; "mixture": the axes coupled in one
     # scenario per physics variant, shaped like what the box asks (`box_draw.py`), with these
-    # weights of (nominal, one axis far, half corner, inner)
+    # weights of (nominal, one axis far, half corner, inner); "adr": the scenarios of an
+    # automatic curriculum (`curriculum.py`, the native backend only)
     box_draw: str = "independent"
     box_mixture: tuple[float, float, float, float] = (0.2, 0.4, 0.3, 0.1)
     # Drive properties the box does not name and nobody identified on a real REEM-C (MuJoCo
@@ -168,6 +169,10 @@ BOX_MIXTURE_DR = dataclasses.replace(
     armature_scale=(0.8, 1.25),
     frictionloss_nm=(0.0, 0.6),
 )
+
+
+# The same, with the reaches of the box's axes set by an automatic curriculum (curriculum.py)
+BOX_ADR_DR = dataclasses.replace(BOX_MIXTURE_DR, box_draw="adr")
 
 
 # commands change every 1-3 s in the box's training, sometimes to zero (cmd_zero_prob), often

@@ -19,6 +19,7 @@ import jax
 import jax.numpy as jnp
 
 from reemc_train import box_draw
+from reemc_train.env_config import BOX_ADR_DR as BOX_ADR_DR
 from reemc_train.env_config import BOX_CMD_CHANGE_S as BOX_CMD_CHANGE_S
 from reemc_train.env_config import BOX_DR as BOX_DR
 from reemc_train.env_config import BOX_MIXTURE_DR as BOX_MIXTURE_DR
@@ -220,6 +221,11 @@ def sample_physics(
     if dr.enabled and dr.box_draw == "mixture":
         p = physics_scenario(cfg, rng, model_mass)
         return sample_physics_scenario(cfg, nbody, nu, rng, model_mass, p)
+    if dr.enabled and dr.box_draw == "adr":
+        raise ValueError(
+            "box_draw 'adr': the curriculum gives each variant its scenario "
+            "(sample_physics_scenario); only the native backend draws that way"
+        )
     k = jax.random.split(rng, 5)
     # keys of the box's axes apart, so every draw of a v1 configuration stays as it was
     kb = jax.random.split(jax.random.fold_in(rng, 11), 2)
@@ -259,7 +265,8 @@ def physics_scenario(cfg: EnvConfig, rng: jax.Array, model_mass: float) -> jax.A
 
 
 def _mixture(dr: DomainRandomization, scenario: jax.Array | None) -> bool:
-    return dr.enabled and dr.box_draw == "mixture" and scenario is not None
+    """The per-episode axes follow the env's scenario (a mixture's or the curriculum's)."""
+    return dr.enabled and dr.box_draw in ("mixture", "adr") and scenario is not None
 
 
 def _scenario_jitter(key: jax.Array, p: jax.Array) -> jax.Array:

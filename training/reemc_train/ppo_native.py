@@ -312,6 +312,7 @@ def train(
             "episode_length": float(np.mean(done_lens)) if done_lens else float("nan"),
             "fall_share": falls / ends if ends else float("nan"),
             "policy_frozen": float(frozen),
+            **(env.adr.metrics() if env.adr is not None else {}),
             **{f"loss/{k}": float(v) for k, v in lm.items()},
             **{f"reward/{n}": term_sums[n] / cfg.unroll_length for n in mdp.REWARD_NAMES},
         }

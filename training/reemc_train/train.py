@@ -30,6 +30,7 @@ from reemc_train.config import (
     env_config_from_dict,
     ppo_config_from_dict,
 )
+from reemc_train.curriculum import Curriculum
 from reemc_train.export import export_from_run
 from reemc_train.ppo_native import train
 from reemc_train.robot import load_robot
@@ -70,6 +71,11 @@ def run_native(
         nthread=ppo_cfg.nthread,
         critic_obs=ppo_cfg.critic == "privileged",
     )
+    adr_file = run / "adr.json"
+    if env.adr is not None and adr_file.exists():  # the curriculum goes on where it stood
+        env.adr = Curriculum.load(adr_file)
+        env.redraw_variants()
+        print(f"curriculum resumed from {adr_file}: {env.adr.moves} moves so far")
     log = MetricsLog(run / "metrics.csv")
     # rows logged after the checkpoint we resume from belong to iterations that will be redone
     log.drop_after(resume.env_steps if resume else 0)
@@ -97,12 +103,16 @@ def run_native(
         )
         if ts.iteration % checkpoint_every == 0 or ts.env_steps >= steps:
             save_checkpoint(ckpt, ts, meta)
+            if env.adr is not None:
+                env.adr.save(adr_file)
             plot_curves(run / "metrics.csv", run / "curves.png")
 
     ts = train(
         env, ppo_cfg, steps, seed=seed, resume=resume, on_iteration=on_iter, deadline=deadline
     )
     save_checkpoint(ckpt, ts, meta)
+    if env.adr is not None:
+        env.adr.save(adr_file)
     plot_curves(run / "metrics.csv", run / "curves.png")
     bar.close()
     return ts
@@ -150,12 +160,13 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--no-dr", action="store_true", help="train without domain randomisation")
     p.add_argument(
         "--dr",
-        choices=["v1", "box", "box-mixture"],
+        choices=["v1", "box", "box-mixture", "box-adr"],
         default="v1",
         help="a new run's randomisation: v1 (reemc_walk_v1's narrow ranges, default) or box "
         "(the whole robustness box of sim_bridge/box.py, commands changing every 1-3 s) or "
         "box-mixture (the box drawn as it is asked: nominal, one axis far, half corners; "
-        "joint damping, armature and friction loss randomised too)",
+        "joint damping, armature and friction loss randomised too) or box-adr (the same, each "
+        "axis's reach set by an automatic curriculum, adr.json; native backend only)",
     )
     p.add_argument(
         "--init-from",
@@ -199,7 +210,7 @@ def main(argv: list[str] | None = None) -> None:
         if a.set_reward or a.set:
             env_cfg = change_run(run, saved, env_cfg, a.set_reward, a.set)
     else:
-        dr = {"box": mdp.BOX_DR, "box-mixture": mdp.BOX_MIXTURE_DR}.get(
+        dr = {"box": mdp.BOX_DR, "box-mixture": mdp.BOX_MIXTURE_DR, "box-adr": mdp.BOX_ADR_DR}.get(
             a.dr, mdp.DomainRandomization()
         )
         env_cfg = mdp.EnvConfig(
@@ -231,6 +242,11 @@ def main(argv: list[str] | None = None) -> None:
 
     deadline = time.time() + 60 * a.minutes if a.minutes else None
     t0 = time.time()
+    if prof["backend"] != "native" and env_cfg.dr.enabled and env_cfg.dr.box_draw == "adr":
+        raise SystemExit(
+            "--dr box-adr: the curriculum redraws variants between iterations, which Brax's "
+            "trainer (the MJX route) does not; use box-mixture there"
+        )
     if prof["backend"] == "native":
         run_native(run, env_cfg, ppo_cfg, steps, a.seed, a.checkpoint_every, a.quiet, deadline)
     else:

@@ -223,3 +223,55 @@ def test_a_frozen_actor_stays_while_the_critic_learns(robot: Robot, tmp_path: Pa
     assert [r["policy_frozen"] for r in rows] == [1.0, 1.0]
     assert isinstance(ts.normalizer.mean, dict)
     assert float(jnp.max(ts.normalizer.std[privileged.CRITIC_KEY])) > 0.01
+
+
+def test_the_curriculum_widens_where_the_policy_holds_and_narrows_where_it_falls(
+    robot: Robot, tmp_path: Path
+) -> None:
+    from reemc_train.curriculum import AdrSettings, Curriculum
+
+    rg = np.asarray(box_draw.training_ranges(mdp.BOX_ADR_DR, robot.mass))
+    c = Curriculum(AdrSettings(trials=10))
+    rng = np.random.default_rng(0)
+    scen, probe = c.draw(400, rng, rg)
+    a = np.abs(scen)
+    # every axis inside its reach; probes sit exactly on their boundary; a side of zero length
+    # (latency below 0, effort limits above the MJCF's) is never drawn nor probed
+    assert np.all(a <= 0.5 + 1e-6)
+    lat, eff = box_draw.IDX["latency_periods"], box_draw.IDX["effort_blend"]
+    assert np.all(scen[:, lat] >= 0) and np.all(scen[:, eff] <= 0)
+    assert not np.any(np.isin(probe, [lat * 2 + 0, eff * 2 + 1]))
+    for i in np.flatnonzero(probe >= 0):
+        axis, side = divmod(int(probe[i]), 2)
+        assert scen[i, axis] == pytest.approx(0.5 if side else -0.5)
+    assert 0.35 < np.mean(probe >= 0) < 0.65
+    kp_hi, kp_lo = box_draw.IDX["kp_scale"] * 2 + 1, box_draw.IDX["kp_scale"] * 2
+    c.record(
+        np.array([kp_hi] * 10 + [kp_lo] * 10 + [-1] * 5),
+        np.array([False] * 10 + [True] * 10 + [True] * 5),
+    )
+    moved = c.update()
+    assert c.reach[box_draw.IDX["kp_scale"], 1] == pytest.approx(0.6)
+    assert c.reach[box_draw.IDX["kp_scale"], 0] == pytest.approx(0.4)
+    assert len(moved) == 2 and c.tried.sum() == 0
+    # saved and resumed as it stood
+    c.save(tmp_path / "adr.json")
+    c2 = Curriculum.load(tmp_path / "adr.json")
+    np.testing.assert_array_equal(c2.reach, c.reach)
+    assert c2.moves == 2
+
+
+def test_native_env_records_the_curriculum_s_episodes(robot: Robot) -> None:
+    cfg = mdp.EnvConfig(dr=mdp.BOX_ADR_DR, cmd_change_s=mdp.BOX_CMD_CHANGE_S)
+    env = NativeEnv(robot, cfg, 32, seed=1, nthread=1, n_variants=8)
+    assert env.adr is not None
+    env.reset()
+    # a variant's envs follow its scenario (the curriculum's draw), as with the mixture
+    np.testing.assert_array_equal(np.asarray(env.scenario[0]), np.asarray(env.scenario[8]))
+    for _ in range(30):  # zero actions: some fall; the probed ones are counted
+        env.step(jnp.zeros((32, robot.nu)))
+    fell_probed = env.adr.tried.sum()
+    env.redraw_variants()  # survivors of < 5 s are not counted; the epoch moves on
+    assert env.adr.tried.sum() == fell_probed and env.epoch == 2
+    with pytest.raises(ValueError, match="adr"):
+        mdp.sample_physics(cfg, robot.model.nbody, robot.nu, jax.random.PRNGKey(0), robot.mass)
