@@ -45,7 +45,7 @@ pub struct Counters {
     pub estop_engaged: u64,
     pub estop_released: u64,
     /// Operator requests refused (`walk` in DAMPING or while the e-stop is engaged, `reset`
-    /// while it is engaged).
+    /// while it is engaged, `walk` after a failed IMU mount check, `excite` when not allowed).
     pub refused_requests: u64,
 }
 

@@ -162,6 +162,10 @@ def node_argv(a: argparse.Namespace) -> list[str]:
         f"mjcf_path={MJCF}",
         "-p",
         f"joint_commands_topic={RELAY_TOPIC}",
+        # the battery asks whether the policy holds with the IMU mounted up to 3 deg off;
+        # the node's start-up check (imu_check.rs) would refuse those walks by design
+        "-p",
+        "imu_mount_check=off",
     ]
     for p in a.param:
         argv += ["-p", p]
