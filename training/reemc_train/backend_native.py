@@ -67,7 +67,7 @@ ADR_MIN_TICKS = 250
 def variant_scenario(robot: Robot, cfg: mdp.EnvConfig, key: jax.Array) -> np.ndarray:
     """The box scenario `randomize_model(robot, cfg, key)` followed (`box_draw`); zeros (the
     nominal) when the draw is not a mixture."""
-    if not (cfg.dr.enabled and cfg.dr.box_draw == "mixture"):
+    if not (cfg.dr.enabled and cfg.dr.box_draw in ("mixture", "adr")):
         return np.zeros(len(box_draw.AXES), np.float32)
     return np.asarray(mdp.physics_scenario(cfg, key, robot.mass), np.float32)
 

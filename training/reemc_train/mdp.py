@@ -215,17 +215,14 @@ def sample_physics(
     cfg: EnvConfig, nbody: int, nu: int, rng: jax.Array, model_mass: float = 0.0
 ) -> PhysicsSample:
     """One draw. `model_mass` (the MJCF's whole-robot mass) is needed with `whole_mass_kg`.
-    With `box_draw` "mixture" the axes follow one scenario drawn from `rng`
-    (`physics_scenario`)."""
+    With `box_draw` "mixture" (or "adr" outside its curriculum) the axes follow one scenario
+    drawn from `rng` (`physics_scenario`)."""
     dr = cfg.dr
-    if dr.enabled and dr.box_draw == "mixture":
+    # without the curriculum's scenario (the evaluator's DR-on draws of a policy trained so),
+    # an "adr" configuration draws as the mixture: the curriculum's state lives in its run
+    if dr.enabled and dr.box_draw in ("mixture", "adr"):
         p = physics_scenario(cfg, rng, model_mass)
         return sample_physics_scenario(cfg, nbody, nu, rng, model_mass, p)
-    if dr.enabled and dr.box_draw == "adr":
-        raise ValueError(
-            "box_draw 'adr': the curriculum gives each variant its scenario "
-            "(sample_physics_scenario); only the native backend draws that way"
-        )
     k = jax.random.split(rng, 5)
     # keys of the box's axes apart, so every draw of a v1 configuration stays as it was
     kb = jax.random.split(jax.random.fold_in(rng, 11), 2)

@@ -273,5 +273,9 @@ def test_native_env_records_the_curriculum_s_episodes(robot: Robot) -> None:
     fell_probed = env.adr.tried.sum()
     env.redraw_variants()  # survivors of < 5 s are not counted; the epoch moves on
     assert env.adr.tried.sum() == fell_probed and env.epoch == 2
-    with pytest.raises(ValueError, match="adr"):
-        mdp.sample_physics(cfg, robot.model.nbody, robot.nu, jax.random.PRNGKey(0), robot.mass)
+    # outside its curriculum (the evaluator's DR-on draws) an adr configuration draws as the
+    # mixture
+    key = jax.random.PRNGKey(0)
+    a = mdp.sample_physics(cfg, robot.model.nbody, robot.nu, key, robot.mass)
+    b = mdp.sample_physics(MIX, robot.model.nbody, robot.nu, key, robot.mass)
+    np.testing.assert_array_equal(a.kp_scale, b.kp_scale)

@@ -158,3 +158,18 @@ def test_contact_slip_is_the_sole_speed_at_the_contact_points() -> None:
     mujoco.mj_forward(m, d)
     slip = e.contact_slip(m, d)
     assert all(0.05 < v < 0.3 for v in slip)
+
+
+def test_compare_reads_arms_from_their_reports(tmp_path: Path) -> None:
+    """The A/B table comes from the evaluator's own files (v1's, shipped in the repository)."""
+    from reemc_train.evaluate import compare
+
+    v1 = Path(__file__).resolve().parents[2] / "weights" / "reemc_walk_v1" / "eval"
+    out = tmp_path / "ab.md"
+    compare.main([f"v1={v1}", f"again={v1}", "--out", str(out)])
+    rows = json.loads(out.with_suffix(".json").read_text())
+    box = json.loads((v1 / "box_report.json").read_text())["box"]
+    assert [r["arm"] for r in rows] == ["v1", "again"]
+    assert rows[0]["box_falls"] == box["falls"] and rows[0]["box_runs"] == box["runs"]
+    assert rows[0]["targets"] == 16 and rows[0]["targets_met"] == 16
+    assert f"| v1 | {box['runs'] - box['falls']} / {box['runs']} |" in out.read_text()

@@ -1,0 +1,91 @@
+"""Compare training arms (an A/B) by the evaluator's own reports, side by side.
+
+    python -m reemc_train.evaluate.compare ARM=EVAL_DIR [ARM=EVAL_DIR ...] [--out FILE.md]
+
+Each EVAL_DIR is what `reemc-eval POLICY --box --out EVAL_DIR` wrote (box_report.json and
+report.json). The table gives, per arm: the box's falls and tracking share, random command
+sequences and pushes without a fall, the nominal targets met (DR off and on), and the mean
+forward speed at 1.0 m/s. Numbers only from the reports; nothing is recomputed here.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from reemc_train.evaluate.criteria import verdicts
+
+
+def arm_row(name: str, eval_dir: Path) -> dict[str, Any]:
+    box = json.loads((eval_dir / "box_report.json").read_text())
+    row: dict[str, Any] = {
+        "arm": name,
+        "box_runs": box["box"]["runs"],
+        "box_falls": box["box"]["falls"],
+        "box_fallen": box["box"]["fallen"],
+        "box_tracking_share": box["box"]["tracking_share"],
+        "random_falls": box["random_commands"]["falls"],
+        "push_falls": box["pushes"]["falls"],
+        "pal_gains_falls": box.get("pal_gains", {}).get("falls"),  # reported since v2
+    }
+    rep_file = eval_dir / "report.json"
+    if rep_file.exists():
+        rep = json.loads(rep_file.read_text())
+        v = verdicts(rep)
+        row["targets_met"] = sum(ok for _, _, ok in v)
+        row["targets"] = len(v)
+        row["missed"] = [c for c, _, ok in v if not ok]
+        for k in ("dr_off", "dr_on"):
+            f = rep[k].get("forward_1ms") or {}
+            row[f"{k}_vx_at_1ms"] = f.get("mean_vx")
+            row[f"{k}_grid_tracking"] = rep[k].get("tracking_pass_share")
+    return row
+
+
+def table(rows: list[dict[str, Any]]) -> str:
+    head = (
+        "| arm | box: no fall | box: tracking ≤ 0.15 | random commands: falls | pushes: falls "
+        "| nominal targets met | grid tracking DR off / on | vx at 1.0 m/s DR off |\n"
+        "|---|---|---|---|---|---|---|---|\n"
+    )
+    lines = []
+    for r in rows:
+        vx = r.get("dr_off_vx_at_1ms")
+        lines.append(
+            f"| {r['arm']} | {r['box_runs'] - r['box_falls']} / {r['box_runs']} "
+            f"| {r['box_tracking_share']:.1%} | {r['random_falls']} | {r['push_falls']} "
+            f"| {r.get('targets_met', '–')} / {r.get('targets', '–')} "
+            f"| {_pct(r.get('dr_off_grid_tracking'))} / {_pct(r.get('dr_on_grid_tracking'))} "
+            f"| {'–' if vx is None else f'{vx:.2f}'} |"
+        )
+    return head + "\n".join(lines) + "\n"
+
+
+def _pct(x: float | None) -> str:
+    return "–" if x is None else f"{x:.0%}"
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("arms", nargs="+", metavar="ARM=EVAL_DIR")
+    p.add_argument("--out", type=Path, help="write the table (markdown) and a .json beside it")
+    a = p.parse_args(argv)
+    rows = []
+    for spec in a.arms:
+        name, sep, d = spec.partition("=")
+        if not sep:
+            p.error(f"{spec!r}: expected ARM=EVAL_DIR")
+        if not (Path(d) / "box_report.json").is_file():
+            p.error(f"{d}: no box_report.json (run reemc-eval POLICY --box --out {d})")
+        rows.append(arm_row(name, Path(d)))
+    md = table(rows)
+    print(md)
+    if a.out:
+        a.out.write_text(md)
+        a.out.with_suffix(".json").write_text(json.dumps(rows, indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    main()
