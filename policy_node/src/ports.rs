@@ -36,6 +36,12 @@ const SENSOR_QOS: QosProfile = QosProfile::subscription_default()
 const RELIABLE_IN_QOS: QosProfile = QosProfile::subscription_default()
     .reliability_reliable(WhenFull::Wait(Duration::from_millis(1)))
     .history(History::KeepLast { depth: 10 });
+// The e-stop keeps every sample until the loop reads it: with KEEP_LAST 10, a flood of more
+// than 10 changes between two reads could drop an engaged sample before the node saw it (an
+// edge lost). 1000 Bools are a few kilobytes; the loop reads on every message.
+const ESTOP_IN_QOS: QosProfile = QosProfile::subscription_default()
+    .reliability_reliable(WhenFull::Wait(Duration::from_millis(1)))
+    .history(History::KeepLast { depth: 1000 });
 const COMMAND_OUT_QOS: QosProfile = QosProfile::publisher_default()
     .reliability_reliable(WhenFull::Wait(Duration::from_millis(1)))
     .history(History::KeepLast { depth: 1 });
@@ -335,14 +341,15 @@ impl Ports {
             clock: optional(c.use_sim_time, || {
                 In::new(node, c, "/clock", ty::CLOCK, SENSOR_QOS, token::CLOCK)
             })?,
-            // Reliable: an emergency stop must not be a best-effort sample.
+            // Reliable and deep: an emergency stop must not be a best-effort sample, nor one
+            // dropped from a full history.
             estop: optional(!c.estop_topic.is_empty(), || {
                 In::new(
                     node,
                     c,
                     &c.estop_topic,
                     ty::BOOL,
-                    RELIABLE_IN_QOS,
+                    ESTOP_IN_QOS,
                     token::ESTOP,
                 )
             })?,
