@@ -135,7 +135,10 @@ def _excitation_window(states: list[dict[str, Any]]) -> tuple[int, int]:
     return run[0], run[-1]
 
 
-def _check_excitation_bag(run: Any, excite_at: float, dur: float) -> None:
+def _check_excitation_bag(run: Any, excite_at: float, dur: float, walks: bool = False) -> None:
+    """The bag's targets from the start until the first WALKING state (all of it when the
+    session does not walk): within the contract's and the URDF's limits, about the default by
+    at most 0.03 rad while the excitation runs, the default again once it is done."""
     from reemc_tools.identify import bagio
 
     c = _contract()
@@ -150,6 +153,10 @@ def _check_excitation_bag(run: Any, excite_at: float, dur: float) -> None:
     t, first = np.unique(rec.commands.t, return_index=True)
     u = rec.commands.targets[first]
     assert len(t) > 0.9 * len(rec.joints.t), (len(t), len(rec.joints.t))
+    if walks:  # the policy's targets are not the excitation's: up to the walk's first tick
+        k = next(i for i, s in enumerate(rec.states) if s.mode == "WALKING")
+        keep = t < rec.log_to_stamp(rec.states[k].log_t) - 1e-6
+        t, u = t[keep], u[keep]
     assert np.all(u >= lower - 1e-12) and np.all(u <= upper + 1e-12), "targets within limits"
     speed = np.abs(np.diff(u, axis=0)) / np.diff(t)[:, None]
     assert np.all(speed <= vlim), f"URDF velocity limits: {speed.max(axis=0)}"
@@ -159,10 +166,12 @@ def _check_excitation_bag(run: Any, excite_at: float, dur: float) -> None:
     assert off.max() <= 0.03 + 1e-9, off.max()
     assert off.max() > 0.015, "it moved"
     # outside the excitation the targets are the default
-    quiet = t > excite_at + dur + 0.1
-    assert quiet.any() and np.abs(u[quiet] - default).max() < 1e-9
+    # once done, the default: the rest of the bag, or the last tick before the walk began
+    quiet = t > excite_at + dur + 0.1 if not walks else t == t[-1]
+    assert quiet.any() and np.abs(u[quiet] - default).max() < 1e-9, (t[-1], u[-1] - default)
     assert not run.fell(), f"fell: lowest base {min(h for _, h in run.heights):.3f} m"
-    assert "DAMPING" not in run.modes() and "WALKING" not in run.modes()
+    assert "DAMPING" not in run.modes()
+    assert walks or "WALKING" not in run.modes()
     i0, i1 = _excitation_window(run.states)
     assert any((s.get("excitation") or {}).get("state") == "done" for s in run.states[i1:])
 
@@ -188,14 +197,7 @@ def inner_excitation() -> None:
     assert walking[0] > i1, "walking began only after the excitation ended"
     ended = next(s for s in run.states[i1:] if (s.get("excitation") or {}).get("state") == "done")
     assert ended["mode"] == "STANDING"
-    # the walk's part of the bag is left out of the limits check (the policy's targets)
-    nominal_quiet = st.Session(
-        "floor_quiet",
-        at + dur + 1.5,
-        actions=(st.Action(at, "excite"),),
-        node_params=(f"excitation_duration_s={dur}",),
-    )
-    _check_excitation_bag(st.play(nominal_quiet, tmp / "nominal", POLICY, None), at, dur)
+    _check_excitation_bag(run, at, dur, walks=True)
     # a corner of the box: latency 40 ms, kp 1.5, kd 0.6, +15 kg, friction 0.3, 2x noise
     corner = st.Session(
         "corner", at + dur + 1.5, actions=(st.Action(at, "excite"),), node_params=s.node_params

@@ -145,7 +145,7 @@ def harness_session(excite_s: float) -> Session:
     )
 
 
-def stand_session(name: str, yaw_deg: float, duration_s: float = 7.0) -> Session:
+def stand_session(name: str, yaw_deg: float, duration_s: float = 9.0) -> Session:
     return Session(name, duration_s, yaw_deg=yaw_deg)
 
 
@@ -456,8 +456,10 @@ def selftest(
     runs = []
     notes = []
     t0 = time.monotonic()
-    for s in sessions:
-        r = play(s, bags, policy, variant, seed)
+    for i, s in enumerate(sessions):
+        # a seed per session: a real robot's sensor noise is not the same sample by sample in
+        # two recordings (with one seed the two stands' IMU noise added up instead of averaging)
+        r = play(s, bags, policy, variant, seed + i)
         print(
             f"identify --sim: {s.name}: {r.ticks} ticks in {r.wall_s:.1f} s, modes "
             f"{' -> '.join(r.modes())}",
