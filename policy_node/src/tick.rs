@@ -517,6 +517,10 @@ impl Controller {
                     .position;
                 if let Some((v, corrected)) = c.sample(now, g, q, &self.imu_mount) {
                     if let Some(m) = corrected {
+                        // this tick's sample too, so a walk starting now sees the corrected base
+                        if let Some(imu) = self.imu.as_mut() {
+                            imu.value = m.to_base(self.imu_mount.from_base(imu.value));
+                        }
                         self.imu_mount = m;
                     }
                     self.notes.push(Note::MountCheck(v));

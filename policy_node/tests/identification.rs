@@ -337,7 +337,14 @@ fn imu_mount_check_apply_corrects_the_mount_and_walks() {
     assert_eq!(c.mode(), Mode::Walking);
     let (r, p, _) = c.imu_mount().rotation().euler_angles();
     assert!((r - roll).abs() < 1e-6 && p.abs() < 1e-6, "{r} {p}");
-    // the policy now sees a level base: projected gravity (obs[1..4]) straight down
+    // the policy sees a level base from its first tick: projected gravity (obs[1..4])
+    let mut c2 = checked(quick_safety_params(), CheckMode::Apply);
+    let mut t2 = 0.0;
+    while step_roll(&mut c2, t2, roll).mode != Mode::Walking {
+        t2 += DT;
+    }
+    let g = &c2.observation()[1..4];
+    assert!(g[0].abs() < 1e-5 && g[1].abs() < 1e-5, "first tick: {g:?}");
     step_roll(&mut c, t, roll);
     let g = &c.observation()[1..4];
     assert!(g[0].abs() < 1e-5 && g[1].abs() < 1e-5, "{g:?}");
