@@ -373,3 +373,33 @@ fn node_config_builds_the_check_and_excitation() {
     cfg.apply_override("imu_mount_check_limit_deg=0").unwrap();
     assert!(cfg.validate().unwrap_err().to_string().contains("limit"));
 }
+
+/// With the target rate limit on (the PAL profile's URDF velocity limits) the excitation plays
+/// unclipped: its speed bound is a third of the lowest limit.
+#[test]
+fn excitation_passes_the_target_rate_limit_unclipped() {
+    use policy_node::target_rate::{limits_for, profile_limits, RateLimiter, DEFAULT_PROFILE};
+    let names = leg_joint_names();
+    let profile = profile_limits(DEFAULT_PROFILE).unwrap();
+    let limits = limits_for(&names, &[], &profile).unwrap();
+    let dur = 4.0;
+    let mut c = excitable(manual(), dur).with_rate_limit(Some(RateLimiter::new(limits)));
+    let d = defaults(&c);
+    let mut t = run_for(&mut c, 0.0, 0.5);
+    c.on_excite();
+    let t0 = t;
+    let amp = ExcitationParams::default().amplitude_rad;
+    while t < t0 + dur + 0.5 {
+        step(&mut c, t);
+        if c.excitation().state == Phase::Running {
+            for (i, x) in c.targets().unwrap().iter().enumerate() {
+                let want = d[i] + excitation::offset(i, t - t0, amp, dur);
+                assert!((x - want).abs() < 1e-12, "joint {i} at {t}");
+            }
+        }
+        t += DT;
+    }
+    assert_eq!(c.excitation().state, Phase::Done);
+    let j = serde_json::to_value(c.status(t)).unwrap();
+    assert_eq!(j["target_rate"]["clipped_ticks"], 0, "{}", j["target_rate"]);
+}
