@@ -10,7 +10,8 @@ private network namespace (`_sil.run_file_in_netns`).
 2. the excitation plays: targets within the contract's limits and the URDF's velocity limits,
    about the default by at most 0.03 rad, the robot standing (nominal and at a corner of the
    box); a walk sent mid-excitation waits for its end;
-3. an e-stop mid-excitation damps it (DAMPING, excitation aborted);
+3. an e-stop mid-excitation damps it (DAMPING, excitation aborted); so do stale sensors (real
+   time: the bridge killed mid-excitation);
 4. the IMU mount 3 deg off, the node configured nominal: it warns and refuses `walk`; configured
    right: it walks.
 """
@@ -84,6 +85,10 @@ def test_excitation_over_dds_stays_within_limits_and_the_robot_stands() -> None:
 
 def test_estop_mid_excitation_damps_it() -> None:
     _sil.run_file_in_netns(__file__, "--estop", 73, timeout_s=120)
+
+
+def test_stale_sensors_mid_excitation_damp_it() -> None:
+    _sil.run_file_in_netns(__file__, "--stale", 75, timeout_s=120)
 
 
 def test_imu_mount_check_over_dds_refuses_a_wrong_mount_and_walks_a_right_one() -> None:
@@ -230,6 +235,54 @@ def inner_estop() -> None:
     print("INNER OK")
 
 
+def inner_stale() -> None:
+    """Real time: the bridge killed while the excitation plays → DAMPING (stale sensors) within
+    the sensor timeout, the excitation aborted."""
+    import time
+
+    from reemc_tools import netns
+
+    assert netns.in_private_netns(), "DDS only inside unshare -n"
+    timeout_s = 0.3
+    o = _sil.Observer()
+    node = _sil.NodeProc(
+        POLICY,
+        "realtime",
+        "stand_ramp_s=0.3",
+        "stand_settle_s=0.2",
+        "auto_walk=false",
+        "excitation_enabled=true",
+        f"sensor_timeout_s={timeout_s}",
+        "state_rate_hz=50",
+    )
+    bridge = _sil.Bridge("--seed", "1", "--policy", str(POLICY))
+    try:
+        o.wait_mode("STANDING", 30.0)
+        end = time.monotonic() + 60.0
+        while True:  # excite until it runs (refused while STANDING has not settled)
+            o.send_operator("excite")
+            o.poll(0.3)
+            ex = [s.get("excitation") or {} for s in o.got["state"]]
+            if any(e.get("state") == "running" for e in ex):
+                break
+            assert time.monotonic() < end, ex[-1:]
+        o.poll(1.0)
+        bridge.proc.kill()
+        t_kill = time.monotonic()
+        t_damp = o.wait_mode("DAMPING", 10.0)
+        o.drain(0.5, 5.0)
+    finally:
+        log = node.stop()
+        bridge.proc.kill()
+    last = o.got["state"][-1]
+    assert last["mode"] == "DAMPING", last
+    assert last["last_transition"]["reason"]["kind"] in ("stale_joints", "stale_imu"), last
+    assert last["excitation"]["state"] == "aborted", last["excitation"]
+    assert t_damp - t_kill <= timeout_s + 0.5, t_damp - t_kill
+    assert "excitation: aborted" in log, log[-2000:]
+    print("INNER OK")
+
+
 def inner_imu_check() -> None:
     from reemc_tools.identify import selftest as st
 
@@ -265,6 +318,7 @@ if __name__ == "__main__":
         "--selftest": inner_selftest,
         "--excitation": inner_excitation,
         "--estop": inner_estop,
+        "--stale": inner_stale,
         "--imu-check": inner_imu_check,
     }
     for f, fn in flags.items():
