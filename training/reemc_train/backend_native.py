@@ -149,12 +149,11 @@ class NativeEnv:
             )
             for v in self.variants
         ]
-        per_env = [feats[i % self.n_variants] for i in range(self.n)]
         # (n, ...) per field: what each env's model runs, for the critic
         self.phys = privileged.PhysicsFeatures(
             *(
-                jnp.asarray(np.stack([np.asarray(f[j]) for f in per_env]), jnp.float32)
-                for j in range(len(privileged.PhysicsFeatures._fields))
+                jnp.asarray(np.stack(field)[per_env], jnp.float32)
+                for field in zip(*feats, strict=True)
             )
         )
 
@@ -170,12 +169,11 @@ class NativeEnv:
             priv = privileged.critic_observation(rc, rs, ms, obs, phys, latency * sub_dt, push)
             return {privileged.ACTOR_KEY: obs, privileged.CRITIC_KEY: priv}
 
-        mixture = cfg.dr.enabled and cfg.dr.box_draw == "mixture"
-
         def reset_one(state: jax.Array, rng: jax.Array, phys, latency, scenario):
             rs = robot_state_at_rest(lay, robot, state)
             k1, k2 = jax.random.split(rng)
-            ms = mdp.reset_mdp(cfg, rc, rs, k1, scenario if mixture else None)
+            # mdp uses the scenario only where the draw is a mixture or the curriculum's
+            ms = mdp.reset_mdp(cfg, rc, rs, k1, scenario)
             obs = mdp.observation(cfg, rc, rs, ms, k2)
             return ms, with_critic(obs, rs, ms, phys, latency, jnp.zeros(2))
 
@@ -187,9 +185,7 @@ class NativeEnv:
         self._reset = jax.jit(jax.vmap(reset_one))
         self._step = jax.jit(jax.vmap(step_one))
         self._target = jax.jit(jax.vmap(lambda a: mdp.action_to_target(rc, a)))
-        self._latency = jax.jit(
-            jax.vmap(lambda k, p: mdp.latency_draw(cfg.dr, k, p if mixture else None))
-        )
+        self._latency = jax.jit(jax.vmap(lambda k, p: mdp.latency_draw(cfg.dr, k, p)))
 
     def initial_states(self, n: int) -> np.ndarray:
         r, m = self.robot, self.robot.model
@@ -225,7 +221,7 @@ class NativeEnv:
 
     def _draw_latency(self, n: int) -> np.ndarray:
         dr = self.cfg.dr
-        if dr.box_full_prob >= 1.0 and dr.box_draw != "mixture":  # v1's draw, as before
+        if dr.box_full_prob >= 1.0 and dr.box_draw == "independent":  # v1's draw, as before
             lo, hi = dr.latency_substeps if dr.enabled else (0, 0)
             return self.np_rng.integers(lo, hi + 1, n)
         keys = jax.random.split(jax.random.PRNGKey(int(self.np_rng.integers(2**31))), n)

@@ -136,10 +136,13 @@ def test_scenarios_are_shaped_like_the_box(robot: Robot) -> None:
         assert float(box_draw.value(rg, jnp.asarray(0.0), name)) == pytest.approx(nom)
 
 
-def test_episodes_follow_their_variants_scenario(robot: Robot) -> None:
+@pytest.mark.parametrize("draw", ["mixture", "adr"])
+def test_episodes_follow_their_variants_scenario(robot: Robot, draw: str) -> None:
     """One axis far means one: latency, IMU mount and noise of each env's episode sit at its
-    physics variant's positions (within the per-episode jitter)."""
-    env = NativeEnv(robot, MIX, 96, seed=3, n_variants=32)
+    physics variant's positions (within the per-episode jitter), for the mixture's scenarios and
+    the curriculum's alike."""
+    cfg = MIX if draw == "mixture" else dataclasses.replace(MIX, dr=mdp.BOX_ADR_DR)
+    env = NativeEnv(robot, cfg, 96, seed=3, n_variants=32)
     env.reset()
     rg = box_draw.training_ranges(MIX.dr, robot.mass)
     scen = np.asarray(env.scenario)
