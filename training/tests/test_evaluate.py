@@ -173,3 +173,46 @@ def test_compare_reads_arms_from_their_reports(tmp_path: Path) -> None:
     assert rows[0]["box_falls"] == box["falls"] and rows[0]["box_runs"] == box["runs"]
     assert rows[0]["targets"] == 16 and rows[0]["targets_met"] == 16
     assert f"| v1 | {box['runs'] - box['falls']} / {box['runs']} |" in out.read_text()
+
+
+def test_dr_on_plays_the_policy_s_own_draw() -> None:
+    """ "DR on" is the draw the policy trained on, per episode: for a policy trained on the
+    box-shaped mixture, latency, IMU mount and noise sit at the scenario its physics variant
+    followed (within the per-episode jitter), not each drawn across its whole range; v1's
+    independent draw keeps its uniform latency."""
+    import dataclasses
+
+    import jax.numpy as jnp
+    import numpy as np
+
+    from reemc_train import box_draw, mdp
+
+    e = ev.Evaluator(REPO / "weights" / "random_init")
+    e.cfg = dataclasses.replace(e.cfg, dr=mdp.BOX_MIXTURE_DR, cmd_change_s=mdp.BOX_CMD_CHANGE_S)
+    rg = box_draw.training_ranges(mdp.BOX_MIXTURE_DR, e.robot.mass)
+    j = box_draw.JOINT_JITTER
+    nominal = 0
+    for seed in range(24):
+        draw = e.run((0.0, 0.0, 0.0), 0.04, dr=True, seed=seed).draw
+        p = np.asarray(draw["scenario"])
+        nominal += int(np.all(np.abs(p) <= box_draw.NOMINAL_REACH))
+        for axis, key in (
+            ("latency_periods", "latency_substeps"),
+            ("noise_scale", "noise_scale"),
+            ("imu_roll_deg", "imu_roll_deg"),
+            ("imu_pitch_deg", "imu_pitch_deg"),
+        ):
+            k = box_draw.IDX[axis]
+            ends = sorted(
+                float(box_draw.value(rg, jnp.asarray(x), axis))
+                for x in np.clip((p[k] - j, p[k] + j), -1, 1)
+            )
+            slack = 1.0 if axis == "latency_periods" else 1e-3  # latency is floored
+            assert ends[0] - slack <= draw[key] <= ends[1] + 1e-3, (seed, axis, p[k], draw)
+    assert 0 < nominal < 24  # the mixture's nominal share shows, and not only it
+    # v1's draw: no scenario, latency uniform over its range
+    v1 = ev.Evaluator(REPO / "weights" / "random_init")
+    lo, hi = v1.cfg.dr.latency_substeps
+    lats = [v1.run((0.0, 0.0, 0.0), 0.04, dr=True, seed=s).draw for s in range(24)]
+    assert {d["latency_substeps"] for d in lats} == set(range(lo, hi + 1))
+    assert all(d["scenario"] == [0.0] * len(box_draw.AXES) for d in lats)

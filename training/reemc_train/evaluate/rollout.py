@@ -17,8 +17,8 @@ from sim_bridge.model import STAND_KEY
 from sim_bridge.scenario import heading_force
 from sim_bridge.variant import Variant
 
-from reemc_train import actuation, mdp
-from reemc_train.backend_native import randomize_model
+from reemc_train import actuation, box_draw, mdp
+from reemc_train.backend_native import randomize_model, variant_scenario
 from reemc_train.config import env_config_from_dict
 from reemc_train.contract import Policy, load_policy
 from reemc_train.robot import load_robot
@@ -50,6 +50,19 @@ class Trace:
     fell: bool = False
     fall_time: float | None = None
     fall_reasons: list[str] = field(default_factory=list)
+    # the per-episode draw the robot played (DR on): latency substeps, IMU mount, noise factor
+    draw: dict[str, Any] = field(default_factory=dict)
+
+
+def dr_latency(cfg: mdp.EnvConfig, seed: int, scenario: np.ndarray) -> int:
+    """A DR-on episode's latency, drawn as training draws it: v1's independent uniform draw,
+    or `mdp.latency_draw` (inner box, or the variant's scenario when the draw is a mixture)."""
+    dr = cfg.dr
+    if dr.box_full_prob >= 1.0 and dr.box_draw == "independent":  # v1's draw, as before
+        lo, hi = dr.latency_substeps
+        return int(np.random.default_rng(seed).integers(lo, hi + 1))
+    key = jax.random.fold_in(jax.random.PRNGKey(seed), 11)
+    return int(mdp.latency_draw(dr, key, jnp.asarray(scenario)))
 
 
 def env_config_of(policy_dir: Path) -> mdp.EnvConfig:
@@ -101,9 +114,11 @@ class Evaluator:
         scale = jnp.array(cfg.cmd_obs_scale)
 
         @jax.jit
-        def reset(state: jax.Array, sens: jax.Array, key: jax.Array, cmd: jax.Array):
+        def reset(
+            state: jax.Array, sens: jax.Array, key: jax.Array, cmd: jax.Array, scen: jax.Array
+        ):
             rs = robot_state_from_arrays(lay, state, sens)
-            ms = mdp.reset_mdp(cfg, rc, rs, key)._replace(command=cmd)
+            ms = mdp.reset_mdp(cfg, rc, rs, key, scen)._replace(command=cmd)
             return ms, mdp.observation(cfg, rc, rs, ms, None)
 
         @jax.jit
@@ -200,14 +215,17 @@ class Evaluator:
         )
         reset, step, observe = self._fns(cfg)
         r = self.robot
+        scenario = np.zeros(len(box_draw.AXES), np.float32)  # nominal: the draw follows none
         if variant is not None:
             variant.validate(r.model)
             m = variant.apply_to_model(r.model)
             lat = variant.latency_substeps(m.opt.timestep, r.control_period_s)
         elif dr:
+            # as training draws an episode: the physics variant, and (a mixture) the latency,
+            # IMU mount and noise at that variant's scenario, not each on its own
             m = randomize_model(r, cfg, jax.random.PRNGKey(seed))
-            lo, hi = cfg.dr.latency_substeps
-            lat = int(np.random.default_rng(seed).integers(lo, hi + 1))
+            scenario = variant_scenario(r, cfg, jax.random.PRNGKey(seed))
+            lat = dr_latency(cfg, seed, scenario)
         else:
             m, lat = r.model, 0
         d = mujoco.MjData(m)
@@ -224,6 +242,7 @@ class Evaluator:
             d.sensordata.copy(),
             jax.random.PRNGKey(seed),
             np.asarray(cmd_at(0.0), np.float32),
+            scenario,
         )
         if variant is not None:
             ms = ms._replace(
@@ -232,12 +251,20 @@ class Evaluator:
             )
             obs = observe(vec(), d.sensordata.copy(), ms)
         obs = obs + obs_bias
+        roll, pitch = mdp.roll_pitch(ms.imu_quat)
+        draw = {
+            "latency_substeps": lat,
+            "imu_roll_deg": float(np.rad2deg(roll)),
+            "imu_pitch_deg": float(np.rad2deg(pitch)),
+            "noise_scale": float(ms.noise_scale),
+            "scenario": np.asarray(scenario).tolist(),
+        }
         history = np.tile(r.default_q, (actuation.history_depth(lat, r.control_substeps), 1))
         base_id = 1
         renderer = None
         if frames is not None:
             renderer = mujoco.Renderer(m, 360, 480)
-        tr = Trace()
+        tr = Trace(draw=draw)
         push_world: dict[int, np.ndarray] = {}  # each push's force in the world, fixed at onset
         n = int(round(duration_s / r.control_period_s))
         for k in range(n):
