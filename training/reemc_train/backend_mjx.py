@@ -28,7 +28,7 @@ from mujoco import mjx
 
 from reemc_train import actuation, mdp, privileged
 from reemc_train.config import PPOConfig
-from reemc_train.networks import make_networks
+from reemc_train.networks import critic_stats, make_networks, with_critic_key
 from reemc_train.robot import Robot, load_robot
 from reemc_train.robot_state import StateLayout, robot_consts, robot_state_from_arrays
 from reemc_train.run_folder import (
@@ -341,13 +341,8 @@ def critic_normalizer(
         episode_length=round(env_cfg.episode_s / robot.control_period_s),
         randomization_fn=rand,
     )
-    a, c = privileged.ACTOR_KEY, privileged.CRITIC_KEY
-    p = privileged.CRITIC_SIZE
-    dict_norm = norm.replace(
-        mean={a: jnp.asarray(norm.mean), c: jnp.zeros(p)},
-        summed_variance={a: jnp.asarray(norm.summed_variance), c: jnp.zeros(p)},
-        std={a: jnp.asarray(norm.std), c: jnp.ones(p)},
-    )
+    c, p = privileged.CRITIC_KEY, privileged.CRITIC_SIZE
+    dict_norm = with_critic_key(norm)
     net = net_factory(env.observation_size, env.action_size, None)
     act = ppo_networks.make_inference_fn(net)((dict_norm, policy))
 
@@ -364,14 +359,7 @@ def critic_normalizer(
         return seen
 
     x = np.asarray(rollout(k[1]), np.float64).reshape(-1, p)
-    mean, var = x.mean(axis=0), x.var(axis=0)
-    cnt = norm.count
-    count = float(cnt.hi) * 2.0**32 + float(cnt.lo) if hasattr(cnt, "hi") else float(cnt)
-    return dict_norm.replace(
-        mean={a: dict_norm.mean[a], c: jnp.asarray(mean, jnp.float32)},
-        summed_variance={a: dict_norm.summed_variance[a], c: jnp.asarray(var * count)},
-        std={a: dict_norm.std[a], c: jnp.asarray(np.clip(np.sqrt(var), 1e-6, 1e6), jnp.float32)},
-    )
+    return critic_stats(dict_norm, x.mean(axis=0), x.var(axis=0))
 
 
 def _save(run: Path, params: Any, step: int, wall: float, ppo_cfg: PPOConfig, robot: Robot) -> None:

@@ -25,7 +25,7 @@ from brax.training.agents.ppo import networks as ppo_networks
 from reemc_train import mdp, privileged
 from reemc_train.backend_native import NativeEnv
 from reemc_train.config import PPOConfig
-from reemc_train.networks import make_networks
+from reemc_train.networks import critic_stats, make_networks, with_critic_key
 from reemc_train.run_folder import TrainState
 
 
@@ -91,16 +91,7 @@ def to_asymmetric(
     """
     key, kv = jax.random.split(ts.key)
     params = ppo_losses.PPONetworkParams(policy=ts.params.policy, value=net.value_network.init(kv))
-    n = ts.normalizer
-    p = privileged.CRITIC_SIZE
-    normalizer = n.replace(
-        mean={privileged.ACTOR_KEY: jnp.asarray(n.mean), privileged.CRITIC_KEY: jnp.zeros(p)},
-        summed_variance={
-            privileged.ACTOR_KEY: jnp.asarray(n.summed_variance),
-            privileged.CRITIC_KEY: jnp.zeros(p),
-        },
-        std={privileged.ACTOR_KEY: jnp.asarray(n.std), privileged.CRITIC_KEY: jnp.ones(p)},
-    )
+    normalizer = with_critic_key(ts.normalizer)
     return ts._replace(
         params=params, normalizer=normalizer, opt_state=optimizer.init(params), key=key
     )
@@ -128,19 +119,6 @@ class CriticStats:
             self.m2 = self.m2 + m2b + d**2 * self.n * nb / n
             self.n = n
         return jnp.asarray(self.mean, jnp.float32), jnp.asarray(self.m2 / self.n, jnp.float32)
-
-
-def critic_stats(normalizer: Any, mean: jax.Array, var: jax.Array) -> Any:
-    """The critic's normaliser statistics set to (mean, var), as if the whole count had seen
-    them."""
-    c = normalizer.count
-    count = float(c.hi) * 2.0**32 + float(c.lo) if hasattr(c, "hi") else float(c)
-    k = privileged.CRITIC_KEY
-    return normalizer.replace(
-        mean={**normalizer.mean, k: mean},
-        summed_variance={**normalizer.summed_variance, k: var * count},
-        std={**normalizer.std, k: jnp.clip(jnp.sqrt(var), 1e-6, 1e6)},
-    )
 
 
 def train(

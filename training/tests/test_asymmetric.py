@@ -16,10 +16,9 @@ from reemc_train import box_draw, mdp, privileged
 from reemc_train.backend_native import NativeEnv, randomize_model, variant_scenario
 from reemc_train.config import PPOConfig
 from reemc_train.export import actor_params, tensors
-from reemc_train.networks import make_networks
+from reemc_train.networks import critic_stats, make_networks
 from reemc_train.ppo_native import (
     CriticStats,
-    critic_stats,
     initial_state,
     make_optimizer,
     obs_shapes,
