@@ -115,11 +115,12 @@ SETTABLE_ENV = (
     "cmd_axis_zero_prob",
     "cmd_extreme_prob",
     "base_height_target",
+    "cmd_change_s",
 )
 
 # DomainRandomization fields `--set dr.KEY=VALUE` may change: how the box is drawn, not what the
 # policy observes
-SETTABLE_DR = ("box_full_prob", "box_inner", "push_velocity")
+SETTABLE_DR = ("box_full_prob", "box_inner", "push_velocity", "box_mixture")
 
 
 def parse_value(what: str, text: str, current: Any) -> Any:
@@ -128,6 +129,20 @@ def parse_value(what: str, text: str, current: Any) -> Any:
         if text.lower() not in ("true", "false", "1", "0"):
             raise SystemExit(f"{what}: expected true or false, got {text!r}")
         return text.lower() in ("true", "1")
+    if isinstance(current, tuple):  # a range or shares: as many numbers, comma-separated
+        parts = text.split(",")
+        if len(parts) != len(current):
+            raise SystemExit(
+                f"{what}: expected {len(current)} comma-separated numbers, got {text!r}"
+            )
+        vals = tuple(parse_value(what, t, 0.0) for t in parts)
+        if any(v < 0.0 for v in vals):
+            raise SystemExit(f"{what}: negative values, got {text!r}")
+        return vals
+    if current is None:
+        raise SystemExit(
+            f"{what}: this run does not use the setting (it is off), so it cannot be set"
+        )
     try:
         return float(text)
     except ValueError:

@@ -27,7 +27,7 @@ from typing import Any, NamedTuple
 
 import jax
 
-from reemc_train import mdp
+from reemc_train import box_draw, mdp
 from reemc_train.config import (
     SETTABLE_DR,
     SETTABLE_ENV,
@@ -211,12 +211,16 @@ def change_run(
                     f"--set: {k!r} cannot be changed in a run; these can: dr.<{SETTABLE_DR}>"
                 )
             dr[name] = parse_value(f"--set {k}", v, getattr(env_cfg.dr, name))
+            if name == "box_mixture" and sum(dr[name]) <= 0.0:
+                raise SystemExit(f"--set {k}: shares of {box_draw.KINDS}, not all zero; got {v}")
             if name.endswith("_prob") and not 0.0 <= dr[name] <= 1.0:
                 raise SystemExit(f"--set {k}: a probability, in [0, 1]; got {dr[name]}")
             continue
         if k not in SETTABLE_ENV:
             raise SystemExit(f"--set: {k!r} cannot be changed in a run; these can: {SETTABLE_ENV}")
         settings[k] = parse_value(f"--set {k}", v, getattr(env_cfg, k))
+        if k == "cmd_change_s" and not 0.0 < settings[k][0] <= settings[k][1]:
+            raise SystemExit(f"--set {k}: seconds lo,hi with 0 < lo <= hi; got {v}")
         if k.endswith("_prob") and not 0.0 <= settings[k] <= 1.0:
             raise SystemExit(f"--set {k}: a probability, in [0, 1]; got {settings[k]}")
     entry: dict[str, Any] = {"at_env_steps": steps, "time": _now()}

@@ -155,7 +155,8 @@ def main(argv: list[str] | None = None) -> None:
         metavar="KEY=VALUE",
         help=f"change a reward-shaping setting of an existing run (recorded in changes.json): "
         f"{', '.join(SETTABLE_ENV)}; or how its box is drawn: "
-        f"{', '.join('dr.' + k for k in SETTABLE_DR)}",
+        f"{', '.join('dr.' + k for k in SETTABLE_DR)} (a range or shares comma-separated: "
+        "cmd_change_s=1,8, dr.box_mixture=0.35,0.35,0.2,0.1)",
     )
     p.add_argument("--no-dr", action="store_true", help="train without domain randomisation")
     p.add_argument(

@@ -155,6 +155,27 @@ def test_changing_a_run_is_recorded_and_bounded(tmp_path: Path, monkeypatch) -> 
         change_run(tmp_path, saved, cfg, [], ["cmd_extreme_prob=1.5"])
     with pytest.raises(SystemExit, match="unknown term"):
         change_run(tmp_path, saved, cfg, ["speed=1"], [])
+    # ranges and shares, as many numbers as they have; a setting the run does not use is refused
+    with pytest.raises(SystemExit, match="does not use"):
+        change_run(tmp_path, saved, cfg, [], ["cmd_change_s=1,8"])
+    box = dataclasses.replace(cfg, dr=mdp.BOX_MIXTURE_DR, cmd_change_s=mdp.BOX_CMD_CHANGE_S)
+    changed = change_run(
+        tmp_path, saved, box, [], ["cmd_change_s=1,8", "dr.box_mixture=0.35,0.35,0.2,0.1"]
+    )
+    assert changed.cmd_change_s == (1.0, 8.0)
+    assert changed.dr.box_mixture == (0.35, 0.35, 0.2, 0.1)
+    assert json.loads((tmp_path / "changes.json").read_text())[-1]["dr"]["box_mixture"] == [
+        list(mdp.BOX_MIXTURE_DR.box_mixture),
+        [0.35, 0.35, 0.2, 0.1],
+    ]
+    for bad, msg in (
+        ("cmd_change_s=1", "2 comma-separated"),
+        ("cmd_change_s=3,1", "0 < lo <= hi"),
+        ("dr.box_mixture=0,0,0,0", "not all zero"),
+        ("dr.box_mixture=0.5,-0.1,0.3,0.3", "negative"),
+    ):
+        with pytest.raises(SystemExit, match=msg):
+            change_run(tmp_path, saved, box, [], [bad])
     # a configuration written before the standing gate existed trained without it
     legacy = dataclasses.asdict(dataclasses.replace(cfg, cmd_extreme_prob=0.5))
     del legacy["stand_at_zero_command"]
