@@ -24,6 +24,7 @@ import _sil
 MODULE = "test_pal_profile"
 POLICY = _sil.TRAINED_POLICY
 PAL_PARAMS = _sil.ROOT / "policy_node" / "config" / "reemc_pal.yaml"
+MJCF = _sil.ROOT / "sim_bridge" / "sim_bridge" / "model" / "reemc.xml"
 TICKS = 200
 DT_NS = 20_000_000
 CMD = (0.4, 0.0, 0.2)
@@ -47,13 +48,18 @@ def _node(pal: bool) -> tuple[subprocess.Popen, Path]:
     cmd = [str(_sil.node_binary()), "--mode", "lockstep", "--policy-dir", str(POLICY)]
     ros = ["--ros-args"]
     if pal:
+        # the file's own mjcf_path (relative to the root, where the node runs): the IMU mount
+        # check runs on PAL's frame as on a REEM-C
         ros += ["--params-file", str(PAL_PARAMS)]
+    else:  # the same check on our topics, so both runs wait for it alike
+        ros += ["-p", f"mjcf_path:={MJCF}"]
     for p in SAME_START:
         ros += ["-p", p]
     proc = proctree.popen(
         [*cmd, *ros],
         stdout=log_path.open("w"),
         stderr=subprocess.STDOUT,
+        cwd=_sil.ROOT,
         env=dict(os.environ, ROS_DISTRO="jazzy", RUST_LOG="info,rustdds=error,ros2_client=warn"),
     )
     return proc, log_path
@@ -118,6 +124,8 @@ def inner_default_and_pal_profiles_give_identical_targets() -> None:
     assert sorted(b) == ticks, "pal: every tick answered once"
     assert not any(traj_a.values()), "no trajectories without controllers"
     assert "/base_imu" in log_b and "left_leg_controller" in log_b, log_b[-3000:]
+    # PAL's flipped imu_link frame, configured as the file says, passes the node's own check
+    assert "IMU mount check: configured imu_mount agrees" in log_b, log_b[-3000:]
     for t in ticks:
         assert a[t] == b[t], f"targets differ at t={t} ns:\n{a[t]}\n{b[t]}"
     # The trajectories carry the same targets, by name, one point one period ahead.

@@ -23,6 +23,7 @@ before the fix).
 from __future__ import annotations
 
 import json
+import math
 import os
 import re
 import subprocess
@@ -78,7 +79,7 @@ class Robot:
     """The robot's side of the PAL profile: legs at the default pose, an upright base whose IMU
     reports in `imu_link` (mounted rpy (pi, 0, 0)); the operator's and the e-stop's writers."""
 
-    def __init__(self) -> None:
+    def __init__(self, imu_pitch_error_deg: float = 0.0) -> None:
         from cyclonedds.topic import Topic
         from sim_bridge import dds, msgs
 
@@ -103,6 +104,10 @@ class Robot:
         )  # fmt: skip
         self.states: list[dict[str, Any]] = []
         self._next = time.monotonic()
+        # imu_link = base_link turned by pi about x, then (a mounting error) by this about y:
+        # q = Rx(pi) * Ry(d) = (x cos(d/2), z sin(d/2)), w 0
+        half = math.radians(imu_pitch_error_deg) / 2.0
+        self.imu_q = (math.cos(half), 0.0, math.sin(half), 0.0)  # x, y, z, w
 
     def publish_sensors(self) -> None:
         m = self.msgs
@@ -118,7 +123,8 @@ class Robot:
         )
         # imu_link is base_link turned by pi about x: an upright base reads q = (1, 0, 0, 0)
         imu = m.Imu(header=m.Header(stamp=stamp, frame_id="imu_link"))
-        imu.orientation = m.Quaternion(x=1.0, y=0.0, z=0.0, w=0.0)
+        x, y, z, w = self.imu_q
+        imu.orientation = m.Quaternion(x=x, y=y, z=z, w=w)
         imu.linear_acceleration = m.Vector3(x=0.0, y=0.0, z=-9.81)
         self.w_imu.write(imu)
 
@@ -177,9 +183,9 @@ class Robot:
         return {s["mode"] for s in self.states[since:]}
 
 
-def _start(*params: str) -> tuple[Node, Robot]:
+def _start(*params: str, imu_pitch_error_deg: float = 0.0) -> tuple[Node, Robot]:
     _sil.assert_netns()
-    robot = Robot()
+    robot = Robot(imu_pitch_error_deg)
     robot.pump(0.2)
     node = Node(*params)
     robot.wait_matched()
@@ -301,6 +307,38 @@ def inner_estop_flood_is_logged_bounded() -> None:
     assert counted == seen - 1, f"{counted} changes in the summaries, {seen} on /policy/state"
     print(f"{seen} e-stop changes counted on /policy/state")
     print("ok e-stop flood logged bounded")
+
+
+def inner_wrong_imu_mount_refuses_walk() -> None:
+    """The PAL profile checks its IMU mount (`mjcf_path` set in the file): an IMU mounted 3 deg
+    off what `reemc_pal.yaml` says is found at STANDING and every `walk` is refused (a robot
+    standing upright; the legs at the default pose say so). Mounted as the file says, the
+    check passes (the other reproductions here walk through it)."""
+    node, robot = _start(*SHORT_RAMP, imu_pitch_error_deg=3.0)
+    try:
+        end = time.monotonic() + 10.0
+        while not (robot.states and (robot.states[-1].get("imu_mount_check") or {}).get("result")):
+            assert time.monotonic() < end, f"no IMU mount verdict: {robot.states[-1:]}"
+            robot.pump(0.05)
+        check = robot.states[-1]["imu_mount_check"]
+        assert check["result"]["verdict"] == "fail", check
+        assert 2.5 < check["result"]["error_deg"] < 3.5, check
+        n = len(robot.states)
+        robot.operator("walk")
+        robot.pump(1.5)
+        assert "WALKING" not in robot.modes_since(n), robot.transitions()[-3:]
+        assert robot.states[-1]["mode"] == "STANDING", robot.transitions()[-3:]
+        assert robot.states[-1]["counters"]["refused_requests"] >= 1, robot.states[-1]
+    finally:
+        log = node.stop()
+    assert "IMU mount check FAILED" in log, log[-3000:]
+    print(f"IMU mount 3 deg off: {check['result']}")
+    print("ok wrong imu mount refuses walk")
+
+
+def test_wrong_imu_mount_refuses_walk() -> None:
+    out = _sil.run_in_netns("inner_wrong_imu_mount_refuses_walk", 127, 120, MODULE)
+    assert "ok wrong imu mount refuses walk" in out
 
 
 def test_walk_does_not_survive_a_stop() -> None:

@@ -21,6 +21,11 @@
     #   ros2 topic echo /base_imu --field header.frame_id --once
     # A wrong mount reads as upside down (tilt ~pi): the node damps at once, it cannot walk.
     imu_mount: [3.141592653589793, 0.0, 0.0]
+    # The robot's model (relative to the working directory: run the node from the repository
+    # root). With it the node checks the contract's MJCF hash and, each time STANDING settles,
+    # the IMU mount above against gravity from the legs (imu_mount_check: check, limit 2 deg):
+    # a REEM-C whose /base_imu frame is not what this file says refuses `walk`.
+    mjcf_path: sim_bridge/sim_bridge/model/reemc.xml
     # The legs' position JointTrajectoryControllers (/<controller>/command), six joints each.
     # PAL's default walking_controller must be stopped first (docs/DEPLOYING.md).
     controller_joints:

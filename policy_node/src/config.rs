@@ -854,6 +854,15 @@ mod tests {
         assert_eq!(a.expected_joints, names);
         assert_eq!(a.estop_topic, "/policy/estop");
         assert!(a.target_rate_limit && a.target_max_rate.is_empty());
+        // the IMU mount check runs on the robot's profile: it needs the model, and the path
+        // names the repository's own MJCF (relative to the root, where the node runs)
+        assert_eq!(a.imu_mount_check, crate::imu_check::CheckMode::Check);
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+        assert!(
+            root.join(&a.mjcf_path).is_file(),
+            "mjcf_path {:?}",
+            a.mjcf_path
+        );
     }
 
     #[test]
