@@ -23,7 +23,7 @@ from sim_bridge.model import STAND_KEY
 from sim_bridge.scenario import heading_force
 from sim_bridge.variant import Variant
 
-from reemc_train import actuation
+from reemc_train import actuation, box_draw
 from reemc_train.evaluate.metrics import tracking
 from reemc_train.evaluate.rollout import Evaluator, Push
 
@@ -161,6 +161,7 @@ def run_batch(
             jnp.asarray(sens),
             jnp.stack([jax.random.PRNGKey(e.seed) for e in episodes]),
             jnp.asarray(np.stack([e.command_at(t) for e in episodes])),
+            jnp.zeros((n, len(box_draw.AXES)), jnp.float32),  # a variant follows no DR draw
         )
         ms = ms._replace(
             imu_quat=jnp.asarray(np.stack([e.variant.imu_quat() for e in episodes]), jnp.float32),
