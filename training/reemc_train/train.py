@@ -118,6 +118,21 @@ def run_native(
     return ts
 
 
+def new_env_config(dr_name: str, clock: str, rewards: str, no_dr: bool) -> mdp.EnvConfig:
+    """A new run's environment from the command line's names."""
+    dr = {"box": mdp.BOX_DR, "box-mixture": mdp.BOX_MIXTURE_DR, "box-adr": mdp.BOX_ADR_DR}.get(
+        dr_name, mdp.DomainRandomization()
+    )
+    return mdp.EnvConfig(
+        clock=mdp.WALK_CLOCK if clock == "walk" else mdp.PAPER_CLOCK,
+        rewards=mdp.WALK_REWARDS if rewards == "walk" else mdp.PAPER_REWARDS,
+        dr=dataclasses.replace(dr, enabled=not no_dr),
+        stand_at_zero_command=rewards == "walk",
+        cmd_extreme_prob=mdp.WALK_CMD_EXTREME_PROB if rewards == "walk" else 0.0,
+        cmd_change_s=mdp.BOX_CMD_CHANGE_S if dr_name.startswith("box") else None,
+    )
+
+
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--profile", choices=sorted(PROFILES), default="cpu")
@@ -130,13 +145,11 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument(
         "--clock",
         choices=["walk", "paper"],
-        default="walk",
         help="gait timing: walk (0.1/0.4 s, default) or the paper's 0.35/0.75 s",
     )
     p.add_argument(
         "--rewards",
         choices=["walk", "paper"],
-        default="walk",
         help="reward weights: walk (stronger clock terms, both feet down at a zero command, a "
         "charge on the soles' overlap, commands at the range's ends more often; default) or "
         "the paper's",
@@ -153,7 +166,7 @@ def main(argv: list[str] | None = None) -> None:
         action="append",
         default=[],
         metavar="KEY=VALUE",
-        help=f"change a reward-shaping setting of an existing run (recorded in changes.json): "
+        help=f"change a reward-shaping setting of a run, resumed or new (logged in changes.json): "
         f"{', '.join(SETTABLE_ENV)}; or how its box is drawn: "
         f"{', '.join('dr.' + k for k in SETTABLE_DR)} (a range or shares comma-separated: "
         "cmd_change_s=1,8, dr.box_mixture=0.35,0.35,0.2,0.1)",
@@ -162,7 +175,6 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument(
         "--dr",
         choices=["v1", "box", "box-mixture", "box-adr"],
-        default="v1",
         help="a new run's randomisation: v1 (reemc_walk_v1's narrow ranges, default) or box "
         "(the whole robustness box of sim_bridge/box.py, commands changing every 1-3 s) or "
         "box-mixture (the box drawn as it is asked: nominal, one axis far, half corners; "
@@ -174,7 +186,9 @@ def main(argv: list[str] | None = None) -> None:
         type=Path,
         metavar="RUN",
         help="a new run starts from this run's checkpoint (fine-tuning; its metrics and "
-        "changes come along, the new configuration is logged in changes.json)",
+        "changes come along). It keeps the source's environment unless --dr, --no-dr, --clock "
+        "or --rewards say otherwise; --set and --set-reward apply on top; every difference "
+        "is logged in changes.json",
     )
     p.add_argument(
         "--critic",
@@ -211,17 +225,13 @@ def main(argv: list[str] | None = None) -> None:
         if a.set_reward or a.set:
             env_cfg = change_run(run, saved, env_cfg, a.set_reward, a.set)
     else:
-        dr = {"box": mdp.BOX_DR, "box-mixture": mdp.BOX_MIXTURE_DR, "box-adr": mdp.BOX_ADR_DR}.get(
-            a.dr, mdp.DomainRandomization()
-        )
-        env_cfg = mdp.EnvConfig(
-            clock=mdp.WALK_CLOCK if a.clock == "walk" else mdp.PAPER_CLOCK,
-            rewards=mdp.WALK_REWARDS if a.rewards == "walk" else mdp.PAPER_REWARDS,
-            dr=dataclasses.replace(dr, enabled=not a.no_dr),
-            stand_at_zero_command=a.rewards == "walk",
-            cmd_extreme_prob=mdp.WALK_CMD_EXTREME_PROB if a.rewards == "walk" else 0.0,
-            cmd_change_s=mdp.BOX_CMD_CHANGE_S if a.dr.startswith("box") else None,
-        )
+        named = a.dr is not None or a.no_dr or a.clock is not None or a.rewards is not None
+        if a.init_from and not named:
+            # a fine-tune goes on in its source's environment unless told otherwise
+            src = json.loads((a.init_from / "config.json").read_text())
+            env_cfg = env_config_from_dict(src["env"])
+        else:
+            env_cfg = new_env_config(a.dr or "v1", a.clock or "walk", a.rewards or "walk", a.no_dr)
         ppo_cfg = PPOConfig(
             num_envs=prof["num_envs"],
             unroll_length=prof["unroll_length"],
@@ -240,6 +250,9 @@ def main(argv: list[str] | None = None) -> None:
             if a.init_from:
                 log_ppo_change(run, start, old_ppo, ppo_cfg)
         cfg_file.write_text(json.dumps(config_dict(env_cfg, ppo_cfg, prof), indent=1))
+        if a.set_reward or a.set:  # on top of the source's (or the named) environment
+            saved = json.loads(cfg_file.read_text())
+            env_cfg = change_run(run, saved, env_cfg, a.set_reward, a.set)
 
     deadline = time.time() + 60 * a.minutes if a.minutes else None
     t0 = time.time()

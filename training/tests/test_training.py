@@ -208,3 +208,42 @@ def test_metrics_log_widens_for_a_new_term(tmp_path: Path) -> None:
     MetricsLog(path).drop_after(2)
     with open(path) as f:
         assert [r["env_steps"] for r in csv.DictReader(f)] == ["1.0", "2.0"]
+
+
+def test_a_fine_tune_keeps_its_source_s_environment(tmp_path: Path, robot: Robot) -> None:
+    """`--init-from RUN` alone goes on in the source's environment (its box draw, its command
+    schedule), `--set` applies on top in the same command and is logged; a named `--dr` still
+    replaces the environment, logged as a change."""
+    import dataclasses
+    import json
+
+    from reemc_train.config import PPOConfig, config_dict, env_config_from_dict
+    from reemc_train.networks import make_networks
+    from reemc_train.ppo_native import initial_state, make_optimizer
+    from reemc_train.run_folder import MetricsLog, save_checkpoint
+
+    src = tmp_path / "src"
+    cfg = PPOConfig(num_envs=64, unroll_length=20, num_minibatches=4, num_updates_per_batch=4)
+    env = dataclasses.replace(
+        mdp.EnvConfig(), dr=mdp.BOX_MIXTURE_DR, cmd_change_s=mdp.BOX_CMD_CHANGE_S
+    )
+    ts = initial_state(make_networks(cfg, mdp.OBS_SIZE, robot.nu), make_optimizer(cfg), 45, 0)
+    save_checkpoint(src / "checkpoint.pkl", ts._replace(env_steps=1000), {})
+    MetricsLog(src / "metrics.csv").write({"env_steps": 1000, "wall_s": 5.0})
+    prof = {"backend": "native", "num_envs": 64, "steps": 1000}
+    (src / "config.json").write_text(json.dumps(config_dict(env, cfg, prof)))
+
+    def start(name: str, *extra: str) -> tuple[mdp.EnvConfig, list]:
+        run = tmp_path / name
+        args = ["--profile", "smoke", "--run", str(run), "--init-from", str(src)]
+        train_main([*args, "--steps", "0", "--quiet", *extra])
+        saved = json.loads((run / "config.json").read_text())
+        return env_config_from_dict(saved["env"]), json.loads((run / "changes.json").read_text())
+
+    kept, log = start("kept", "--set", "cmd_change_s=1,8")
+    assert kept == dataclasses.replace(env, cmd_change_s=(1.0, 8.0))
+    assert log[0]["init_from"] == str(src) and log[0]["env"] == {} and log[0]["dr"] == {}
+    assert log[1]["env"] == {"cmd_change_s": [[1.0, 3.0], [1.0, 8.0]]}
+    named, log = start("named", "--dr", "v1")
+    assert named.dr == mdp.DomainRandomization() and named.cmd_change_s is None
+    assert log[0]["dr"]["box_draw"] == ["mixture", "independent"], log[0]["dr"]
