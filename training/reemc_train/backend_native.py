@@ -221,7 +221,7 @@ class NativeEnv:
 
     def _draw_latency(self, n: int) -> np.ndarray:
         dr = self.cfg.dr
-        if dr.box_full_prob >= 1.0 and dr.box_draw == "independent":  # v1's draw, as before
+        if dr.uniform_latency():
             lo, hi = dr.latency_substeps if dr.enabled else (0, 0)
             return self.np_rng.integers(lo, hi + 1, n)
         keys = jax.random.split(jax.random.PRNGKey(int(self.np_rng.integers(2**31))), n)

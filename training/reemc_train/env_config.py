@@ -131,6 +131,11 @@ class DomainRandomization:
     armature_scale: tuple[float, float] | None = None
     frictionloss_nm: tuple[float, float] | None = None
 
+    def uniform_latency(self) -> bool:
+        """v1's latency draw: uniform over `latency_substeps` from a numpy generator, not
+        `mdp.latency_draw` (kept so v1's training and evaluation draw exactly as before)."""
+        return self.box_full_prob >= 1.0 and self.box_draw == "independent"
+
 
 # Domain randomisation over the whole robustness box (sim_bridge/box.py, DESIGN.md §9), each
 # axis a little wider than the box so its edges are inside what training saw, not on the rim.

@@ -249,9 +249,9 @@ def main(argv: list[str] | None = None) -> None:
             )
             if a.init_from:
                 log_ppo_change(run, start, old_ppo, ppo_cfg)
-        cfg_file.write_text(json.dumps(config_dict(env_cfg, ppo_cfg, prof), indent=1))
+        saved = config_dict(env_cfg, ppo_cfg, prof)
+        cfg_file.write_text(json.dumps(saved, indent=1))
         if a.set_reward or a.set:  # on top of the source's (or the named) environment
-            saved = json.loads(cfg_file.read_text())
             env_cfg = change_run(run, saved, env_cfg, a.set_reward, a.set)
 
     deadline = time.time() + 60 * a.minutes if a.minutes else None

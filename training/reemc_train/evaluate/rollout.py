@@ -58,7 +58,7 @@ def dr_latency(cfg: mdp.EnvConfig, seed: int, scenario: np.ndarray) -> int:
     """A DR-on episode's latency, drawn as training draws it: v1's independent uniform draw,
     or `mdp.latency_draw` (inner box, or the variant's scenario when the draw is a mixture)."""
     dr = cfg.dr
-    if dr.box_full_prob >= 1.0 and dr.box_draw == "independent":  # v1's draw, as before
+    if dr.uniform_latency():
         lo, hi = dr.latency_substeps
         return int(np.random.default_rng(seed).integers(lo, hi + 1))
     key = jax.random.fold_in(jax.random.PRNGKey(seed), 11)
