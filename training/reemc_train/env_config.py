@@ -36,8 +36,8 @@ WALK_CLOCK = GaitClock(0.10, 0.40)
 
 @dataclasses.dataclass(frozen=True)
 class RewardWeights:
-    """The paper's 17 terms (shared/reference/paper_*.tex §2.2), weights as published, and two
-    of ours (`feet_separation`, `feet_slip`: 0 in the paper's configuration)."""
+    """The paper's 17 terms (shared/reference/paper_*.tex §2.2), weights as published, and three
+    of ours (`feet_separation`, `feet_slip`, `stand_drift`: 0 in the paper's configuration)."""
 
     lin_vel_tracking: float = 3.0
     yaw_rate_tracking: float = 3.0
@@ -61,6 +61,11 @@ class RewardWeights:
     feet_separation: float = 0.0
     # not in the paper: squared horizontal speed of a sole in contact (legged_gym's feet slip)
     feet_slip: float = 0.0
+    # not in the paper: base speed over the ground (m/s, plus the yaw rate in rad/s) at a
+    # standing command. `stand_still` charges the joints' deviation, not the base's motion, and
+    # the tracking term at sigma 0.05 charges a 0.04 m/s creep 3 %: v2 at 462M crept 0.78 m in
+    # 20 s at a zero command (limit 0.2 m). Linear, so a slow creep costs in proportion.
+    stand_drift: float = 0.0
 
 
 # The paper's weights on the two clock-indicator terms (0.02, 0.2) are too small to shape a gait

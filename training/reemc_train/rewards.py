@@ -1,4 +1,4 @@
-"""The reward: the paper's 17 terms and our two, as unweighted functions of one transition, with
+"""The reward: the paper's 17 terms and our three, as unweighted functions of one transition, with
 the weights of `RewardWeights` applied once (`reward_terms`)."""
 
 from __future__ import annotations
@@ -88,6 +88,9 @@ def raw_terms(
         "feet_slip": jnp.sum(
             now_contact * jnp.minimum(jnp.sum(rs.foot_linvel[:, :2] ** 2, axis=-1), 9.0)
         ),
+        # bounded at 2 so a push's kick (0.5 m/s) or a fall does not dominate the return
+        "stand_drift": standing_cmd
+        * jnp.minimum(jnp.sqrt(jnp.sum(v_xy**2) + 1e-12) + jnp.abs(yaw_rate_world), 2.0),
     }
 
 

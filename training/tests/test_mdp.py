@@ -32,7 +32,8 @@ def test_paper_weights_are_the_published_ones() -> None:
     )
     assert (p.gait_phase, p.joint_vel_rate, p.pose, p.head_over_base) == (1, -0.001, -0.4, -2)
     assert p.base_height == -100
-    assert p.feet_separation == 0 and p.feet_slip == 0  # ours, off in the paper's configuration
+    # ours, off in the paper's configuration
+    assert p.feet_separation == 0 and p.feet_slip == 0 and p.stand_drift == 0
     # the shipped configuration differs in the two clock-indicator weights and our two terms
     diff = {n for n in mdp.REWARD_NAMES if getattr(p, n) != getattr(mdp.WALK_REWARDS, n)}
     assert diff == {"stance_contact", "swing_velocity", "feet_separation", "feet_slip"}
@@ -74,9 +75,33 @@ def quat_axis_angle(axis, angle) -> jnp.ndarray:
 
 
 def test_every_weight_has_a_term(rc) -> None:
-    # the paper's 17 and our feet_separation and feet_slip
+    # the paper's 17 and our feet_separation, feet_slip and stand_drift
     assert set(terms(rc, standing(rc), mstate(rc))) == set(mdp.REWARD_NAMES)
-    assert len(mdp.REWARD_NAMES) == 19
+    assert len(mdp.REWARD_NAMES) == 20
+
+
+def test_stand_drift_charges_base_motion_at_a_standing_command(rc) -> None:
+    def drift(rs: mdp.RobotState, cmd=(0.0, 0.0, 0.0)) -> float:
+        raw = mdp.raw_terms(CFG, rc, rs, mstate(rc, cmd), jnp.zeros(12), jnp.asarray(False))
+        return float(raw["stand_drift"])
+
+    assert drift(standing(rc)) == pytest.approx(0.0, abs=1e-5)
+    # a 0.04 m/s creep costs in proportion (not squared), whichever way the base faces
+    creep = jnp.array([0.024, -0.032, 0.0])
+    assert drift(standing(rc, base_linvel=creep)) == pytest.approx(0.04, rel=1e-4)
+    turned = quat_axis_angle([0, 0, 1], 1.0)
+    assert drift(standing(rc, base_linvel=creep, base_quat=turned)) == pytest.approx(0.04, rel=1e-4)
+    # vertical motion is lin_vel_z's; the yaw rate counts; a push's kick is bounded at 2
+    assert drift(standing(rc, base_linvel=jnp.array([0.0, 0.0, 0.3]))) == pytest.approx(0, abs=1e-5)
+    assert drift(standing(rc, gyro=jnp.array([0.0, 0.0, -0.1]))) == pytest.approx(0.1, rel=1e-4)
+    assert drift(standing(rc, base_linvel=jnp.array([5.0, 0.0, 0.0]))) == pytest.approx(2.0)
+    # at a walking command the tracking terms judge the base's speed, not this one
+    assert drift(standing(rc, base_linvel=creep), cmd=(0.5, 0.0, 0.0)) == 0.0
+    # weighted once, by its weight (off unless a run sets it)
+    cfg = dataclasses.replace(CFG, rewards=dataclasses.replace(W, stand_drift=-2.0))
+    rs, ms = standing(rc, base_linvel=creep), mstate(rc)
+    t = mdp.reward_terms(cfg, rc, rs, ms, jnp.zeros(12), jnp.asarray(False))["stand_drift"]
+    assert float(t) == pytest.approx(-0.08, rel=1e-4)
 
 
 def test_feet_slip_charges_a_sole_moving_in_contact(rc) -> None:
