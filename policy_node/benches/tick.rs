@@ -3,8 +3,8 @@
 //! (same shapes as any exported policy), else a synthetic policy of the contract's shapes.
 
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
-use policy_node::contract::Policy;
-use policy_node::mlp::Mlp;
+use policy_node::core::contract::Policy;
+use policy_node::core::mlp::Mlp;
 use policy_node::test_support::{
     synthetic_contract, synthetic_weights, walking_fixture, WalkingFixture,
 };

@@ -3,9 +3,9 @@
 //!
 //! `cargo run --release -p policy_node --example latency [-- N]`
 
-use policy_node::contract::Policy;
-use policy_node::mlp::Mlp;
-use policy_node::safety::Mode;
+use policy_node::core::contract::Policy;
+use policy_node::core::mlp::Mlp;
+use policy_node::core::safety::Mode;
 use policy_node::test_support::{walking_fixture, WalkingFixture};
 use std::hint::black_box;
 use std::path::Path;

@@ -11,12 +11,12 @@
 use msgs::builtin_interfaces::Time;
 use msgs::geometry_msgs::{Quaternion, Twist, Vector3};
 use msgs::sensor_msgs::{Imu, JointState};
-use policy_node::clock::{ControllerClock, Source};
-use policy_node::config::NodeConfig;
-use policy_node::contract::Policy;
-use policy_node::inbox::Inbox;
-use policy_node::schedule::{Decision, Lockstep, SensorState};
-use policy_node::tick::Controller;
+use policy_node::core::contract::Policy;
+use policy_node::core::tick::Controller;
+use policy_node::runtime::clock::{ControllerClock, Source};
+use policy_node::runtime::config::NodeConfig;
+use policy_node::runtime::inbox::Inbox;
+use policy_node::runtime::schedule::{Decision, Lockstep, SensorState};
 use serde::Deserialize;
 use std::io::Read;
 use std::time::Instant;

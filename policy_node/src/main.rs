@@ -13,13 +13,13 @@
 use anyhow::{anyhow, Context as _, Result};
 use clap::Parser;
 use log::{error, info, warn};
-use policy_node::config::{discovery_range, domain_id, LoopMode, NodeConfig};
-use policy_node::contract::Policy;
-use policy_node::node::{run, Logger};
-use policy_node::ros_args::{self, RosArgs};
-use policy_node::ros_names::NodeIdentity;
-use policy_node::ros_params::ParamTable;
-use policy_node::tick::Controller;
+use policy_node::core::contract::Policy;
+use policy_node::core::tick::Controller;
+use policy_node::io::node::{run, Logger};
+use policy_node::runtime::config::{discovery_range, domain_id, LoopMode, NodeConfig};
+use policy_node::runtime::ros_args::{self, RosArgs};
+use policy_node::runtime::ros_names::NodeIdentity;
+use policy_node::runtime::ros_params::ParamTable;
 use std::path::PathBuf;
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
@@ -152,7 +152,7 @@ fn real_main(logger: &'static Logger) -> Result<()> {
         c.check_mjcf(&mjcf)
             .context("refusing policy: parameter mjcf_path")?;
         // The hash says which file; the joints say whether the policy drives this robot.
-        let actuated = policy_node::mjcf::actuated_joints_of(&mjcf)?;
+        let actuated = policy_node::core::mjcf::actuated_joints_of(&mjcf)?;
         c.check_joint_set(actuated.iter().map(String::as_str))
             .context("refusing policy: the MJCF's actuated joints (parameter mjcf_path)")?;
     } else {
@@ -181,7 +181,7 @@ fn real_main(logger: &'static Logger) -> Result<()> {
     let ctl = Controller::new(policy, safety, cmd);
     let ctl = cfg.equip(ctl)?;
     let ctl = if cfg.mjcf_path.is_empty() {
-        if cfg.imu_mount_check != policy_node::imu_check::CheckMode::Off {
+        if cfg.imu_mount_check != policy_node::core::imu_check::CheckMode::Off {
             warn!(
                 "imu_mount_check {:?} needs mjcf_path (the legs' kinematics): the IMU mount is \
                  NOT checked",

@@ -6,7 +6,7 @@
 
 #![allow(clippy::approx_constant)] // joint limits are data, not π fractions
 
-use crate::contract::{Contract, Dense, Weights};
+use crate::core::contract::{Contract, Dense, Weights};
 use safetensors::{tensor::TensorView, Dtype};
 use serde_json::{json, Value};
 use std::path::Path;
@@ -205,15 +205,15 @@ pub fn write_synthetic_policy(dir: &Path, seed: u64) {
 /// the base is pitched slightly so the observation is not trivial; safety ramps are off so the
 /// first ticks reach WALKING.
 pub struct WalkingFixture {
-    pub controller: crate::tick::Controller,
+    pub controller: crate::core::tick::Controller,
     pub joint_state: msgs::sensor_msgs::JointState,
     pub imu: msgs::sensor_msgs::Imu,
     /// controller time (s) of the last tick taken; the next one is `now + 0.02`
     pub now: f64,
 }
 
-pub fn walking_fixture(policy: crate::contract::Policy) -> WalkingFixture {
-    use crate::safety::{Mode, SafetyParams};
+pub fn walking_fixture(policy: crate::core::contract::Policy) -> WalkingFixture {
+    use crate::core::safety::{Mode, SafetyParams};
     use msgs::geometry_msgs::Quaternion;
     use msgs::sensor_msgs::{Imu, JointState};
 
@@ -246,8 +246,11 @@ pub fn walking_fixture(policy: crate::contract::Policy) -> WalkingFixture {
         stand_snap_rad: 0.0,
         ..SafetyParams::from_contract(&policy.contract)
     };
-    let mut controller =
-        crate::tick::Controller::new(policy, params, crate::command::CommandParams::default());
+    let mut controller = crate::core::tick::Controller::new(
+        policy,
+        params,
+        crate::core::command::CommandParams::default(),
+    );
     let mut now = 0.0;
     for _ in 0..3 {
         controller.on_joint_state(&joint_state, now).unwrap();
@@ -269,15 +272,15 @@ pub fn walking_fixture(policy: crate::contract::Policy) -> WalkingFixture {
 }
 
 /// The synthetic contract with seeded weights, as a loaded policy.
-pub fn synthetic_policy(seed: u64) -> crate::contract::Policy {
+pub fn synthetic_policy(seed: u64) -> crate::core::contract::Policy {
     let contract = synthetic_contract();
     let weights = synthetic_weights(&contract, seed);
-    crate::contract::Policy { contract, weights }
+    crate::core::contract::Policy { contract, weights }
 }
 
 /// Safety parameters for tick-by-tick tests: short ramps, no stand snap, auto walk.
-pub fn quick_safety_params() -> crate::safety::SafetyParams {
-    crate::safety::SafetyParams {
+pub fn quick_safety_params() -> crate::core::safety::SafetyParams {
+    crate::core::safety::SafetyParams {
         sensor_timeout_s: 0.1,
         stand_ramp_s: 0.2,
         stand_settle_s: 0.1,
@@ -285,6 +288,6 @@ pub fn quick_safety_params() -> crate::safety::SafetyParams {
         auto_walk: true,
         max_tilt_rad: 0.8,
         min_base_height_m: 0.7,
-        damping: crate::safety::DampingBehavior::Soften,
+        damping: crate::core::safety::DampingBehavior::Soften,
     }
 }

@@ -1,7 +1,9 @@
 //! The contract loader against a good policy folder and each kind of bad one. Every refusal must
 //! name the field (or tensor, or file) and the disagreeing values.
 
-use policy_node::contract::{Contract, ContractError, Policy, MAX_JSON_BYTES, MAX_WEIGHTS_BYTES};
+use policy_node::core::contract::{
+    Contract, ContractError, Policy, MAX_JSON_BYTES, MAX_WEIGHTS_BYTES,
+};
 use policy_node::test_support::*;
 use safetensors::Dtype;
 use serde_json::{json, Value};

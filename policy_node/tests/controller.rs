@@ -3,15 +3,15 @@
 use msgs::builtin_interfaces::Time;
 use msgs::geometry_msgs::Quaternion;
 use msgs::sensor_msgs::{Imu, JointState};
-use policy_node::command::CommandParams;
-use policy_node::contract::Policy;
-use policy_node::mlp::Mlp;
-use policy_node::observation::{JointMapper, ObservationBuilder, ObservationInputs};
-use policy_node::safety::{
+use policy_node::core::command::CommandParams;
+use policy_node::core::contract::Policy;
+use policy_node::core::mlp::Mlp;
+use policy_node::core::observation::{JointMapper, ObservationBuilder, ObservationInputs};
+use policy_node::core::safety::{
     action_to_targets, DampingBehavior, Mode, Operator, Reason, SafetyParams,
 };
+use policy_node::core::tick::Controller;
 use policy_node::test_support::*;
-use policy_node::tick::Controller;
 
 const DT: f64 = 0.02;
 
@@ -63,7 +63,7 @@ fn imu(t: f64, pitch: f64) -> Imu {
 }
 
 /// Feed fresh sensors and tick at t.
-fn step(c: &mut Controller, t: f64) -> policy_node::tick::TickReport {
+fn step(c: &mut Controller, t: f64) -> policy_node::core::tick::TickReport {
     c.on_joint_state(&joints(t, 0.05), t).unwrap();
     c.on_imu(&imu(t, 0.0), t).unwrap();
     c.tick(t)
@@ -214,7 +214,7 @@ fn walking_starts_at_k0_with_zero_last_action_and_matches_the_library() {
     let p = policy();
     let mut mapper = JointMapper::new(&p.contract);
     let js = mapper.convert(&joints(t_walk, 0.05)).unwrap();
-    let im = policy_node::observation::imu_sample(&imu(t_walk, 0.0)).unwrap();
+    let im = policy_node::core::observation::imu_sample(&imu(t_walk, 0.0)).unwrap();
     let zero = vec![0.0f32; 12];
     let mut obs = vec![0.0f32; 45];
     ObservationBuilder::new(&p.contract).build(

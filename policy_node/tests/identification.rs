@@ -4,13 +4,13 @@
 use msgs::builtin_interfaces::Time;
 use msgs::geometry_msgs::Quaternion;
 use msgs::sensor_msgs::{Imu, JointState};
-use policy_node::command::CommandParams;
-use policy_node::config::NodeConfig;
-use policy_node::excitation::{self, ExcitationParams, Phase};
-use policy_node::imu_check::{CheckMode, CheckParams, MountCheck, Soles, Verdict};
-use policy_node::safety::{Mode, Operator, Reason, Refusal, Request, SafetyParams};
+use policy_node::core::command::CommandParams;
+use policy_node::core::excitation::{self, ExcitationParams, Phase};
+use policy_node::core::imu_check::{CheckMode, CheckParams, MountCheck, Soles, Verdict};
+use policy_node::core::safety::{Mode, Operator, Reason, Refusal, Request, SafetyParams};
+use policy_node::core::tick::{Controller, Note};
+use policy_node::runtime::config::NodeConfig;
 use policy_node::test_support::*;
-use policy_node::tick::{Controller, Note};
 use std::path::Path;
 
 const DT: f64 = 0.02;
@@ -79,14 +79,14 @@ fn imu(t: f64, roll: f64) -> Imu {
     m
 }
 
-fn step_roll(c: &mut Controller, t: f64, roll: f64) -> policy_node::tick::TickReport {
+fn step_roll(c: &mut Controller, t: f64, roll: f64) -> policy_node::core::tick::TickReport {
     let js = joints(c, t);
     c.on_joint_state(&js, t).unwrap();
     c.on_imu(&imu(t, roll), t).unwrap();
     c.tick(t)
 }
 
-fn step(c: &mut Controller, t: f64) -> policy_node::tick::TickReport {
+fn step(c: &mut Controller, t: f64) -> policy_node::core::tick::TickReport {
     step_roll(c, t, 0.0)
 }
 
@@ -239,7 +239,7 @@ fn checked(p: SafetyParams, mode: CheckMode) -> Controller {
         .joint_names()
         .map(String::from)
         .collect();
-    let tree = policy_node::mjcf::body_tree_of(Path::new(MJCF)).unwrap();
+    let tree = policy_node::core::mjcf::body_tree_of(Path::new(MJCF)).unwrap();
     let check = MountCheck::new(
         CheckParams {
             mode,
@@ -378,7 +378,9 @@ fn node_config_builds_the_check_and_excitation() {
 /// unclipped: its speed bound is a third of the lowest limit.
 #[test]
 fn excitation_passes_the_target_rate_limit_unclipped() {
-    use policy_node::target_rate::{limits_for, profile_limits, RateLimiter, DEFAULT_PROFILE};
+    use policy_node::core::target_rate::{
+        limits_for, profile_limits, RateLimiter, DEFAULT_PROFILE,
+    };
     let names = leg_joint_names();
     let profile = profile_limits(DEFAULT_PROFILE).unwrap();
     let limits = limits_for(&names, &[], &profile).unwrap();

@@ -4,14 +4,14 @@
 use msgs::builtin_interfaces::Time;
 use msgs::geometry_msgs::Quaternion;
 use msgs::sensor_msgs::{Imu, JointState};
-use policy_node::clock::{ControllerClock, Source};
-use policy_node::command::CommandParams;
-use policy_node::contract::Policy;
-use policy_node::inbox::Inbox;
-use policy_node::safety::{DampingBehavior, Mode, Reason, SafetyParams};
-use policy_node::schedule::{Decision, Lockstep, SensorState};
+use policy_node::core::command::CommandParams;
+use policy_node::core::contract::Policy;
+use policy_node::core::safety::{DampingBehavior, Mode, Reason, SafetyParams};
+use policy_node::core::tick::Controller;
+use policy_node::runtime::clock::{ControllerClock, Source};
+use policy_node::runtime::inbox::Inbox;
+use policy_node::runtime::schedule::{Decision, Lockstep, SensorState};
 use policy_node::test_support::*;
-use policy_node::tick::Controller;
 use std::time::Instant;
 
 const TIMEOUT: f64 = 0.1;

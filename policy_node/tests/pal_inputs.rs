@@ -4,13 +4,13 @@
 use msgs::builtin_interfaces::Time;
 use msgs::geometry_msgs::Quaternion;
 use msgs::sensor_msgs::{Imu, JointState};
-use policy_node::command::CommandParams;
-use policy_node::contract::Policy;
-use policy_node::imu_mount::ImuMount;
-use policy_node::safety::{Mode, Operator, Reason, SafetyParams};
-use policy_node::target_rate::RateLimiter;
+use policy_node::core::command::CommandParams;
+use policy_node::core::contract::Policy;
+use policy_node::core::imu_mount::ImuMount;
+use policy_node::core::safety::{Mode, Operator, Reason, SafetyParams};
+use policy_node::core::target_rate::RateLimiter;
+use policy_node::core::tick::Controller;
 use policy_node::test_support::*;
-use policy_node::tick::Controller;
 use std::f64::consts::PI;
 
 const DT: f64 = 0.02;
@@ -44,7 +44,7 @@ fn joints(t: f64, pos: &[f64]) -> JointState {
 
 /// An IMU reading of an upright base, as an IMU mounted `mount` reports it.
 fn imu(t: f64, mount: &ImuMount) -> Imu {
-    let base = policy_node::observation::ImuSample {
+    let base = policy_node::core::imu::ImuSample {
         stamp: stamp(t),
         orientation: [0.0, 0.0, 0.0, 1.0],
         gyro: [0.0, 0.0, 0.3],

@@ -2,8 +2,8 @@
 //! (`weights/random_init/test_vectors.json`, written by `reemc_train.export` with Brax's own
 //! inference function). Max abs error must be ≤ 1e-5 (and ≤ the file's own tolerance).
 
-use policy_node::contract::{Policy, TestVectors};
-use policy_node::mlp::Mlp;
+use policy_node::core::contract::{Policy, TestVectors};
+use policy_node::core::mlp::Mlp;
 use std::path::{Path, PathBuf};
 
 fn policy_dir() -> PathBuf {
@@ -62,7 +62,7 @@ fn targets_match_exported_test_vectors() {
     );
     for (i, (a, want)) in tv.action.iter().zip(&tv.target).enumerate() {
         let a64: Vec<f64> = a.iter().map(|x| f64::from(*x)).collect();
-        let got = policy_node::safety::action_to_targets(&policy.contract, &a64);
+        let got = policy_node::core::safety::action_to_targets(&policy.contract, &a64);
         for (j, (g, w)) in got.iter().zip(want).enumerate() {
             assert!(
                 (g - w).abs() <= 1e-5,

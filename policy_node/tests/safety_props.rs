@@ -14,14 +14,16 @@
 use msgs::builtin_interfaces::Time;
 use msgs::geometry_msgs::Quaternion;
 use msgs::sensor_msgs::{Imu, JointState};
-use policy_node::config::NodeConfig;
-use policy_node::contract::{Contract, Policy};
-use policy_node::imu_mount::ImuMount;
-use policy_node::observation::ImuSample;
-use policy_node::safety::{Mode, ModeMachine, Operator, Reason, Request, SafetyParams, Transition};
-use policy_node::safety_table::{self, Input, Outcome};
+use policy_node::core::contract::{Contract, Policy};
+use policy_node::core::imu::ImuSample;
+use policy_node::core::imu_mount::ImuMount;
+use policy_node::core::safety::{
+    Mode, ModeMachine, Operator, Reason, Request, SafetyParams, Transition,
+};
+use policy_node::core::safety_table::{self, Input, Outcome};
+use policy_node::core::tick::{Controller, TickReport};
+use policy_node::runtime::config::NodeConfig;
 use policy_node::test_support::{contract_json, synthetic_weights};
-use policy_node::tick::{Controller, TickReport};
 use proptest::prelude::any;
 use proptest::test_runner::{Config, TestCaseError, TestRunner};
 use std::path::Path;
@@ -489,7 +491,7 @@ impl Setup {
         let (ctl, mount) = controller(&cfg);
         // the limits `equip` gives the controller, for the oracle
         let max_rate = cfg.target_rate_limit.then(|| {
-            use policy_node::target_rate::{limits_for, profile_limits, DEFAULT_PROFILE};
+            use policy_node::core::target_rate::{limits_for, profile_limits, DEFAULT_PROFILE};
             let names: Vec<String> = ctl
                 .policy()
                 .contract

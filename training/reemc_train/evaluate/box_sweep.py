@@ -267,8 +267,8 @@ def node_command_filter(
     max_rate: Sequence[float] = NODE_CMD_MAX_RATE,
 ) -> Callable[[float], tuple[float, float, float]]:
     """The command the node's policy gets at each tick: the script's, clamped to the ranges
-    and rate limited from zero at WALKING's start (`policy_node::command`), as a function of sim
-    time on the tick grid."""
+    and rate limited from zero at WALKING's start (`policy_node::core::command`), as a function
+    of sim time on the tick grid."""
     n = int(round(duration_s / dt)) + 2
     table = np.zeros((n, 3))
     cur = np.zeros(3)

@@ -1,4 +1,4 @@
-//! MLP inference latency: the project's Rust MLP (`policy_node::mlp::Mlp::act`) against tract
+//! MLP inference latency: the project's Rust MLP (`policy_node::core::mlp::Mlp::act`) against tract
 //! (pure-Rust ONNX runtime) on the same network, exported to ONNX by `bench/export_onnx.py`.
 //!
 //! Both engines first run the policy's test vectors; outputs must match the training code's
@@ -10,8 +10,8 @@
 
 use anyhow::{bail, Context, Result};
 use clap::Parser;
-use policy_node::contract::{Policy, TestVectors};
-use policy_node::mlp::Mlp;
+use policy_node::core::contract::{Policy, TestVectors};
+use policy_node::core::mlp::Mlp;
 use reemc_bench::{write_samples, Stats};
 use serde_json::json;
 use std::hint::black_box;

@@ -20,13 +20,14 @@
 //! phase from the node, so the layout around its tick is known; without it, from the start.
 //!
 //! `--sched-fifo-priority`, `--cpu-affinity`, `--lock-memory`: the node's real-time settings
-//! (applied to both loops' threads through `policy_node::realtime`, with the same fallback), so
-//! a paired run compares like with like; what was in force is written to the JSON (`realtime`).
+//! (applied to both loops' threads through `policy_node::runtime::realtime`, with the same
+//! fallback), so a paired run compares like with like; what was in force is written to the JSON
+//! (`realtime`).
 
 use anyhow::Result;
 use clap::Parser;
-use policy_node::realtime::{self, InForce, RealtimeSettings};
-use policy_node::schedule::EARLY_WAKE;
+use policy_node::runtime::realtime::{self, InForce, RealtimeSettings};
+use policy_node::runtime::schedule::EARLY_WAKE;
 use reemc_bench::{write_samples, Stats};
 use ros2_client::dds::rustdds::mio1::{Events, Poll};
 use serde_json::json;

@@ -1,6 +1,6 @@
 """Synthetic recordings for the identification's offline tests and sweep: the bridge's `Sim`
 (no DDS, no node) plays a variant, the excitation's shape moves the legs about the default pose
-(`multisine`, the oracle of policy_node/src/excitation.rs), and the samples are kept as a bag
+(`multisine`, the oracle of policy_node/src/core/excitation.rs), and the samples are kept as a bag
 holds them (`write_bag`). The DDS self-test (`identify --sim`) is the real thing."""
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from reemc_tools.identify.recording import (
 
 
 def multisine(t: np.ndarray, joint: int, duration_s: float, amp: float = 0.03) -> np.ndarray:
-    """The excitation's shape (policy_node/src/excitation.rs is the one the node plays; this is
+    """The excitation's shape (policy_node/src/core/excitation.rs is the one the node plays; this is
     the tests' oracle of it): joint type n = j mod 6 (both legs alike) sums 4 sines at
     0.5 + 0.125 (n + 6 i) Hz, i = 0..3, phases pi i^2 / 4 + n, amplitude amp / 4 each, under
     a raised-cosine taper of 1 s at both ends."""

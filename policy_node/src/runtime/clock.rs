@@ -10,8 +10,8 @@
 //!
 //! Pure: the caller passes the monotonic instant of each reading, so every rule is testable.
 
-use crate::command::stamp_on_controller_clock;
-use crate::config::{LoopMode, NodeConfig};
+use crate::core::command::stamp_on_controller_clock;
+use crate::runtime::config::{LoopMode, NodeConfig};
 use msgs::builtin_interfaces::Time;
 use std::time::Instant;
 

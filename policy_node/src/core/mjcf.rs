@@ -465,7 +465,7 @@ mod tests {
 
     #[test]
     fn project_model_actuates_the_twelve_leg_joints_in_policy_order() {
-        let xml = include_str!("../../sim_bridge/sim_bridge/model/reemc.xml");
+        let xml = include_str!("../../../sim_bridge/sim_bridge/model/reemc.xml");
         assert_eq!(
             actuated_joints(xml, "reemc.xml").unwrap(),
             leg_joint_names()
@@ -489,7 +489,7 @@ mod tests {
 
     #[test]
     fn body_tree_of_the_project_model() {
-        let xml = include_str!("../../sim_bridge/sim_bridge/model/reemc.xml");
+        let xml = include_str!("../../../sim_bridge/sim_bridge/model/reemc.xml");
         let t = body_tree(xml, "reemc.xml").unwrap();
         let base = t.body("base_link").unwrap();
         assert_eq!(t.bodies[base].parent, None);

@@ -14,7 +14,7 @@
 //! the section, arguments are the program's own flags (`-p NAME:=VALUE` among them).
 //!
 //! Pure: strings in, a [`RosArgs`] out. Resolving names and parameters is
-//! [`crate::ros_names`] and [`crate::ros_params`].
+//! [`crate::runtime::ros_names`] and [`crate::runtime::ros_params`].
 
 use std::path::PathBuf;
 

@@ -20,8 +20,8 @@
 //!
 //! Every target leaving the node is finite and inside the contract's `[lower, upper]`.
 
-use crate::contract::Contract;
-use crate::payload::Bounded;
+use crate::core::contract::Contract;
+use crate::core::payload::Bounded;
 use serde::Serialize;
 
 /// The controller's mode.

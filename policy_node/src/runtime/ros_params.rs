@@ -9,8 +9,8 @@
 //! * the node takes every section whose key matches its fully qualified name
 //!   ([`node_pattern_matches`]), in the table's order, later values winning.
 
-use crate::ros_args::ParamSource;
-use crate::ros_names::node_pattern_matches;
+use crate::runtime::ros_args::ParamSource;
+use crate::runtime::ros_names::node_pattern_matches;
 use serde_yaml::Value;
 use std::path::Path;
 

@@ -8,19 +8,19 @@
 //!     mode: lockstep
 //! ```
 
-use crate::command::CommandParams;
-use crate::contract::Contract;
-use crate::excitation::ExcitationParams;
-use crate::imu_check::{CheckMode, CheckParams, MountCheck, Soles};
-use crate::imu_mount::ImuMount;
-use crate::realtime::RealtimeSettings;
-use crate::ros_args::Remap;
-use crate::ros_names::{NameError, NodeIdentity};
-use crate::ros_params::ParamTable;
-use crate::safety::{DampingBehavior, SafetyParams};
-use crate::target_rate::{limits_for, profile_limits, RateLimiter, DEFAULT_PROFILE};
-use crate::tick::Controller;
-use crate::trajectory::{ControllerMap, TrajectoryError};
+use crate::core::command::CommandParams;
+use crate::core::contract::Contract;
+use crate::core::excitation::ExcitationParams;
+use crate::core::imu_check::{CheckMode, CheckParams, MountCheck, Soles};
+use crate::core::imu_mount::ImuMount;
+use crate::core::safety::{DampingBehavior, SafetyParams};
+use crate::core::target_rate::{limits_for, profile_limits, RateLimiter, DEFAULT_PROFILE};
+use crate::core::tick::Controller;
+use crate::core::trajectory::{ControllerMap, TrajectoryError};
+use crate::runtime::realtime::RealtimeSettings;
+use crate::runtime::ros_args::Remap;
+use crate::runtime::ros_names::{NameError, NodeIdentity};
+use crate::runtime::ros_params::ParamTable;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -171,7 +171,7 @@ impl Default for NodeConfig {
             imu_mount_check_limit_deg: 2.0,
             imu_mount_check_window_s: 0.5,
             excitation_enabled: false,
-            excitation_amplitude_rad: crate::excitation::MAX_AMPLITUDE_RAD,
+            excitation_amplitude_rad: crate::core::excitation::MAX_AMPLITUDE_RAD,
             excitation_duration_s: 12.0,
             estop_topic: String::new(),
             // off by default: training had no such limit, so on our stand-in it would only
@@ -466,7 +466,7 @@ impl NodeConfig {
             name: "imu_mount_check".into(),
             detail,
         };
-        let tree = crate::mjcf::body_tree_of(mjcf).map_err(|e| invalid(e.to_string()))?;
+        let tree = crate::core::mjcf::body_tree_of(mjcf).map_err(|e| invalid(e.to_string()))?;
         let soles = Soles::from_tree(&tree, policy_joints)
             .map_err(|e| invalid(format!("the legs' kinematics in {}: {e}", mjcf.display())))?;
         Ok(Some(MountCheck::new(p, soles)))
@@ -803,7 +803,7 @@ mod tests {
     /// The shipped example file names every parameter with its default value.
     #[test]
     fn shipped_params_file_is_complete_and_default() {
-        let text = include_str!("../config/policy_node.yaml");
+        let text = include_str!("../../config/policy_node.yaml");
         let mut c = NodeConfig::default();
         c.merge_yaml(text, "policy_node.yaml").unwrap();
         let want = NodeConfig {
@@ -828,7 +828,7 @@ mod tests {
     /// the flipped imu_link mount and the two leg controllers covering the policy's joints.
     #[test]
     fn pal_profile() {
-        let text = include_str!("../config/reemc_pal.yaml");
+        let text = include_str!("../../config/reemc_pal.yaml");
         let mut a = NodeConfig::default();
         a.merge_yaml(text, "reemc_pal.yaml").unwrap();
         let mut b = NodeConfig::default();
@@ -856,7 +856,7 @@ mod tests {
         assert!(a.target_rate_limit && a.target_max_rate.is_empty());
         // the IMU mount check runs on the robot's profile: it needs the model, and the path
         // names the repository's own MJCF (relative to the root, where the node runs)
-        assert_eq!(a.imu_mount_check, crate::imu_check::CheckMode::Check);
+        assert_eq!(a.imu_mount_check, crate::core::imu_check::CheckMode::Check);
         let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
         assert!(
             root.join(&a.mjcf_path).is_file(),
@@ -903,7 +903,7 @@ mod tests {
     /// `--ros-args` parameters and remaps on top of the node's own: the issue's command line.
     #[test]
     fn ros_args_parameters_and_remapped_topics() {
-        use crate::ros_args::parse;
+        use crate::runtime::ros_args::parse;
         let ros = parse([
             "policy_node",
             "--ros-args",

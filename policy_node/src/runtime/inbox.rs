@@ -2,12 +2,12 @@
 //! decision needs ([`Arrivals`]). The node's DDS drain and `examples/replay.rs` both feed the
 //! controller through here, so they cannot drift apart.
 
-use crate::clock::ControllerClock;
-use crate::command::{from_twist, CommandError};
-use crate::observation::SensorError;
-use crate::safety::{Operator, Request};
-use crate::schedule::Arrivals;
-use crate::tick::Controller;
+use crate::core::command::{from_twist, CommandError};
+use crate::core::observation::SensorError;
+use crate::core::safety::{Operator, Request};
+use crate::core::tick::Controller;
+use crate::runtime::clock::ControllerClock;
+use crate::runtime::schedule::Arrivals;
 use msgs::builtin_interfaces::Time;
 use msgs::geometry_msgs::{Twist, TwistStamped};
 use msgs::sensor_msgs::{Imu, JointState};

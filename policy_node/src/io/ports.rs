@@ -2,17 +2,17 @@
 //! controller (through [`Inbox`]) and the publishers of its output. It moves messages only;
 //! what they mean is decided in the library.
 
-use crate::command::{CommandError, RefusalLog};
-use crate::config::{LoopMode, NodeConfig};
-use crate::estop_log::EstopLog;
-use crate::excitation;
-use crate::inbox::Inbox;
-use crate::payload;
-use crate::realtime::InForce;
-use crate::safety::{Operator, Request};
-use crate::schedule::LoopStats;
-use crate::tick::{Controller, Status, TickReport};
-use crate::trajectory::ControllerMap;
+use crate::core::command::{CommandError, RefusalLog};
+use crate::core::estop_log::EstopLog;
+use crate::core::excitation;
+use crate::core::payload;
+use crate::core::safety::{Operator, Request};
+use crate::core::tick::{Controller, Status, TickReport};
+use crate::core::trajectory::ControllerMap;
+use crate::runtime::config::{LoopMode, NodeConfig};
+use crate::runtime::inbox::Inbox;
+use crate::runtime::realtime::InForce;
+use crate::runtime::schedule::LoopStats;
 use anyhow::{anyhow, Result};
 use log::{debug, error, info, warn};
 use msgs::builtin_interfaces::Time;

@@ -5,7 +5,7 @@
 //! its frame in its parent (`quat`) followed by its hinge joints turning about their axes, as
 //! MuJoCo composes them; the site's own frame comes last.
 
-use crate::mjcf::BodyTree;
+use crate::core::mjcf::BodyTree;
 use nalgebra::{Unit, UnitQuaternion, Vector3};
 
 /// Why a chain cannot be built.
@@ -127,10 +127,10 @@ impl Chain {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::mjcf::body_tree;
+    use crate::core::mjcf::body_tree;
     use crate::test_support::leg_joint_names;
 
-    const MODEL: &str = include_str!("../../sim_bridge/sim_bridge/model/reemc.xml");
+    const MODEL: &str = include_str!("../../../sim_bridge/sim_bridge/model/reemc.xml");
 
     fn chains() -> (Chain, Chain) {
         let tree = body_tree(MODEL, "reemc.xml").unwrap();

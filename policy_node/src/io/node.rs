@@ -1,18 +1,19 @@
 //! The ROS 2 node around [`Controller`]: the DDS participant (loopback only unless asked), ROS
 //! parameters and `/rosout`, then one of two loops: real time (absolute deadlines) or lockstep
 //! (one tick per sensor stamp). Each loop is wait → drain → decide → tick → publish; the
-//! decisions are the library's ([`schedule`](crate::schedule), [`clock`](crate::clock)), the
-//! DDS side is [`ports`](crate::ports). This file only moves messages and time.
+//! decisions are the runtime's ([`schedule`](crate::runtime::schedule),
+//! [`clock`](crate::runtime::clock)), the DDS side is [`ports`](crate::io::ports). This file only
+//! moves messages and time.
 
-use crate::clock::ControllerClock;
-use crate::config::{DiscoveryRange, LoopMode, NodeConfig};
-use crate::excitation::Phase as ExcitePhase;
-use crate::inbox::Inbox;
-use crate::ports::{wall_time, Pending, Ports};
-use crate::realtime::{self, InForce};
-use crate::safety::Mode;
-use crate::schedule::{Arrivals, Deadlines, Decision, Due, Lockstep, SensorState};
-use crate::tick::{Controller, Note};
+use crate::core::excitation::Phase as ExcitePhase;
+use crate::core::safety::Mode;
+use crate::core::tick::{Controller, Note};
+use crate::io::ports::{wall_time, Pending, Ports};
+use crate::runtime::clock::ControllerClock;
+use crate::runtime::config::{DiscoveryRange, LoopMode, NodeConfig};
+use crate::runtime::inbox::Inbox;
+use crate::runtime::realtime::{self, InForce};
+use crate::runtime::schedule::{Arrivals, Deadlines, Decision, Due, Lockstep, SensorState};
 use anyhow::{anyhow, Context as _, Result};
 use log::{error, info, warn};
 use msgs::builtin_interfaces::Time;
@@ -24,9 +25,9 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-pub use crate::logger::Logger;
-pub use crate::ports::topic_name;
-pub use crate::schedule::LoopStats;
+pub use crate::io::logger::Logger;
+pub use crate::io::ports::topic_name;
+pub use crate::runtime::schedule::LoopStats;
 
 /// How long the lockstep loop waits for messages before looking at the state timer again.
 const LOCKSTEP_WAIT: Duration = Duration::from_millis(50);

@@ -21,8 +21,8 @@
 //! the feet are not both flat, nothing can be concluded and `walk` is refused as a failure is.
 //! Every new STANDING checks again. Pure: the controller feeds samples and reads the verdict.
 
-use crate::kinematics::{Chain, KinematicsError};
-use crate::mjcf::BodyTree;
+use crate::core::kinematics::{Chain, KinematicsError};
+use crate::core::mjcf::BodyTree;
 use nalgebra::{UnitQuaternion, Vector3};
 use serde::Serialize;
 
@@ -227,8 +227,8 @@ impl MountCheck {
         now: f64,
         measured: [f64; 3],
         q: &[f64],
-        mount: &crate::imu_mount::ImuMount,
-    ) -> Option<(Verdict, Option<crate::imu_mount::ImuMount>)> {
+        mount: &crate::core::imu_mount::ImuMount,
+    ) -> Option<(Verdict, Option<crate::core::imu_mount::ImuMount>)> {
         if self.params.mode == CheckMode::Off || self.verdict.is_some() {
             return None;
         }
@@ -299,13 +299,13 @@ impl MountCheck {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::imu_mount::ImuMount;
-    use crate::mjcf::body_tree;
-    use crate::observation::ImuSample;
+    use crate::core::imu::ImuSample;
+    use crate::core::imu_mount::ImuMount;
+    use crate::core::mjcf::body_tree;
     use crate::test_support::leg_joint_names;
     use msgs::builtin_interfaces::Time;
 
-    const MODEL: &str = include_str!("../../sim_bridge/sim_bridge/model/reemc.xml");
+    const MODEL: &str = include_str!("../../../sim_bridge/sim_bridge/model/reemc.xml");
 
     fn soles() -> Soles {
         Soles::from_tree(&body_tree(MODEL, "reemc.xml").unwrap(), &leg_joint_names()).unwrap()

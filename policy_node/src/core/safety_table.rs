@@ -1,7 +1,7 @@
 //! The safety table: what every input does in every mode (issue 23), as data.
 //!
 //! One table, read three ways: `tests/safety_props.rs` steps a reference model with it alone
-//! and checks the [`ModeMachine`](crate::safety::ModeMachine) against that model over every
+//! and checks the [`ModeMachine`](crate::core::safety::ModeMachine) against that model over every
 //! event sequence up to a length; the README's table is [`markdown`] (a test here refuses a
 //! README that differs, so the document cannot drift); and a reader looks a case up.
 //!
@@ -10,7 +10,7 @@
 //! loop ticks at once on an engaged e-stop). Within a tick: requests first, then the sensors,
 //! then the stand, then the targets' guard.
 
-use crate::safety::Mode;
+use crate::core::safety::Mode;
 
 /// Every kind of input, with the condition that picks its row.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -213,7 +213,7 @@ pub fn markdown() -> String {
 }
 
 /// The README's markers around the generated table.
-pub const README_BEGIN: &str = "<!-- safety table: generated from src/safety_table.rs -->";
+pub const README_BEGIN: &str = "<!-- safety table: generated from src/core/safety_table.rs -->";
 pub const README_END: &str = "<!-- end of safety table -->";
 
 #[cfg(test)]
@@ -252,7 +252,7 @@ mod tests {
             return;
         }
         panic!(
-            "policy_node/README.md's safety table differs from src/safety_table.rs; run \
+            "policy_node/README.md's safety table differs from src/core/safety_table.rs; run \
              UPDATE_SAFETY_TABLE=1 cargo test -p policy_node --lib safety_table\nwanted:\n{want}"
         );
     }

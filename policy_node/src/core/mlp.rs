@@ -14,7 +14,7 @@
 //!
 //! [`Mlp::forward`] allocates nothing.
 
-use crate::contract::Weights;
+use crate::core::contract::Weights;
 use nalgebra::{DMatrix, DVector};
 
 /// Buffers are padded to a multiple of this.
@@ -249,7 +249,7 @@ pub fn exp_f32(x: f32) -> f32 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::contract::Dense;
+    use crate::core::contract::Dense;
 
     /// Small deterministic generator for test weights.
     struct Lcg(u64);

@@ -1,7 +1,7 @@
 //! The gait clock of the contract: `phi = (k · period / cycle) mod 1`, `k` = control ticks since
 //! WALKING began (k = 0 on the first policy tick), observed as `(sin 2πφ, cos 2πφ)`.
 
-use crate::contract::Contract;
+use crate::core::contract::Contract;
 
 /// Which feet are on the ground at a phase (`gait_clock.schedule` of the contract).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]

@@ -12,7 +12,7 @@
 //! Gazebo IMU reports in `imu_link` (mount = (π, 0, 0)). Whichever a robot does, the parameter
 //! says so and the node turns the reading into the base frame before anything else uses it.
 
-use crate::observation::ImuSample;
+use crate::core::imu::ImuSample;
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 
 /// Why a mount parameter cannot be used.
@@ -152,7 +152,7 @@ impl ImuMount {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::observation::tilt_rad;
+    use crate::core::imu::tilt_rad;
     use msgs::builtin_interfaces::Time;
     use std::f64::consts::{FRAC_PI_2, PI};
 
@@ -184,7 +184,7 @@ mod tests {
     /// rotation attribute, so the model's IMU reports in `base_link` and the mount is identity.
     #[test]
     fn mjcf_imu_site_is_base_link_unrotated() {
-        let xml = include_str!("../../sim_bridge/sim_bridge/model/reemc.xml");
+        let xml = include_str!("../../../sim_bridge/sim_bridge/model/reemc.xml");
         let body = xml
             .find("<body name=\"base_link\"")
             .expect("base_link body");

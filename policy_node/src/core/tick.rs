@@ -5,24 +5,25 @@
 //! The node feeds messages in with `on_*` as they arrive and calls [`Controller::tick`] once per
 //! control period (real-time mode) or once per new sensor stamp (lockstep mode).
 
-use crate::command::{CommandError, CommandFilter, CommandParams};
-use crate::contract::Policy;
-use crate::excitation::{
+use crate::core::command::{CommandError, CommandFilter, CommandParams};
+use crate::core::contract::Policy;
+use crate::core::excitation::{
     Excitation, ExcitationParams, ExcitationStatus, Phase as ExcitePhase, Situation,
 };
-use crate::gait_clock::{GaitClock, Support};
-use crate::imu_check::{CheckStatus, MountCheck, Verdict};
-use crate::imu_mount::ImuMount;
-use crate::mlp::Mlp;
-use crate::observation::{
-    imu_sample_in_base, tilt_rad, ImuSample, JointMapper, JointSample, ObservationBuilder,
-    ObservationInputs, SensorError,
+use crate::core::gait_clock::{GaitClock, Support};
+use crate::core::imu::{tilt_rad, ImuSample};
+use crate::core::imu_check::{CheckStatus, MountCheck, Verdict};
+use crate::core::imu_mount::ImuMount;
+use crate::core::mlp::Mlp;
+use crate::core::observation::{
+    imu_sample_in_base, JointMapper, JointSample, ObservationBuilder, ObservationInputs,
+    SensorError,
 };
-use crate::safety::{
+use crate::core::safety::{
     action_to_targets_into, clamp_targets, interpolate, ramp_fraction, DampingBehavior, Mode,
     ModeMachine, Operator, Reason, Refusal, Request, SafetyParams, Transition,
 };
-use crate::target_rate::{RateCounters, RateLimiter};
+use crate::core::target_rate::{RateCounters, RateLimiter};
 use msgs::builtin_interfaces::Time;
 use msgs::sensor_msgs::{Imu, JointState};
 use serde::Serialize;

@@ -1,7 +1,7 @@
 //! The velocity command `(vx, vy, yaw_rate)`: clamped to the contract's ranges, rate limited,
 //! and brought to zero when `/cmd_vel` goes stale.
 
-use crate::contract::CommandSpec;
+use crate::core::contract::CommandSpec;
 use msgs::geometry_msgs::Twist;
 
 /// Tunables (node parameters).

@@ -8,8 +8,8 @@
 //!   at once, a stream that runs ahead of the other is answered as stale, and a tick the peer
 //!   sends again (its answer, or the sample, was lost) is answered again, unchanged.
 
-use crate::safety::Mode;
-use crate::tick::Controller;
+use crate::core::safety::Mode;
+use crate::core::tick::Controller;
 use msgs::builtin_interfaces::Time;
 use serde::Serialize;
 use std::time::{Duration, Instant};

@@ -1,7 +1,7 @@
 //! The node's logger: `log` records to stderr and, once the node exists, to `/rosout`. Every
 //! record is bounded ([`payload::RECORD_BYTES`]) on both.
 
-use crate::payload;
+use crate::core::payload;
 use ros2_client::RosoutRaw;
 
 /// Forwards `log` records to stderr and, once the node exists, to `/rosout`.

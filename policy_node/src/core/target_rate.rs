@@ -12,7 +12,7 @@
 use std::collections::HashMap;
 
 /// The embedded default profile.
-pub const DEFAULT_PROFILE: &str = include_str!("../profiles/reemc_velocity_limits.yaml");
+pub const DEFAULT_PROFILE: &str = include_str!("../../profiles/reemc_velocity_limits.yaml");
 
 /// Why limits cannot be set up.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

@@ -3,7 +3,7 @@
 //! parameter files (`/**`, `*`). As rcl and rclcpp do it (`rcl/remap.c`, `rcl/expand_topic_name.c`,
 //! `rclcpp/parameter_map.cpp`), so a launch file written for a C++ node works unchanged.
 
-use crate::ros_args::{Remap, RemapKind, RemapScope};
+use crate::runtime::ros_args::{Remap, RemapKind, RemapScope};
 
 /// Why a name cannot be used.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -161,7 +161,7 @@ pub fn node_pattern_matches(pattern: &str, fqn: &str) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ros_args::remap_rule;
+    use crate::runtime::ros_args::remap_rule;
 
     fn rules(rs: &[&str]) -> Vec<Remap> {
         rs.iter().map(|r| remap_rule(r).unwrap()).collect()
