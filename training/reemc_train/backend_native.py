@@ -9,7 +9,7 @@ variants (envs share them round-robin); it is redrawn by `redraw_variants`.
 from __future__ import annotations
 
 import copy
-from typing import Any
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -28,14 +28,25 @@ from reemc_train.robot_state import (
 )
 
 
-def randomize_model(
+class DrawnVariant(NamedTuple):
+    """A model variant and the box scenario its physics followed (`box_draw`; zeros, the
+    nominal, when the draw follows none). The env's episodes on the variant, and the evaluator's
+    DR-on draw, take their latency, IMU mount and noise at that scenario."""
+
+    model: mujoco.MjModel
+    scenario: np.ndarray
+
+
+def draw_variant(
     robot: Robot, cfg: mdp.EnvConfig, key: jax.Array, scenario: np.ndarray | None = None
-) -> mujoco.MjModel:
-    """A model variant with one draw of `mdp.sample_physics` applied (at `scenario`'s positions
-    in the box when one is given: the curriculum's)."""
+) -> DrawnVariant:
+    """One draw of `mdp.sample_physics` applied to a copy of the model, at `scenario`'s positions
+    in the box when one is given (the curriculum's); a mixture draws its scenario here, once."""
     m = copy.deepcopy(robot.model)
     if not cfg.dr.enabled:
-        return m
+        return DrawnVariant(m, np.zeros(len(box_draw.AXES), np.float32))
+    if scenario is None and cfg.dr.box_draw in ("mixture", "adr"):
+        scenario = np.asarray(mdp.physics_scenario(cfg, key, robot.mass), np.float32)
     if scenario is not None:
         draw = mdp.sample_physics_scenario(
             cfg, m.nbody, robot.nu, key, robot.mass, jnp.asarray(scenario)
@@ -57,19 +68,19 @@ def randomize_model(
     m.dof_damping[dof] = robot.model.dof_damping[dof] * ps.damping_scale
     m.dof_armature[dof] = robot.model.dof_armature[dof] * ps.armature_scale
     m.dof_frictionloss[dof] = robot.model.dof_frictionloss[dof] + ps.frictionloss
-    return m
+    nominal = np.zeros(len(box_draw.AXES), np.float32)
+    return DrawnVariant(m, nominal if scenario is None else np.asarray(scenario, np.float32))
+
+
+def randomize_model(
+    robot: Robot, cfg: mdp.EnvConfig, key: jax.Array, scenario: np.ndarray | None = None
+) -> mujoco.MjModel:
+    """`draw_variant`'s model alone."""
+    return draw_variant(robot, cfg, key, scenario).model
 
 
 # an episode still up at a redraw counts for the curriculum once it ran this long (5 s)
 ADR_MIN_TICKS = 250
-
-
-def variant_scenario(robot: Robot, cfg: mdp.EnvConfig, key: jax.Array) -> np.ndarray:
-    """The box scenario `randomize_model(robot, cfg, key)` followed (`box_draw`); zeros (the
-    nominal) when the draw is not a mixture."""
-    if not (cfg.dr.enabled and cfg.dr.box_draw in ("mixture", "adr")):
-        return np.zeros(len(box_draw.AXES), np.float32)
-    return np.asarray(mdp.physics_scenario(cfg, key, robot.mass), np.float32)
 
 
 class NativeEnv:
@@ -138,8 +149,9 @@ class NativeEnv:
             ]
             self.probe = probe[per_env]
         else:
-            self.variants = [randomize_model(self.robot, self.cfg, k) for k in keys]
-            scen = np.stack([variant_scenario(self.robot, self.cfg, k) for k in keys])
+            drawn = [draw_variant(self.robot, self.cfg, k) for k in keys]
+            self.variants = [d.model for d in drawn]
+            scen = np.stack([d.scenario for d in drawn])
         self.epoch += 1
         self.models = [self.variants[i] for i in per_env]
         self.scenario = jnp.asarray(scen[per_env])

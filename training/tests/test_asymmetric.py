@@ -13,7 +13,7 @@ import pytest
 from robot_states import standing
 
 from reemc_train import box_draw, mdp, privileged
-from reemc_train.backend_native import NativeEnv, randomize_model, variant_scenario
+from reemc_train.backend_native import NativeEnv, draw_variant, randomize_model
 from reemc_train.config import PPOConfig
 from reemc_train.export import actor_params, tensors
 from reemc_train.networks import critic_stats, make_networks
@@ -158,10 +158,17 @@ def test_episodes_follow_their_variants_scenario(robot: Robot, draw: str) -> Non
             ends = sorted(float(box_draw.value(rg, jnp.asarray(x), axis)) for x in (lo_p, hi_p))
             slack = 1.0 if axis == "latency_periods" else 1e-4  # latency is floored
             assert ends[0] - slack <= got <= ends[1] + 1e-4, (i, axis, p[k], got, ends)
-    # the scenario is the one the variant's physics followed
+    # the scenario is the one the variant's physics followed, drawn once: the same physics
+    # come of that scenario given explicitly (the curriculum's way); a v1-style draw has none
     keys = jax.random.split(jax.random.PRNGKey(0), 2)
+    model, p = draw_variant(robot, MIX, keys[0])
+    assert np.any(p != 0.0)
+    np.testing.assert_array_equal(p, np.asarray(mdp.physics_scenario(MIX, keys[0], robot.mass)))
+    again = randomize_model(robot, MIX, keys[0], p)
+    for field in ("actuator_gainprm", "body_mass", "pair_friction", "actuator_forcerange"):
+        np.testing.assert_array_equal(getattr(again, field), getattr(model, field))
     np.testing.assert_array_equal(
-        variant_scenario(robot, BOX, keys[0]), np.zeros(len(box_draw.AXES))
+        draw_variant(robot, BOX, keys[0]).scenario, np.zeros(len(box_draw.AXES))
     )
 
 

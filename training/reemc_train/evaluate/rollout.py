@@ -18,7 +18,7 @@ from sim_bridge.scenario import heading_force
 from sim_bridge.variant import Variant
 
 from reemc_train import actuation, box_draw, mdp
-from reemc_train.backend_native import randomize_model, variant_scenario
+from reemc_train.backend_native import draw_variant
 from reemc_train.config import env_config_from_dict
 from reemc_train.contract import Policy, load_policy
 from reemc_train.robot import load_robot
@@ -223,8 +223,7 @@ class Evaluator:
         elif dr:
             # as training draws an episode: the physics variant, and (a mixture) the latency,
             # IMU mount and noise at that variant's scenario, not each on its own
-            m = randomize_model(r, cfg, jax.random.PRNGKey(seed))
-            scenario = variant_scenario(r, cfg, jax.random.PRNGKey(seed))
+            m, scenario = draw_variant(r, cfg, jax.random.PRNGKey(seed))
             lat = dr_latency(cfg, seed, scenario)
         else:
             m, lat = r.model, 0
