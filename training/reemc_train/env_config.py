@@ -36,8 +36,9 @@ WALK_CLOCK = GaitClock(0.10, 0.40)
 
 @dataclasses.dataclass(frozen=True)
 class RewardWeights:
-    """The paper's 17 terms (shared/reference/paper_*.tex §2.2), weights as published, and three
-    of ours (`feet_separation`, `feet_slip`, `stand_drift`: 0 in the paper's configuration)."""
+    """The paper's 17 terms (shared/reference/paper_*.tex §2.2), weights as published, and four
+    of ours (`feet_separation`, `feet_slip`, `stand_drift`, `stand_feet_down`: 0 in the paper's
+    configuration)."""
 
     lin_vel_tracking: float = 3.0
     yaw_rate_tracking: float = 3.0
@@ -66,6 +67,12 @@ class RewardWeights:
     # the tracking term at sigma 0.05 charges a 0.04 m/s creep 3 %: v2 at 462M crept 0.78 m in
     # 20 s at a zero command (limit 0.2 m). Linear, so a slow creep costs in proportion.
     stand_drift: float = 0.0
+    # not in the paper: feet out of contact at a standing command. `stance_contact` pays the
+    # soles' normalised force, which sums to the same 1 whether both feet carry half the weight
+    # or one carries it all, so a foot that keeps stepping at a zero command costs nothing
+    # there: v2 at 486M lifted its right foot once per clock cycle, 65 % of the time, and
+    # walked 0.83 m in 20 s.
+    stand_feet_down: float = 0.0
 
 
 # The paper's weights on the two clock-indicator terms (0.02, 0.2) are too small to shape a gait

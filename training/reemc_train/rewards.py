@@ -1,4 +1,4 @@
-"""The reward: the paper's 17 terms and our three, as unweighted functions of one transition, with
+"""The reward: the paper's 17 terms and our four, as unweighted functions of one transition, with
 the weights of `RewardWeights` applied once (`reward_terms`)."""
 
 from __future__ import annotations
@@ -91,6 +91,8 @@ def raw_terms(
         # bounded at 2 so a push's kick (0.5 m/s) or a fall does not dominate the return
         "stand_drift": standing_cmd
         * jnp.minimum(jnp.sqrt(jnp.sum(v_xy**2) + 1e-12) + jnp.abs(yaw_rate_world), 2.0),
+        # feet in the air when the command says stand (0, 1 or 2)
+        "stand_feet_down": standing_cmd * jnp.sum(~now_contact),
     }
 
 

@@ -33,7 +33,8 @@ def test_paper_weights_are_the_published_ones() -> None:
     assert (p.gait_phase, p.joint_vel_rate, p.pose, p.head_over_base) == (1, -0.001, -0.4, -2)
     assert p.base_height == -100
     # ours, off in the paper's configuration
-    assert p.feet_separation == 0 and p.feet_slip == 0 and p.stand_drift == 0
+    assert p.feet_separation == 0 and p.feet_slip == 0
+    assert p.stand_drift == 0 and p.stand_feet_down == 0
     # the shipped configuration differs in the two clock-indicator weights and our two terms
     diff = {n for n in mdp.REWARD_NAMES if getattr(p, n) != getattr(mdp.WALK_REWARDS, n)}
     assert diff == {"stance_contact", "swing_velocity", "feet_separation", "feet_slip"}
@@ -75,9 +76,32 @@ def quat_axis_angle(axis, angle) -> jnp.ndarray:
 
 
 def test_every_weight_has_a_term(rc) -> None:
-    # the paper's 17 and our feet_separation, feet_slip and stand_drift
+    # the paper's 17 and our feet_separation, feet_slip, stand_drift and stand_feet_down
     assert set(terms(rc, standing(rc), mstate(rc))) == set(mdp.REWARD_NAMES)
-    assert len(mdp.REWARD_NAMES) == 20
+    assert len(mdp.REWARD_NAMES) == 21
+
+
+def test_stand_feet_down_counts_feet_in_the_air_at_a_standing_command(rc) -> None:
+    def air(rs: mdp.RobotState, cmd=(0.0, 0.0, 0.0)) -> float:
+        raw = mdp.raw_terms(CFG, rc, rs, mstate(rc, cmd), jnp.zeros(12), jnp.asarray(False))
+        return float(raw["stand_feet_down"])
+
+    w = rc.mass * 9.81
+    assert air(standing(rc)) == 0.0
+    # one foot carrying the whole weight: stance_contact pays it as it pays both feet at half,
+    # this term charges the lifted one
+    one = standing(rc, foot_force=jnp.array([w, 0.0]))
+    assert air(one) == 1.0
+    paid = [terms(rc, r, mstate(rc))["stance_contact"] for r in (one, standing(rc))]
+    assert paid[0] == pytest.approx(paid[1])
+    # a sole touching with less than 5 % of the weight is in the air; both up count 2
+    assert air(standing(rc, foot_force=jnp.array([0.04 * w, 0.96 * w]))) == 1.0
+    assert air(standing(rc, foot_force=jnp.zeros(2))) == 2.0
+    # walking commands step as the clock asks: nothing charged
+    assert air(one, cmd=(0.5, 0.0, 0.0)) == 0.0
+    cfg = dataclasses.replace(CFG, rewards=dataclasses.replace(W, stand_feet_down=-1.0))
+    t = mdp.reward_terms(cfg, rc, one, mstate(rc), jnp.zeros(12), jnp.asarray(False))
+    assert float(t["stand_feet_down"]) == -1.0
 
 
 def test_stand_drift_charges_base_motion_at_a_standing_command(rc) -> None:

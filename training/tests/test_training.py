@@ -184,9 +184,11 @@ def test_changing_a_run_is_recorded_and_bounded(tmp_path: Path, monkeypatch) -> 
     # charge on the soles' overlap or on sliding soles
     del legacy["cmd_extreme_prob"], legacy["rewards"]["feet_separation"]
     del legacy["rewards"]["feet_slip"], legacy["rewards"]["stand_drift"]
+    del legacy["rewards"]["stand_feet_down"]
     old = env_config_from_dict(legacy)
     assert old.cmd_extreme_prob == 0.0 and old.rewards.feet_separation == 0.0
     assert old.rewards.feet_slip == 0.0 and old.rewards.stand_drift == 0.0
+    assert old.rewards.stand_feet_down == 0.0
 
 
 def test_metrics_log_widens_for_a_new_term(tmp_path: Path) -> None:
