@@ -40,6 +40,9 @@ def test_summary_measures_errors_contact_slip_and_drift() -> None:
     assert s["err_vx_full"] == pytest.approx((0.5 * 100 + 0.05 * 100) / 200)
     assert s["mean_vx"] == pytest.approx(0.45)
     assert s["contact_match_left"] == pytest.approx(0.5) and s["contact_match_right"] == 1.0
+    # the left foot leaves the floor twice in the judged 2 s (every second, for half a second)
+    assert (s["liftoffs_left"], s["liftoffs_right"]) == (2, 0)
+    assert s["contact_share_left"] == pytest.approx(0.5) and s["contact_share_right"] == 1.0
     # slip is measured at the contact points, only for feet in contact
     assert s["stance_slip_m_s"] == pytest.approx(0.1 * 100 / 150)
     assert s["stance_site_speed_m_s"] == pytest.approx(0.3 * 100 / 150)

@@ -107,7 +107,15 @@ def _standing(part: dict[str, Any]) -> dict[str, Any] | None:
     s = part["standing"]
     if s is None:
         return None
-    return {"ex": s["max_excursion_xy_m"], "drift": s["drift_xy_m"], "fell": s["fell"]}
+    # steps on the spot (feet leaving the floor after the settling time); reports older than
+    # the count have none
+    steps = f"{s.get('liftoffs_left', '?')}/{s.get('liftoffs_right', '?')}"
+    return {
+        "ex": s["max_excursion_xy_m"],
+        "drift": s["drift_xy_m"],
+        "fell": s["fell"],
+        "steps": steps,
+    }
 
 
 def _slip(part: dict[str, Any]) -> dict[str, Any] | None:
@@ -165,7 +173,7 @@ CRITERIA: tuple[Criterion, ...] = (
         "ex",
         "<",
         STANDING_EXCURSION_MAX,
-        "{ex:.3f} m (end {drift:.3f} m), fell={fell}",
+        "{ex:.3f} m (end {drift:.3f} m, steps left/right {steps}), fell={fell}",
         no_fall=True,
     ),
     Criterion(

@@ -34,6 +34,10 @@ def summarize(tr: Trace) -> dict[str, Any]:
     loaded = max(contact[keep].sum(), 1)
     slip = float((cs[keep] * contact[keep]).sum() / loaded)
     site = float((fs[keep] * contact[keep]).sum() / loaded)
+    # steps taken (a foot leaving the floor): at a zero command a robot that "stands" by
+    # stepping on the spot shows here, not in its contact match alone
+    judged = contact[keep]
+    liftoffs = (judged[:-1] & ~judged[1:]).sum(axis=0)
     return {
         "command": cmd[0].tolist(),
         "fell": tr.fell,
@@ -51,6 +55,10 @@ def summarize(tr: Trace) -> dict[str, Any]:
         "mean_yaw": float(vel[keep, 2].mean()),
         "contact_match_left": float(match[0]),
         "contact_match_right": float(match[1]),
+        "contact_share_left": float(judged[:, 0].mean()),
+        "contact_share_right": float(judged[:, 1].mean()),
+        "liftoffs_left": int(liftoffs[0]),
+        "liftoffs_right": int(liftoffs[1]),
         "stance_slip_m_s": slip,
         "stance_site_speed_m_s": site,
         "base_height_mean": float(base[keep, 2].mean()),
