@@ -45,7 +45,7 @@ def draw_variant(
     m = copy.deepcopy(robot.model)
     if not cfg.dr.enabled:
         return DrawnVariant(m, np.zeros(len(box_draw.AXES), np.float32))
-    if scenario is None and cfg.dr.box_draw in ("mixture", "adr"):
+    if scenario is None and cfg.dr.follows_scenarios():
         scenario = np.asarray(mdp.physics_scenario(cfg, key, robot.mass), np.float32)
     if scenario is not None:
         draw = mdp.sample_physics_scenario(

@@ -143,6 +143,11 @@ class DomainRandomization:
     armature_scale: tuple[float, float] | None = None
     frictionloss_nm: tuple[float, float] | None = None
 
+    def follows_scenarios(self) -> bool:
+        """The physics and per-episode axes follow one scenario per variant (`box_draw`): the
+        mixture's, or the curriculum's."""
+        return self.enabled and self.box_draw in ("mixture", "adr")
+
     def uniform_latency(self) -> bool:
         """v1's latency draw: uniform over `latency_substeps` from a numpy generator, not
         `mdp.latency_draw` (kept so v1's training and evaluation draw exactly as before)."""

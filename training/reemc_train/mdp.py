@@ -220,7 +220,7 @@ def sample_physics(
     dr = cfg.dr
     # without the curriculum's scenario (the evaluator's DR-on draws of a policy trained so),
     # an "adr" configuration draws as the mixture: the curriculum's state lives in its run
-    if dr.enabled and dr.box_draw in ("mixture", "adr"):
+    if dr.follows_scenarios():
         p = physics_scenario(cfg, rng, model_mass)
         return sample_physics_scenario(cfg, nbody, nu, rng, model_mass, p)
     k = jax.random.split(rng, 5)
@@ -263,7 +263,7 @@ def physics_scenario(cfg: EnvConfig, rng: jax.Array, model_mass: float) -> jax.A
 
 def _mixture(dr: DomainRandomization, scenario: jax.Array | None) -> bool:
     """The per-episode axes follow the env's scenario (a mixture's or the curriculum's)."""
-    return dr.enabled and dr.box_draw in ("mixture", "adr") and scenario is not None
+    return dr.follows_scenarios() and scenario is not None
 
 
 def _scenario_jitter(key: jax.Array, p: jax.Array) -> jax.Array:
