@@ -56,7 +56,8 @@ fn uses(text: &str, layer: &str, module: &str) -> BTreeSet<String> {
                 None => vec![ident(after)],
             };
             for m in names {
-                if !m.is_empty() && !(l == layer && m == module) {
+                let own = l == layer && m == module;
+                if !m.is_empty() && !own {
                     out.insert(format!("{l}::{m}"));
                 }
             }
