@@ -80,6 +80,9 @@ class PPOConfig:
     # the policy's parameters stay as they are until this many env steps (a new critic warms up
     # on the actor's own experience before its advantages move the actor); 0: never frozen
     policy_frozen_until: int = 0
+    # weight of the mirror loss (`symmetry.symmetry_loss`, native trainer): the policy's mean
+    # at the mirrored observation should be the mirror of its mean; 0: not charged (still logged)
+    symmetry_coef: float = 0.0
 
 
 def config_dict(env_cfg: mdp.EnvConfig, ppo_cfg: PPOConfig, prof: dict[str, Any]) -> dict[str, Any]:

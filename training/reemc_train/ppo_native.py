@@ -2,8 +2,9 @@
 
 `brax.training.agents.ppo.train` needs a JAX-traceable environment (MJX). On CPU the native
 MuJoCo engine is ~3x faster, so this loop collects experience from `NativeEnv` in Python and runs
-Brax's own PPO loss and SGD, jitted. Parameters are Brax's `(normalizer, policy, value)` triple,
-identical to what `ppo.train` returns, so one exporter serves both routes.
+Brax's own PPO loss (plus, when asked, the mirror loss of `symmetry`) and SGD, jitted. Parameters
+are Brax's `(normalizer, policy, value)` triple, identical to what `ppo.train` returns, so one
+exporter serves both routes.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from brax.training.acme import running_statistics, specs
 from brax.training.agents.ppo import losses as ppo_losses
 from brax.training.agents.ppo import networks as ppo_networks
 
-from reemc_train import mdp, privileged
+from reemc_train import mdp, privileged, symmetry
 from reemc_train.backend_native import NativeEnv
 from reemc_train.config import PPOConfig
 from reemc_train.networks import critic_stats, make_networks, with_critic_key
@@ -153,7 +154,19 @@ def train(
         clipping_epsilon=cfg.clipping_epsilon,
         normalize_advantage=True,
     )
-    grad_fn = jax.value_and_grad(loss_fn, has_aux=True)
+    mirror = symmetry.Mirror.of(env.robot)
+    actor_key = privileged.ACTOR_KEY if cfg.critic == "privileged" else None
+
+    def loss_with_symmetry(params: Any, normalizer: Any, data: types.Transition, key: jax.Array):
+        total, metrics = loss_fn(params, normalizer, data, key)
+        sym = symmetry.symmetry_loss(
+            net.policy_network.apply, normalizer, params.policy, data.observation, mirror, actor_key
+        )
+        if cfg.symmetry_coef:  # a static choice: without it the gradients are PPO's own
+            total = total + cfg.symmetry_coef * sym
+        return total, {**metrics, "total_loss": total, "symmetry_loss": sym}
+
+    grad_fn = jax.value_and_grad(loss_with_symmetry, has_aux=True)
 
     @jax.jit
     def act(normalizer: Any, policy_params: Any, obs: jax.Array, key: jax.Array):

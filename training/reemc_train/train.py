@@ -204,6 +204,14 @@ def main(argv: list[str] | None = None) -> None:
         help="with --critic privileged: env steps the actor stays frozen while the new critic "
         "learns",
     )
+    p.add_argument(
+        "--symmetry",
+        type=float,
+        metavar="COEF",
+        help="weight of the mirror loss (reemc_train/symmetry.py: the policy's mean at the "
+        "left-right mirrored observation should be the mirror of its mean), for a new or "
+        "resumed run; logged in changes.json; native trainer only",
+    )
     p.add_argument("--checkpoint-every", type=int, default=10, help="iterations")
     p.add_argument("--minutes", type=float, help="stop (and checkpoint) after this wall time")
     p.add_argument("--export", type=Path, help="export the policy contract here at the end")
@@ -254,6 +262,24 @@ def main(argv: list[str] | None = None) -> None:
         if a.set_reward or a.set:  # on top of the source's (or the named) environment
             env_cfg = change_run(run, saved, env_cfg, a.set_reward, a.set)
 
+    if a.symmetry is not None and a.symmetry != ppo_cfg.symmetry_coef:
+        if a.symmetry < 0.0:
+            raise SystemExit(f"--symmetry: a weight >= 0, got {a.symmetry}")
+        at = (
+            int(load_checkpoint(run / "checkpoint.pkl")[0].env_steps)
+            if (run / "checkpoint.pkl").exists()
+            else 0
+        )
+        old_ppo = ppo_cfg
+        ppo_cfg = dataclasses.replace(ppo_cfg, symmetry_coef=a.symmetry)
+        log_ppo_change(run, at, old_ppo, ppo_cfg)
+        saved = {**saved, "ppo": dataclasses.asdict(ppo_cfg)}
+        cfg_file.write_text(json.dumps(saved, indent=1))
+    if prof["backend"] != "native" and ppo_cfg.symmetry_coef:
+        raise SystemExit(
+            "--symmetry: the mirror loss is in the native trainer; Brax's own (the MJX route) "
+            "has no place for it"
+        )
     deadline = time.time() + 60 * a.minutes if a.minutes else None
     t0 = time.time()
     if prof["backend"] != "native" and env_cfg.dr.enabled and env_cfg.dr.box_draw == "adr":

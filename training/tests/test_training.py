@@ -249,3 +249,29 @@ def test_a_fine_tune_keeps_its_source_s_environment(tmp_path: Path, robot: Robot
     named, log = start("named", "--dr", "v1")
     assert named.dr == mdp.DomainRandomization() and named.cmd_change_s is None
     assert log[0]["dr"]["box_draw"] == ["mixture", "independent"], log[0]["dr"]
+
+
+def test_the_mirror_loss_is_logged_and_its_weight_is_a_recorded_change(
+    tmp_path: Path, monkeypatch
+) -> None:
+    import json
+
+    import pytest
+
+    run = tmp_path / "run"
+    base = ["--profile", "smoke", "--run", str(run), "--quiet", "--no-dr"]
+    train_main([*base, "--steps", str(64 * 20 * 2)])
+    rows = list(csv.DictReader(open(run / "metrics.csv")))
+    # logged without being charged: how asymmetric a policy is, for every run
+    assert all(float(r["loss/symmetry_loss"]) > 0.0 for r in rows)
+    monkeypatch.setenv("REEMC_CHANGE_NOTE", "mirror")
+    train_main([*base, "--steps", str(64 * 20 * 4), "--symmetry", "2"])
+    cfg = json.loads((run / "config.json").read_text())["ppo"]
+    assert cfg["symmetry_coef"] == 2.0
+    entry = json.loads((run / "changes.json").read_text())[-1]
+    assert entry["ppo"] == {"symmetry_coef": [0.0, 2.0]} and entry["note"] == "mirror"
+    assert entry["at_env_steps"] == 64 * 20 * 2
+    rows = list(csv.DictReader(open(run / "metrics.csv")))
+    assert len(rows) == 4
+    with pytest.raises(SystemExit, match=">= 0"):
+        train_main([*base, "--steps", str(64 * 20 * 4), "--symmetry", "-1"])
