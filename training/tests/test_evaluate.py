@@ -176,6 +176,32 @@ def test_compare_reads_arms_from_their_reports(tmp_path: Path) -> None:
     assert rows[0]["box_falls"] == box["falls"] and rows[0]["box_runs"] == box["runs"]
     assert rows[0]["targets"] == 16 and rows[0]["targets_met"] == 16
     assert f"| v1 | {box['runs'] - box['falls']} / {box['runs']} |" in out.read_text()
+    assert rows[0]["dr_on_mirror"]["pairs"] == 16  # 4 speeds x 4 mirrored (vy, yaw) pairs
+
+
+def test_one_sided_pairs_a_command_with_its_mirror() -> None:
+    from reemc_train.evaluate.compare import one_sided
+
+    def row(cmd, err):
+        return {
+            "command": cmd,
+            "fell": False,
+            "err_vx_full": 0.02,
+            "err_vy_full": err,
+            "err_yaw_full": 0.03,
+        }
+
+    grid = [
+        row([0.0, 0.0, 0.0], 0.01),  # its own mirror
+        row([0.5, 0.3, 0.5], 0.05),
+        row([0.5, -0.3, -0.5], 0.15),  # fails where its mirror passes
+        row([0.5, 0.0, 0.5], 0.06),
+        row([0.5, 0.0, -0.5], 0.04),
+        row([1.0, 0.3, 0.0], 0.05),  # no mirror on this grid
+    ]
+    m = one_sided(grid)
+    assert m["pairs"] == 2 and m["one_sided"] == [[0.5, -0.3, -0.5]]
+    assert m["mean_gap"] == pytest.approx((0.10 + 0.02) / 2)
 
 
 def test_dr_on_plays_the_policy_s_own_draw() -> None:

@@ -4,8 +4,10 @@
 
 Each EVAL_DIR is what `reemc-eval POLICY --box --out EVAL_DIR` wrote (box_report.json and
 report.json). The table gives, per arm: the box's falls and tracking share, random command
-sequences and pushes without a fall, the nominal targets met (DR off and on), and the mean
-forward speed at 1.0 m/s. Numbers only from the reports; nothing is recomputed here.
+sequences and pushes without a fall, the nominal targets met (DR off and on), the mean
+forward speed at 1.0 m/s, and how one-sided the policy is: of the DR-on grid's commands whose
+left-right mirror (vx, -vy, -yaw) is a different grid command, how many pass tracking where
+their mirror does not. Numbers only from the reports' own rows; nothing is re-simulated here.
 """
 
 from __future__ import annotations
@@ -15,7 +17,32 @@ import json
 from pathlib import Path
 from typing import Any
 
-from reemc_train.evaluate.criteria import verdicts
+from reemc_train.evaluate.criteria import grid_pass, verdicts
+
+
+def one_sided(grid: list[dict[str, Any]]) -> dict[str, Any]:
+    """Grid commands that pass where their mirror fails (or the reverse), and the mean gap of
+    the worst-axis tracking error between a command and its mirror. A symmetric robot asked a
+    mirrored command should do equally well; a gap says the policy learned a side."""
+    by_cmd = {tuple(round(c, 3) for c in r["command"]): r for r in grid}
+
+    def worst(r: dict[str, Any]) -> float:
+        return max(r["err_vx_full"], r["err_vy_full"], r["err_yaw_full"])
+
+    pairs, gaps, lopsided = 0, [], []
+    for (vx, vy, wz), r in sorted(by_cmd.items()):
+        m = by_cmd.get((vx, round(-vy, 3) + 0.0, round(-wz, 3) + 0.0))
+        if m is None or m is r or (vy, wz) < (-vy, -wz):
+            continue  # no mirror on the grid, its own mirror, or counted from the other side
+        pairs += 1
+        gaps.append(abs(worst(r) - worst(m)))
+        if grid_pass(r) != grid_pass(m):
+            lopsided.append(r["command"] if not grid_pass(r) else m["command"])
+    return {
+        "pairs": pairs,
+        "mean_gap": float(sum(gaps) / len(gaps)) if gaps else None,
+        "one_sided": lopsided,
+    }
 
 
 def arm_row(name: str, eval_dir: Path) -> dict[str, Any]:
@@ -41,14 +68,16 @@ def arm_row(name: str, eval_dir: Path) -> dict[str, Any]:
             f = rep[k].get("forward_1ms") or {}
             row[f"{k}_vx_at_1ms"] = f.get("mean_vx")
             row[f"{k}_grid_tracking"] = rep[k].get("tracking_pass_share")
+        row["dr_on_mirror"] = one_sided(rep["dr_on"]["grid"])
     return row
 
 
 def table(rows: list[dict[str, Any]]) -> str:
     head = (
         "| arm | box: no fall | box: tracking ≤ 0.15 | random commands: falls | pushes: falls "
-        "| nominal targets met | grid tracking DR off / on | vx at 1.0 m/s DR off |\n"
-        "|---|---|---|---|---|---|---|---|\n"
+        "| nominal targets met | grid tracking DR off / on | vx at 1.0 m/s DR off "
+        "| DR-on grid: one-sided pairs, mean gap |\n"
+        "|---|---|---|---|---|---|---|---|---|\n"
     )
     lines = []
     for r in rows:
@@ -58,9 +87,15 @@ def table(rows: list[dict[str, Any]]) -> str:
             f"| {r['box_tracking_share']:.1%} | {r['random_falls']} | {r['push_falls']} "
             f"| {r.get('targets_met', '–')} / {r.get('targets', '–')} "
             f"| {_pct(r.get('dr_off_grid_tracking'))} / {_pct(r.get('dr_on_grid_tracking'))} "
-            f"| {'–' if vx is None else f'{vx:.2f}'} |"
+            f"| {'–' if vx is None else f'{vx:.2f}'} | {_mirror(r.get('dr_on_mirror'))} |"
         )
     return head + "\n".join(lines) + "\n"
+
+
+def _mirror(m: dict[str, Any] | None) -> str:
+    if not m or not m["pairs"]:
+        return "–"
+    return f"{len(m['one_sided'])} / {m['pairs']}, {m['mean_gap']:.3f}"
 
 
 def _pct(x: float | None) -> str:
