@@ -36,13 +36,14 @@ from pathlib import Path
 from typing import Any
 
 from reemc_tools import proctree
+from reemc_tools.topics import TRAINED_POLICY
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import REPO, cpu_ns, machine, rss_kib, write_json  # noqa: E402
 
 NODE_BIN = REPO / "target" / "release" / "policy_node"
 FLOOR_BIN = REPO / "target" / "release" / "rt_floor"  # cargo build --release -p reemc_bench
-POLICY = REPO / "weights" / "reemc_walk_v1"
+POLICY = TRAINED_POLICY
 FALL_Z = 0.55  # base height (m): below it the robot is down
 SAMPLE_EVERY_S = 5.0
 JOY_HZ = 20.0

@@ -18,11 +18,13 @@ from typing import Any
 
 from reemc_tools import proctree
 
+# the one default policy, in reemc_tools (re-exported for the tests)
+from reemc_tools.topics import RANDOM_POLICY as RANDOM_POLICY
+from reemc_tools.topics import TRAINED_POLICY as TRAINED_POLICY
+
 import test_bridge_dds as h
 
 ROOT = Path(__file__).resolve().parent.parent
-RANDOM_POLICY = ROOT / "weights" / "random_init"
-TRAINED_POLICY = ROOT / "weights" / "reemc_walk_v1"
 MJCF = ROOT / "sim_bridge" / "sim_bridge" / "model" / "reemc.xml"
 
 run_in_netns = h.run_in_netns

@@ -591,7 +591,10 @@ class _NullBag:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="demo", description=__doc__.split("\n\n")[0])
     p.add_argument("--realtime", action="store_true", help="wall-clock pacing (default lockstep)")
-    p.add_argument("--policy", help="policy folder (default weights/reemc_walk_v1, else random)")
+    p.add_argument(
+        "--policy",
+        help=f"policy folder (default {TRAINED_POLICY.relative_to(ROOT)}, else random)",
+    )
     p.add_argument("--viewer", action="store_true", help="MuJoCo viewer (needs DISPLAY)")
     p.add_argument("--out", help="output folder (default out/demo_<time>)")
     p.add_argument("--seed", type=int, default=0)

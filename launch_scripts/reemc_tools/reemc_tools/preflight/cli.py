@@ -403,7 +403,7 @@ def keep_bags(results: Sequence[rp.ScenarioResult], mode: str) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="preflight", description=__doc__.split("\n\n")[0])
-    p.add_argument("--policy", help="policy folder (default weights/reemc_walk_v1)")
+    p.add_argument("--policy", help=f"policy folder (default {default_policy().relative_to(ROOT)})")
     p.add_argument("--battery", help=f"battery YAML (default {DEFAULT_BATTERY.relative_to(ROOT)})")
     p.add_argument("--quick", action="store_true", help="the battery's `quick: true` subset")
     p.add_argument("--out", help="output folder (default out/preflight_<time>)")
