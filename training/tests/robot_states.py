@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
 from reemc_train import mdp
@@ -24,3 +25,23 @@ def standing(rc: mdp.RobotConsts, **kw: object) -> mdp.RobotState:
         head_pos=jnp.array([0.0, 0.0, 1.48]),
     )
     return rs._replace(**kw)  # type: ignore[arg-type]
+
+
+def mstate(rc: mdp.RobotConsts, cmd=(0.0, 0.0, 0.0), tick: int = 0, **kw: object) -> mdp.MdpState:
+    """The MDP's memory mid-episode: no push or command change due, the IMU on the base."""
+    ms = mdp.MdpState(
+        command=jnp.asarray(cmd, jnp.float32),
+        tick=jnp.asarray(tick, jnp.int32),
+        last_action=jnp.zeros(12),
+        last_qd=jnp.zeros(12),
+        last_last_qd=jnp.zeros(12),
+        last_contact=jnp.array([True, True]),
+        segment=jnp.asarray(0, jnp.int32),
+        segment_rewarded=jnp.asarray(True),
+        next_push_tick=jnp.asarray(10**6, jnp.int32),
+        rng=jax.random.PRNGKey(0),
+        imu_quat=jnp.array([1.0, 0.0, 0.0, 0.0]),
+        noise_scale=jnp.asarray(1.0),
+        next_cmd_tick=jnp.asarray(10**6, jnp.int32),
+    )
+    return ms._replace(**kw)  # type: ignore[arg-type]

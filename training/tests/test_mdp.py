@@ -9,7 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from robot_states import standing
+from robot_states import mstate, standing
 
 from reemc_train import mdp
 from reemc_train.robot import Robot
@@ -43,25 +43,6 @@ def test_paper_weights_are_the_published_ones() -> None:
 @pytest.fixture(scope="module")
 def rc(robot: Robot) -> mdp.RobotConsts:
     return robot_consts(robot, CFG)
-
-
-def mstate(rc: mdp.RobotConsts, cmd=(0.0, 0.0, 0.0), tick: int = 0, **kw: object) -> mdp.MdpState:
-    ms = mdp.MdpState(
-        command=jnp.asarray(cmd, jnp.float32),
-        tick=jnp.asarray(tick, jnp.int32),
-        last_action=jnp.zeros(12),
-        last_qd=jnp.zeros(12),
-        last_last_qd=jnp.zeros(12),
-        last_contact=jnp.array([True, True]),
-        segment=jnp.asarray(0, jnp.int32),
-        segment_rewarded=jnp.asarray(True),
-        next_push_tick=jnp.asarray(10**6, jnp.int32),
-        rng=jax.random.PRNGKey(0),
-        imu_quat=jnp.array([1.0, 0.0, 0.0, 0.0]),
-        noise_scale=jnp.asarray(1.0),
-        next_cmd_tick=jnp.asarray(10**6, jnp.int32),
-    )
-    return ms._replace(**kw)  # type: ignore[arg-type]
 
 
 def terms(rc, rs, ms, action=None, done=False) -> dict[str, float]:

@@ -9,6 +9,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
+from robot_states import mstate
 
 from reemc_train import mdp, privileged, symmetry
 from reemc_train.config import PPOConfig
@@ -89,21 +90,7 @@ def test_the_observation_of_a_mirrored_state_is_the_mirrored_observation(
         state = np.zeros(lay.nstate)
         mujoco.mj_getState(m, d, state, STATE_SPEC)
         rs = robot_state_from_arrays(lay, jnp.asarray(state), jnp.asarray(d.sensordata))
-        ms = mdp.MdpState(
-            command=jnp.asarray(cmd, jnp.float32),
-            tick=jnp.asarray(tick, jnp.int32),
-            last_action=jnp.asarray(last_action, jnp.float32),
-            last_qd=jnp.zeros(12),
-            last_last_qd=jnp.zeros(12),
-            last_contact=jnp.array([True, True]),
-            segment=jnp.asarray(0, jnp.int32),
-            segment_rewarded=jnp.asarray(True),
-            next_push_tick=jnp.asarray(10**6, jnp.int32),
-            rng=jax.random.PRNGKey(0),
-            imu_quat=jnp.array([1.0, 0.0, 0.0, 0.0]),
-            noise_scale=jnp.asarray(1.0),
-            next_cmd_tick=jnp.asarray(10**6, jnp.int32),
-        )
+        ms = mstate(rc, cmd, tick, last_action=jnp.asarray(last_action, jnp.float32))
         return np.asarray(mdp.observation(CFG, rc, rs, ms, None))
 
     for _ in range(5):
