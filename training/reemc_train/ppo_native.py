@@ -23,7 +23,7 @@ from brax.training.acme import running_statistics, specs
 from brax.training.agents.ppo import losses as ppo_losses
 from brax.training.agents.ppo import networks as ppo_networks
 
-from reemc_train import mdp, privileged, symmetry
+from reemc_train import mdp, privileged, symmetry, widen
 from reemc_train.backend_native import NativeEnv
 from reemc_train.config import PPOConfig
 from reemc_train.networks import critic_stats, make_networks, with_critic_key
@@ -138,6 +138,9 @@ def train(
     make_policy = ppo_networks.make_inference_fn(net)
     optimizer = make_optimizer(cfg)
     ts = initial_state(net, optimizer, obs_size, seed) if resume is None else resume
+    if widen.layer_sizes(ts.params.policy) != tuple(cfg.policy_hidden):
+        print(f"the actor widens to {cfg.policy_hidden}: the same policy, new units learning")
+        ts = widen.widen_actor(ts, optimizer, tuple(cfg.policy_hidden))
     fill_critic_stats = needs_critic(ts, cfg)
     if fill_critic_stats:
         print("the privileged critic starts: a new value network, the actor kept")

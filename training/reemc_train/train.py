@@ -16,6 +16,7 @@ import dataclasses
 import json
 import time
 from pathlib import Path
+from typing import Any
 
 from tqdm import tqdm
 
@@ -212,6 +213,13 @@ def main(argv: list[str] | None = None) -> None:
         "left-right mirrored observation should be the mirror of its mean), for a new or "
         "resumed run; logged in changes.json; native trainer only",
     )
+    p.add_argument(
+        "--actor-hidden",
+        metavar="N,N,...",
+        help="the actor's hidden sizes: a new run's, or a resumed run's actor widened to them "
+        "(reemc_train/widen.py: the same policy at the first step, new units learning from "
+        "there; same depth, no layer narrower); logged in changes.json",
+    )
     p.add_argument("--checkpoint-every", type=int, default=10, help="iterations")
     p.add_argument("--minutes", type=float, help="stop (and checkpoint) after this wall time")
     p.add_argument("--export", type=Path, help="export the policy contract here at the end")
@@ -262,17 +270,22 @@ def main(argv: list[str] | None = None) -> None:
         if a.set_reward or a.set:  # on top of the source's (or the named) environment
             env_cfg = change_run(run, saved, env_cfg, a.set_reward, a.set)
 
-    if a.symmetry is not None and a.symmetry != ppo_cfg.symmetry_coef:
+    learner: dict[str, Any] = {}
+    if a.symmetry is not None:
         if a.symmetry < 0.0:
             raise SystemExit(f"--symmetry: a weight >= 0, got {a.symmetry}")
-        at = (
-            int(load_checkpoint(run / "checkpoint.pkl")[0].env_steps)
-            if (run / "checkpoint.pkl").exists()
-            else 0
-        )
-        old_ppo = ppo_cfg
-        ppo_cfg = dataclasses.replace(ppo_cfg, symmetry_coef=a.symmetry)
-        log_ppo_change(run, at, old_ppo, ppo_cfg)
+        learner["symmetry_coef"] = a.symmetry
+    if a.actor_hidden is not None:
+        resumed = (run / "checkpoint.pkl").exists()
+        if resumed and prof["backend"] != "native":
+            raise SystemExit("--actor-hidden: widening a trained actor is the native trainer's")
+        learner["policy_hidden"] = parse_hidden(a.actor_hidden, ppo_cfg.policy_hidden, resumed)
+    changed = dataclasses.replace(ppo_cfg, **learner)
+    if changed != ppo_cfg:
+        ckpt = run / "checkpoint.pkl"
+        at = int(load_checkpoint(ckpt)[0].env_steps) if ckpt.exists() else 0
+        log_ppo_change(run, at, ppo_cfg, changed)
+        ppo_cfg = changed
         saved = {**saved, "ppo": dataclasses.asdict(ppo_cfg)}
         cfg_file.write_text(json.dumps(saved, indent=1))
     if prof["backend"] != "native" and ppo_cfg.symmetry_coef:
@@ -297,6 +310,24 @@ def main(argv: list[str] | None = None) -> None:
     print(f"training done in {time.time() - t0:.0f} s")
     if a.export:
         export_from_run(run, a.export)
+
+
+def parse_hidden(text: str, current: tuple[int, ...], widen: bool) -> tuple[int, ...]:
+    """Layer sizes from `N,N,...`; a trained actor (`widen`) only grows, at its depth."""
+    try:
+        sizes = tuple(int(t) for t in text.split(","))
+    except ValueError:
+        raise SystemExit(f"--actor-hidden: comma-separated layer sizes, got {text!r}") from None
+    if not sizes or min(sizes) < 1:
+        raise SystemExit(f"--actor-hidden: positive layer sizes, got {text!r}")
+    if widen and (
+        len(sizes) != len(current) or any(n < o for n, o in zip(sizes, current, strict=True))
+    ):
+        raise SystemExit(
+            f"--actor-hidden: a trained actor widens at its depth, {len(current)} layers, none "
+            f"narrower than now {current}; got {text!r}"
+        )
+    return sizes
 
 
 if __name__ == "__main__":
