@@ -20,7 +20,7 @@ from typing import Any
 
 from tqdm import tqdm
 
-from reemc_train import mdp
+from reemc_train import mdp, widen
 from reemc_train.backend_native import NativeEnv
 from reemc_train.config import (
     PROFILES,
@@ -254,6 +254,16 @@ def main(argv: list[str] | None = None) -> None:
             num_minibatches=prof["num_minibatches"],
             num_updates_per_batch=prof["num_updates_per_batch"],
         )
+        carried = run / "checkpoint.pkl"
+        if carried.exists() and not a.init_from:
+            # a checkpoint carried without its config (the device script's RESUME): the networks
+            # are the ones its parameters say, not the profile's default sizes
+            params = load_checkpoint(carried)[0].params
+            ppo_cfg = dataclasses.replace(
+                ppo_cfg,
+                policy_hidden=widen.layer_sizes(params.policy),
+                value_hidden=widen.layer_sizes(params.value),
+            )
         if a.init_from:
             ppo_cfg = init_from(run, a.init_from, env_cfg)
         if a.critic:

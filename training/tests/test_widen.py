@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
+import shutil
 from pathlib import Path
 
 import jax
@@ -125,5 +126,13 @@ def test_a_widened_run_exports_the_same_policy_and_says_so(tmp_path: Path, monke
     # and it trains on from there
     train_main([*base, "--steps", str(64 * 20 * 3)])
     assert len(list(csv.DictReader(open(run / "metrics.csv")))) == 3
+    # its checkpoint carried alone into a new run (the device script's RESUME) keeps its sizes
+    carried = tmp_path / "carried"
+    carried.mkdir()
+    shutil.copy2(run / "checkpoint.pkl", carried / "checkpoint.pkl")
+    train_main(
+        [*base[:2], "--run", str(carried), "--quiet", "--no-dr", "--steps", str(64 * 20 * 4)]
+    )
+    assert json.loads((carried / "config.json").read_text())["ppo"]["policy_hidden"] == wide
     with pytest.raises(SystemExit, match="narrower"):
         train_main([*base, "--steps", str(64 * 20 * 3), "--actor-hidden", "8,8,8,8"])
