@@ -15,6 +15,8 @@
 # privileged state (training/reemc_train/privileged.py). Resuming a symmetric checkpoint keeps
 # its actor and starts a new critic, its normaliser measured on a short rollout first;
 # CRITIC=actor is the paper's symmetric one. Brax's trainer has no frozen-actor warm-up.
+# A carried checkpoint keeps its networks' sizes (a widened actor too). Brax's trainer has no
+# place for the mirror loss of the CPU route (reemc_train/symmetry.py): here it is not charged.
 set -uo pipefail
 minutes="${1:-9}"
 profile="${PROFILE:-gpu}"
