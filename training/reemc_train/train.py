@@ -322,21 +322,17 @@ def main(argv: list[str] | None = None) -> None:
         export_from_run(run, a.export)
 
 
-def parse_hidden(text: str, current: tuple[int, ...], widen: bool) -> tuple[int, ...]:
-    """Layer sizes from `N,N,...`; a trained actor (`widen`) only grows, at its depth."""
+def parse_hidden(text: str, current: tuple[int, ...], trained: bool) -> tuple[int, ...]:
+    """Layer sizes from `N,N,...`; a `trained` actor only grows, at its depth (`widen`)."""
     try:
         sizes = tuple(int(t) for t in text.split(","))
     except ValueError:
         raise SystemExit(f"--actor-hidden: comma-separated layer sizes, got {text!r}") from None
     if not sizes or min(sizes) < 1:
         raise SystemExit(f"--actor-hidden: positive layer sizes, got {text!r}")
-    if widen and (
-        len(sizes) != len(current) or any(n < o for n, o in zip(sizes, current, strict=True))
-    ):
-        raise SystemExit(
-            f"--actor-hidden: a trained actor widens at its depth, {len(current)} layers, none "
-            f"narrower than now {current}; got {text!r}"
-        )
+    why = widen.refusal(current, sizes) if trained else None
+    if why is not None:
+        raise SystemExit(f"--actor-hidden: {why}")
     return sizes
 
 

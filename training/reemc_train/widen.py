@@ -31,13 +31,20 @@ def layer_sizes(policy_params: Any) -> tuple[int, ...]:
     return tuple(int(layers[f"hidden_{i}"]["kernel"].shape[1]) for i in range(n - 1))
 
 
+def refusal(old: tuple[int, ...], sizes: tuple[int, ...]) -> str | None:
+    """Why a trained actor of hidden sizes `old` cannot widen to `sizes` (None: it can)."""
+    if len(sizes) != len(old):
+        return f"widening keeps the depth: {len(old)} hidden layers, asked {len(sizes)}"
+    if any(n < o for n, o in zip(sizes, old, strict=True)):
+        return f"widening only adds units, none narrower: from {old} to {sizes}"
+    return None
+
+
 def widen_mlp(policy_params: Any, sizes: tuple[int, ...], key: jax.Array) -> Any:
     """`policy_params` with hidden sizes `sizes`, computing the same function."""
-    old = layer_sizes(policy_params)
-    if len(sizes) != len(old):
-        raise ValueError(f"widening keeps the depth: {len(old)} hidden layers, asked {len(sizes)}")
-    if any(n < o for n, o in zip(sizes, old, strict=True)):
-        raise ValueError(f"widening only adds units: from {old} to {sizes}")
+    why = refusal(layer_sizes(policy_params), sizes)
+    if why is not None:
+        raise ValueError(why)
     layers = policy_params["params"]
     out: dict[str, Any] = {}
     init = jax.nn.initializers.lecun_uniform()
