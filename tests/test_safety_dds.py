@@ -250,8 +250,10 @@ def inner_short_estop_pulse_damps() -> None:
         assert last["mode"] == "DAMPING" and last["estop"] is False, last
         counters = last["counters"]
         assert (counters["estop_engaged"], counters["estop_released"]) == (1, 1), counters
-        # real time: damped at once, on the message, not at the next deadline
-        assert last["loop"]["estop_ticks"] == 1, last["loop"]
+        # real time: damped at once, on the message, not at the next deadline: by a tick of
+        # its own, or by the deadline's tick when the sample came in the drain just before it
+        lp = last["loop"]
+        assert lp["estop_ticks"] + lp["estop_deadline_ticks"] == 1, lp
         n = len(robot.states)
         robot.operator("reset")
         robot.wait_mode("STANDING", 5.0, n)

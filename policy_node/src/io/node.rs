@@ -134,6 +134,9 @@ fn realtime_loop(
                 .wake_late_us
                 .add(woke.saturating_duration_since(deadline));
             rt.stats.drain_us.add(drained - woke);
+            if rt.ctl.estop_pending() {
+                rt.stats.estop_deadline_ticks += 1;
+            }
             let now = clock.now(Instant::now());
             rt.tick(now, clock.output_stamp(wall_time()));
             rt.drain(clock, None, Drain::All);

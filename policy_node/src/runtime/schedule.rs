@@ -30,6 +30,11 @@ pub struct LoopStats {
     /// Real time: ticks run at once on an engaged e-stop, between deadlines (its damping
     /// targets go out when the sample arrives, not at the next deadline).
     pub estop_ticks: u64,
+    /// Real time: engaged e-stops whose sample came in the drain just before a deadline, so
+    /// the deadline's own tick, run right after that drain, damped. Together with
+    /// `estop_ticks` this counts every e-stop the loop damped on arrival; which of the two
+    /// takes a given sample is only a question of when it came.
+    pub estop_deadline_ticks: u64,
     /// Real time, per tick: how late the loop woke after its deadline …
     pub wake_late_us: MicrosHistogram,
     /// … and how long the drain before the tick took. Together they are the tick's start
