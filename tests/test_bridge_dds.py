@@ -216,7 +216,19 @@ def inner_lockstep_agrees_with_local_sim() -> None:
     default = _default_pose()
     node = Node()
     ticks = 100
-    bridge = Bridge("--lockstep", "--ticks", str(ticks), "--seed", "3", "--wait-for-peer", "30")
+    # the Python stand-in node can pause past the default 0.5 s on a loaded machine; timeouts
+    # have their own test (inner_lockstep_timeout_without_node)
+    bridge = Bridge(
+        "--lockstep",
+        "--ticks",
+        str(ticks),
+        "--seed",
+        "3",
+        "--wait-for-peer",
+        "30",
+        "--lockstep-timeout",
+        "5",
+    )
     got = node.serve(lambda t, js: _agree_command(t, default), bridge)
     nodes_seen = node.poll_graph()
     stats, log = bridge.wait()
@@ -332,6 +344,8 @@ def inner_lockstep_is_deterministic() -> None:
         "80",
         "--wait-for-peer",
         "30",
+        "--lockstep-timeout",
+        "5",
         "--gyro-noise",
         "0.01",
         "--joint-pos-noise",

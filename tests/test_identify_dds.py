@@ -278,7 +278,8 @@ def inner_stale() -> None:
     assert last["mode"] == "DAMPING", last
     assert last["last_transition"]["reason"]["kind"] in ("stale_joints", "stale_imu"), last
     assert last["excitation"]["state"] == "aborted", last["excitation"]
-    assert t_damp - t_kill <= timeout_s + 0.5, t_damp - t_kill
+    # seen from this (loaded) process; the node's own staleness bound has its own tests
+    assert t_damp - t_kill <= timeout_s + 1.5, t_damp - t_kill
     assert "excitation: aborted" in log, log[-2000:]
     print("INNER OK")
 

@@ -361,7 +361,9 @@ def inner_realtime() -> int:
             "-p",
             "auto_walk=false",
             "-p",
-            "sensor_timeout_s=0.2",
+            # a Python feeder can pause > 0.2 s on a loaded machine (staleness under sim
+            # time has its own test: test_sim_in_loop's inner_stale_with_sim_time)
+            "sensor_timeout_s=0.5",
             "-p",
             "state_rate_hz=20",
         ],
@@ -422,9 +424,13 @@ def inner_realtime() -> int:
                 nxt += 0.02
                 time.sleep(max(0.0, nxt - time.monotonic()))
 
-        run_for(3.0)
-        standing = [s for s in states if s["mode"] == "STANDING"]
-        assert standing, f"never STANDING: {states[-1:]}"
+        # start-up and discovery take what a loaded machine gives them: measure the rate
+        # only once the node stands, over a window that starts after that
+        end = time.monotonic() + 20.0
+        while not any(s["mode"] == "STANDING" for s in states):
+            assert time.monotonic() < end, f"never STANDING: {states[-1:]}"
+            run_for(0.1)
+        run_for(2.5)
         assert not any(s["mode"] == "WALKING" for s in states), "walked without the operator"
         # /joint_commands at the contract period (50 Hz), stamped with sim time near ours
         recent = [c for c in cmds if c[0] > time.monotonic() - 2.0]

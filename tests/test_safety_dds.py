@@ -171,6 +171,13 @@ class Robot:
             assert time.monotonic() < end, f"no {mode} in {timeout_s} s: {self.transitions()}"
             self.pump(0.02)
 
+    def wait_released(self, timeout_s: float) -> None:
+        """Pump until /policy/state shows the e-stop released."""
+        end = time.monotonic() + timeout_s
+        while not (self.states and self.states[-1]["estop"] is False):
+            assert time.monotonic() < end, f"release not on /policy/state: {self.states[-1:]}"
+            self.pump(0.02)
+
     def transitions(self) -> list[dict[str, Any]]:
         seen: list[dict[str, Any]] = []
         for s in self.states:
@@ -210,7 +217,9 @@ def inner_walk_does_not_survive_a_stop() -> None:
             robot.pump(0.3)
             if how == "estop":
                 robot.estop(False)
-                robot.pump(0.3)
+                # a reset drained with the release is judged first, as if still engaged
+                # (refused): send it once the node shows the release
+                robot.wait_released(5.0)
             n = len(robot.states)
             robot.operator("reset")
             # ramp 1.0 s + settle 0.5 s, and a margin
@@ -306,7 +315,12 @@ def inner_estop_flood_is_logged_bounded() -> None:
     # reliable, but a keep-last-10 reader may drop samples it had no room for
     assert seen >= changes // 2 and c["estop_engaged"] == c["estop_released"], c
     counted = sum(int(x) for x in re.findall(r"emergency stop: (\d+) more changes?", log))
-    assert counted == seen - 1, f"{counted} changes in the summaries, {seen} on /policy/state"
+    # a change logged on its own line starts a burst: the first, and any after a pause of
+    # the flood longer than the burst window (a loaded machine can pause this process)
+    alone = len(re.findall(r"emergency stop (?:ENGAGED|released)$", log, re.MULTILINE))
+    assert counted + alone == seen, (
+        f"{counted} changes in the summaries and {alone} alone, {seen} on /policy/state"
+    )
     print(f"{seen} e-stop changes counted on /policy/state")
     print("ok e-stop flood logged bounded")
 

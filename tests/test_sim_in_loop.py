@@ -304,7 +304,9 @@ def inner_realtime_faults() -> None:
         tr = [t for t in o.transitions() if t["to"] == "DAMPING"][-1]
         assert tr["reason"]["kind"] in ("stale_joints", "stale_imu"), tr
         assert tr["reason"]["age_s"] <= SENSOR_TIMEOUT_S + 0.1, tr
-        assert latency <= SENSOR_TIMEOUT_S + 0.4, f"DAMPING {latency:.3f} s after the kill"
+        # the precise bound is `age_s` above (the node's clock); this one is what an observer
+        # in another loaded process sees, so it only catches a node that never noticed
+        assert latency <= SENSOR_TIMEOUT_S + 1.5, f"DAMPING {latency:.3f} s after the kill"
         # 2. DAMPING latches; the operator resets (→ WAITING: no sensors), then sensors resume
         #    from a restarted bridge → STANDING → WALKING. (Resuming sensors while DAMPING
         #    softens lets the robot sag and fall — the lockstep NaN test covers the latch with

@@ -108,8 +108,14 @@ def inner_bag_cli() -> None:
 
     # record selects topics; the bag reads back with the recorded values
     rec_dir = d / "rec"
+    matched = o.cmd_vel.get_publication_matched_status().current_count  # our own reader
     rec = _cli("bag", "record", "-o", str(rec_dir), "/cmd_vel", "/joint_states")
-    time.sleep(2.0)
+    # a Twist written before the recorder's reader matched is lost (volatile): wait for it,
+    # not for a fixed time a loaded machine may not keep
+    end = time.monotonic() + 30.0
+    while o.cmd_vel.get_publication_matched_status().current_count <= matched:
+        assert time.monotonic() < end, "bag record never subscribed to /cmd_vel"
+        time.sleep(0.05)
     for k in range(30):
         o.twist(k / 10, 0.0, 0.0)
         o.send_operator("walk")  # not selected: must not be recorded
@@ -148,7 +154,11 @@ def inner_teleop_cli() -> None:
     p = _cli(
         "teleop", "--mode", "keyboard", "--rate", "20", "--duration", "6", stdin=subprocess.PIPE
     )
-    time.sleep(2.0)
+    # keys are read between two publishes: send them once teleop publishes (its start-up on
+    # a loaded machine can take longer than any fixed sleep)
+    end = time.monotonic() + 30.0
+    while not r.take(0.05, 1000):
+        assert time.monotonic() < end, "teleop never published /cmd_vel"
     got = []
     for key in ("i", "q", "J", "k"):
         p.stdin.write(key)
@@ -169,7 +179,9 @@ def inner_teleop_cli() -> None:
         "teleop", "--mode", "gamepad", "--device", str(fifo), "--rate", "20", "--duration", "5"
     )
     with fifo.open("wb", buffering=0) as f:
-        time.sleep(1.5)
+        end = time.monotonic() + 30.0
+        while not r.take(0.05, 1000):  # publishing: its events now reach /cmd_vel
+            assert time.monotonic() < end, "teleop (gamepad) never published /cmd_vel"
         f.write(struct.pack("<IhBB", 0, 1, 0x01, 4))  # hold LB (enable)
         f.write(struct.pack("<IhBB", 0, -32767, 0x02, 1))  # left stick fully up
         f.write(struct.pack("<IhBB", 0, 32767, 0x02, 3))  # right stick fully right
