@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import time
 from pathlib import Path
 from typing import Any
@@ -214,6 +215,13 @@ def main(argv: list[str] | None = None) -> None:
         "resumed run; logged in changes.json; native trainer only",
     )
     p.add_argument(
+        "--learning-rate",
+        type=float,
+        metavar="LR",
+        help="Adam's step size, for a new or resumed run (a trained policy's late fine-tune "
+        "may want a smaller one; Adam's moments carry over); logged in changes.json",
+    )
+    p.add_argument(
         "--actor-hidden",
         metavar="N,N,...",
         help="the actor's hidden sizes: a new run's, or a resumed run's actor widened to them "
@@ -285,6 +293,10 @@ def main(argv: list[str] | None = None) -> None:
         if a.symmetry < 0.0:
             raise SystemExit(f"--symmetry: a weight >= 0, got {a.symmetry}")
         learner["symmetry_coef"] = a.symmetry
+    if a.learning_rate is not None:
+        if not (math.isfinite(a.learning_rate) and a.learning_rate > 0.0):
+            raise SystemExit(f"--learning-rate: a finite step size > 0, got {a.learning_rate}")
+        learner["learning_rate"] = a.learning_rate
     if a.actor_hidden is not None:
         resumed = (run / "checkpoint.pkl").exists()
         if resumed and prof["backend"] != "native":

@@ -275,3 +275,34 @@ def test_the_mirror_loss_is_logged_and_its_weight_is_a_recorded_change(
     assert len(rows) == 4
     with pytest.raises(SystemExit, match=">= 0"):
         train_main([*base, "--steps", str(64 * 20 * 4), "--symmetry", "-1"])
+
+
+def test_a_resumed_run_takes_a_new_learning_rate_as_a_recorded_change(
+    tmp_path: Path, monkeypatch
+) -> None:
+    import json
+
+    import pytest
+
+    from reemc_train.config import ppo_config_from_dict
+    from reemc_train.ppo_native import make_optimizer
+
+    run = tmp_path / "run"
+    base = ["--profile", "smoke", "--run", str(run), "--quiet", "--no-dr"]
+    train_main([*base, "--steps", str(64 * 20 * 2)])
+    monkeypatch.setenv("REEMC_CHANGE_NOTE", "anneal")
+    train_main([*base, "--steps", str(64 * 20 * 3), "--learning-rate", "1e-4"])
+    cfg = json.loads((run / "config.json").read_text())["ppo"]
+    assert cfg["learning_rate"] == 1e-4
+    entry = json.loads((run / "changes.json").read_text())[-1]
+    assert entry["ppo"] == {"learning_rate": [3e-4, 1e-4]} and entry["note"] == "anneal"
+    assert entry["at_env_steps"] == 64 * 20 * 2
+    assert len(list(csv.DictReader(open(run / "metrics.csv")))) == 3
+    # the optimizer the resumed run builds steps at the new size (Adam's first step: lr·sign)
+    params = {"w": jnp.ones(3)}
+    opt = make_optimizer(ppo_config_from_dict(cfg))
+    upd, _ = opt.update({"w": jnp.full(3, 0.01)}, opt.init(params), params)
+    assert jnp.allclose(upd["w"], -1e-4, rtol=1e-3), upd
+    for bad in ("0", "-1e-4", "nan"):
+        with pytest.raises(SystemExit, match="step size > 0"):
+            train_main([*base, "--steps", str(64 * 20 * 3), f"--learning-rate={bad}"])
