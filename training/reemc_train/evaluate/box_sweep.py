@@ -288,9 +288,9 @@ def node_command_filter(
 
 def scenario_episode(ev: Evaluator, sc: Scenario, walk_s: float = 0.0) -> Episode:
     """A scenario as a plain-MuJoCo episode: its robot, pushes and command script, filtered
-    as the node filters it from `walk_s` on, tracking judged against the script itself (as the
-    preflight does). Faults are the DDS route's (sensor dropouts and dropped commands have no
-    plain-MuJoCo counterpart)."""
+    as the node filters it from `walk_s` on, tracking judged against that filtered command
+    (as the preflight judges it: the command the node applied). Faults are the DDS route's
+    (sensor dropouts and dropped commands have no plain-MuJoCo counterpart)."""
     ranges = CommandRanges.from_contract(ev.policy.meta)
     pushes = tuple(Push(p.start_s, p.duration_s, (p.force_xy[0], p.force_xy[1])) for p in sc.pushes)
     dt = ev.robot.control_period_s
@@ -300,7 +300,6 @@ def scenario_episode(ev: Evaluator, sc: Scenario, walk_s: float = 0.0) -> Episod
         pushes,
         seed=sc.seed,
         label=sc.name,
-        reference=lambda t, s=sc.commands: s.command_at(t, ranges),
     )
 
 
