@@ -25,7 +25,7 @@ policy_node:
     sensor_timeout_s: 0.1
     stand_ramp_s: 2.0
     stand_settle_s: 0.5
-    stand_snap_rad: 0.05                      # at the default pose already (rad): no ramp; 0 = always ramp
+    stand_snap_rad: 0.05                      # at the default pose already (rad; the first sample, else the mean of the first 5): no ramp; 0 = always ramp
     auto_walk: true
     max_tilt_rad: -1.0                        # < 0: the contract's safety_hints.max_tilt_rad
     min_base_height_m: -1.0                   # < 0: the contract's safety_hints.min_base_height_m

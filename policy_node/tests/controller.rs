@@ -200,6 +200,65 @@ fn standing_at_the_default_pose_skips_the_ramp() {
     }
 }
 
+/// When walking starts (auto_walk) if the robot reports `sample(k, js)` at tick k.
+fn walking_start(p: SafetyParams, sample: impl Fn(u32, &mut JointState)) -> (f64, Controller) {
+    let mut c = controller(p);
+    let mut t = 0.0;
+    for k in 0..40 {
+        let mut js = at_default(&c, t, 0.0);
+        sample(k, &mut js);
+        c.on_joint_state(&js, t).unwrap();
+        c.on_imu(&imu(t, 0.0), t).unwrap();
+        if c.tick(t).mode == Mode::Walking {
+            return (t, c);
+        }
+        t += DT;
+    }
+    panic!("never walked");
+}
+
+#[test]
+fn one_noisy_first_sample_does_not_force_the_ramp() {
+    use policy_node::core::tick::SNAP_SAMPLES;
+    let snap = SafetyParams {
+        stand_snap_rad: 0.02,
+        ..params()
+    };
+    // the first sample has one joint 0.03 off (noise), the rest are at the default: the mean
+    // of the first two is 0.015 off, so STANDING snaps at its second tick and walks after
+    // the settle (0.1 s), not after ramp + settle (0.3 s)
+    let (at, c) = walking_start(snap, |k, js| {
+        if k == 0 {
+            js.position[3] += 0.03;
+        }
+    });
+    assert!((at - 0.1).abs() < 1e-9, "walked at {at}");
+    drop(c);
+    // a pose truly 0.03 off stays off: the ramp, then the settle
+    let (at, _) = walking_start(snap, |_, js| js.position[3] += 0.03);
+    assert!((at - 0.3).abs() < 1e-9, "walked at {at}");
+    // decided only over the first SNAP_SAMPLES samples: at the default only after them, the
+    // ramp goes on
+    let n = SNAP_SAMPLES;
+    let (at, _) = walking_start(snap, |k, js| {
+        if k < n {
+            js.position[3] += 0.03;
+        }
+    });
+    assert!((at - 0.3).abs() < 1e-9, "walked at {at}");
+    // never with stand_snap_rad 0 (the PAL profile: always ramp)
+    let always = SafetyParams {
+        stand_snap_rad: 0.0,
+        ..params()
+    };
+    let (at, _) = walking_start(always, |k, js| {
+        if k == 0 {
+            js.position[3] += 0.03;
+        }
+    });
+    assert!((at - 0.3).abs() < 1e-9, "walked at {at}");
+}
+
 #[test]
 fn walking_starts_at_k0_with_zero_last_action_and_matches_the_library() {
     let mut c = controller(params());

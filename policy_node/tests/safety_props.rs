@@ -21,7 +21,7 @@ use policy_node::core::safety::{
     Mode, ModeMachine, Operator, Reason, Request, SafetyParams, Transition,
 };
 use policy_node::core::safety_table::{self, Input, Outcome};
-use policy_node::core::tick::{Controller, TickReport};
+use policy_node::core::tick::{Controller, TickReport, SNAP_SAMPLES};
 use policy_node::runtime::config::NodeConfig;
 use policy_node::test_support::{contract_json, synthetic_weights};
 use proptest::prelude::any;
@@ -275,8 +275,11 @@ struct Oracle {
     /// Since the last tick: an engaged sample; a `reset` that may leave DAMPING.
     engaged_since_tick: bool,
     reset_since_tick: bool,
-    /// STANDING began at this time, from this far off the default pose.
-    standing: Option<(f64, f64)>,
+    /// STANDING began at this time; whether it snapped to the default pose (no ramp), and
+    /// while it may still: the mean pose of its samples and how many (`SNAP_SAMPLES`).
+    standing: Option<(f64, bool)>,
+    snap_window: Option<(Vec<f64>, u32)>,
+    defaults: Vec<f64>,
     /// The last joint offset fed (valid), for STANDING's start.
     last_off: f64,
     /// The previous tick's mode and targets.
@@ -300,10 +303,17 @@ impl Oracle {
             engaged_since_tick: false,
             reset_since_tick: false,
             standing: None,
+            snap_window: None,
+            defaults: c.joints.iter().map(|j| j.default).collect(),
             last_off: f64::NAN,
             prev: None,
             walks: 0,
         }
+    }
+
+    /// The joint positions of the last valid sample fed (as `joint_state` builds them).
+    fn pose(&self) -> Vec<f64> {
+        self.defaults.iter().map(|d| d + self.last_off).collect()
     }
 
     fn operator(&mut self, op: Operator) {
@@ -353,6 +363,36 @@ impl Oracle {
         targets: Option<&[f64]>,
     ) -> Result<(), String> {
         let tr = &r.transitions;
+        // A STANDING that did not snap on its first sample decides again on the mean of its
+        // first samples, at each tick it is still STANDING once the sensors are judged (a
+        // WALKING that starts this tick starts after that).
+        let entered = tr.iter().any(|t| t.to == Mode::Standing);
+        let left = tr
+            .iter()
+            .any(|t| t.from == Mode::Standing && t.to != Mode::Walking);
+        if before == Mode::Standing && !entered && !left {
+            if let Some((mut mean, mut n)) = self.snap_window.take() {
+                n += 1;
+                let k = f64::from(n);
+                for (m, x) in mean.iter_mut().zip(self.pose()) {
+                    *m += (x - *m) / k;
+                }
+                let off = mean
+                    .iter()
+                    .zip(&self.defaults)
+                    .map(|(m, d)| (m - d).abs())
+                    .fold(0.0, f64::max);
+                if off <= self.p.stand_snap_rad {
+                    if let Some((_, snapped)) = self.standing.as_mut() {
+                        *snapped = true;
+                    }
+                } else if n < SNAP_SAMPLES {
+                    self.snap_window = Some((mean, n));
+                }
+            }
+        } else if !entered {
+            self.snap_window = None;
+        }
         // An engaged sample: DAMPING by this tick.
         if self.engaged_since_tick
             && before != Mode::Damping
@@ -372,7 +412,11 @@ impl Oracle {
                 return Err(format!("DAMPING left without a reset: {t}"));
             }
             if t.to == Mode::Standing {
-                self.standing = Some((t.at, self.last_off));
+                let off = self.last_off.abs();
+                let snapped = self.p.stand_snap_rad > 0.0 && off <= self.p.stand_snap_rad;
+                self.standing = Some((t.at, snapped));
+                self.snap_window =
+                    (!snapped && self.p.stand_snap_rad > 0.0).then(|| (self.pose(), 1));
             }
             if t.to == Mode::Walking {
                 self.walking(t, now)?;
@@ -428,9 +472,8 @@ impl Oracle {
         if t.from != Mode::Standing {
             return Err(format!("WALKING from {}", t.from));
         }
-        let (since, off) = self.standing.ok_or("WALKING without STANDING")?;
+        let (since, snapped) = self.standing.ok_or("WALKING without STANDING")?;
         let elapsed = now - since + 1e-6;
-        let snapped = self.p.stand_snap_rad > 0.0 && off.abs() <= self.p.stand_snap_rad;
         let ramp = if snapped { 0.0 } else { self.p.stand_ramp_s };
         match t.reason {
             Reason::OperatorWalk => {

@@ -28,6 +28,10 @@ use msgs::builtin_interfaces::Time;
 use msgs::sensor_msgs::{Imu, JointState};
 use serde::Serialize;
 
+/// STANDING's snap (`stand_snap_rad`) is decided again on the mean of up to this many first
+/// samples (0.1 s at 50 Hz) when the first alone did not snap: noise averages down by √5.
+pub const SNAP_SAMPLES: u32 = 5;
+
 /// Counters for the status topic.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
 pub struct Counters {
@@ -102,6 +106,9 @@ pub struct Controller {
     mount_check: Option<MountCheck>,
     /// This STANDING's ramp (s): 0 when it snapped to the default pose.
     ramp_s: f64,
+    /// While a STANDING that did not snap on its first sample is young: the mean pose of its
+    /// samples so far, and how many, for the snap decided again on it ([`SNAP_SAMPLES`]).
+    snap_window: Option<(Vec<f64>, u32)>,
     /// What the excitation and the IMU check did since the node last took them (its log).
     notes: Vec<Note>,
 
@@ -146,6 +153,7 @@ impl Controller {
             excitation: Excitation::new(ExcitationParams::default()),
             mount_check: None,
             ramp_s: 0.0,
+            snap_window: None,
             notes: Vec::new(),
             k: 0,
             have_targets: false,
@@ -467,6 +475,13 @@ impl Controller {
         self.cmd.reset();
     }
 
+    /// This STANDING starts at the default pose: no ramp.
+    fn snap_to_default(&mut self) {
+        self.stand_from.copy_from_slice(&self.defaults);
+        self.machine.skip_ramp();
+        self.ramp_s = 0.0;
+    }
+
     /// Run one control step at controller time `now` (s).
     pub fn tick(&mut self, now: f64) -> TickReport {
         self.counters.ticks += 1;
@@ -487,15 +502,48 @@ impl Controller {
                 .zip(&self.defaults)
                 .map(|(q, d)| (q - d).abs());
             self.ramp_s = self.params.stand_ramp_s;
+            self.snap_window = None;
             if self.params.snaps(off.fold(0.0, f64::max)) {
                 // already standing: a ramp from one noisy sample would move a robot that
                 // balances on a few millimetres of sole (0.016 rad at the ankles tips REEM-C)
-                self.stand_from.copy_from_slice(&self.defaults);
-                self.machine.skip_ramp();
-                self.ramp_s = 0.0;
+                self.snap_to_default();
+            } else if self.params.snaps(0.0) {
+                self.snap_window = Some((pos.position.clone(), 1));
             }
             if let Some(c) = self.mount_check.as_mut() {
                 c.restart();
+            }
+        } else if let Some((mean, n)) = self.snap_window.as_mut() {
+            // One sample's noise can put a joint past `stand_snap_rad` while the robot stands
+            // at the default pose (the box's noise x2 does on ~15 % of starts), and a weak
+            // servo cannot hold it through a 2 s ramp and the settle: decide again on the mean
+            // of the first samples. The ramp has moved < 5 % of the way by then, so a pose
+            // truly off stays off.
+            if self.machine.mode() != Mode::Standing {
+                self.snap_window = None;
+            } else if sensors_ok {
+                let q = &self
+                    .joints
+                    .as_ref()
+                    .expect("no fault ⇒ joints")
+                    .value
+                    .position;
+                *n += 1;
+                let k = f64::from(*n);
+                for (m, x) in mean.iter_mut().zip(q) {
+                    *m += (x - *m) / k;
+                }
+                let off = mean
+                    .iter()
+                    .zip(&self.defaults)
+                    .map(|(m, d)| (m - d).abs())
+                    .fold(0.0, f64::max);
+                if self.params.snaps(off) {
+                    self.snap_to_default();
+                    self.snap_window = None;
+                } else if *n >= SNAP_SAMPLES {
+                    self.snap_window = None;
+                }
             }
         }
         // STANDING holding the default pose: how long since its ramp ended (s).
