@@ -47,6 +47,33 @@ def tick_time(k: int, control_period_s: float) -> float:
 # commands
 
 
+# policy_node's default cmd_max_rate (m/s², m/s², rad/s² per second of each axis): how fast the
+# command the policy gets follows a new one (policy_node `core/command.rs`)
+NODE_CMD_MAX_RATE = (1.0, 1.0, 2.0)
+
+
+def node_rate_limited(
+    t: npt.ArrayLike,
+    command: npt.ArrayLike,
+    start_s: float,
+    dt: float,
+    max_rate: Sequence[float] = NODE_CMD_MAX_RATE,
+) -> FloatArray:
+    """(n, 3): the command the node gives its policy at control ticks `t` (s, ascending, `dt`
+    apart), when `command` (n, 3, clamped to the ranges) is what it is sent: zero before
+    WALKING's start `start_s`, then from zero by at most `max_rate * dt` per tick, as
+    `CommandFilter::update` does."""
+    t = np.asarray(t, dtype=np.float64)
+    cmd = np.asarray(command, dtype=np.float64).reshape(-1, 3)
+    step = np.asarray(max_rate, dtype=np.float64) * dt
+    out = np.zeros_like(cmd)
+    cur = np.zeros(3)
+    for k in np.flatnonzero(t >= start_s - 1e-9):
+        cur = cur + np.clip(cmd[k] - cur, -step, step)
+        out[k] = cur
+    return out
+
+
 @dataclass(frozen=True)
 class CommandRanges:
     """(vx, vy, yaw rate) lower and upper bounds: the contract's `commands`."""

@@ -279,9 +279,6 @@ def synthetic(
             }
         )
     states.append(dict(states[-1], counters={"ticks": n}))  # repeated: not a new transition
-    # what the node applied, as /policy/state reports it (10 Hz): the command from WALKING on
-    for k in range(0, n, 5):
-        states.append({"time_s": float(t[k]), "command": list(command[k] * walking[k])})
     return rp.RunData(t, pos, quat, lin, ang, command, states)
 
 
@@ -318,17 +315,13 @@ def test_tracking_error_is_measured_in_the_heading_frame_after_the_settle():
 
 
 def test_tracking_is_measured_against_the_command_the_node_applied():
-    # the script steps vx 0.5 -> 1.0 at 6 s; the node ramps it at 1 m/s² (0.5 s) and the robot
-    # follows the ramp exactly: no error of the policy's, though 0.5 s of lag behind the script
+    # the script steps vx 0.5 -> 1.0 at 6 s; the node ramps it at 1 m/s² (0.02 per tick, from
+    # the tick of the change) and the robot follows the ramp exactly: no error of the
+    # policy's, though it lags the script by 0.5 s
     run = synthetic()
-    step = run.t >= 6.0
-    run.command[step, 0] = 1.0
-    ramp = np.clip(0.5 + (run.t - 6.0) * 1.0, 0.5, 1.0)
+    run.command[run.t >= 6.0 - 1e-9, 0] = 1.0
+    ramp = np.clip(0.5 + (run.t - 6.0 + DT) * 1.0, 0.5, 1.0)
     run.lin_vel_base[:, 0] = np.where(run.t >= 2.5, ramp, 0.0)
-    run.states = [s for s in run.states if "time_s" not in s] + [
-        {"time_s": float(t), "command": [float(v) * (t >= 2.5), 0.0, 0.0]}
-        for t, v in zip(run.t[::5], ramp[::5], strict=True)
-    ]
     r = rp.evaluate_run(meta(), run)
     assert r.err_vx == pytest.approx(0.0, abs=1e-6)
     # against the script it would have been charged the filter's lag: 0.125 m over 5.5 s
@@ -337,11 +330,17 @@ def test_tracking_is_measured_against_the_command_the_node_applied():
     # a robot that ignores the ramp and jumps to the script's command is charged the gap
     run.lin_vel_base[:, 0] = np.where(run.t >= 2.5, run.command[:, 0], 0.0)
     assert rp.evaluate_run(meta(), run).err_vx == pytest.approx(lag, rel=0.1)
-    # without the node's command on /policy/state there is nothing to measure against
-    run.states = [s for s in run.states if "time_s" not in s]
-    r = rp.evaluate_run(meta(), run)
-    assert r.err_vx is None
-    assert not r.tracking_ok
+
+
+def test_the_applied_command_is_the_nodes_filter_from_walkings_start():
+    t = np.arange(0.0, 3.0, DT)
+    cmd = np.tile([1.0, -0.3, 0.5], (len(t), 1))
+    a = rp.node_rate_limited(t, cmd, 1.0, DT)
+    assert not a[t < 1.0 - 1e-9].any()  # nothing before WALKING
+    k = round(1.0 / DT)
+    assert a[k] == pytest.approx([0.02, -0.02, 0.04])  # the first WALKING tick steps once
+    assert a[k + 9] == pytest.approx([0.2, -0.2, 0.4])
+    assert a[-1] == pytest.approx([1.0, -0.3, 0.5])  # then holds what it was sent
 
 
 def test_fall_from_ground_truth_and_from_the_node():

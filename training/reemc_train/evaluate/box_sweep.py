@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 from sim_bridge import box
 from sim_bridge.scenario import (
+    NODE_CMD_MAX_RATE,
     CommandRanges,
     CommandScript,
     RandomCommands,
@@ -251,11 +252,6 @@ def plot_heatmaps(rep: dict[str, Any], out: Path) -> list[Path]:
 
 # ---------------------------------------------------------------------------------------------
 # the preflight's scenarios in plain MuJoCo
-
-
-# policy_node's default cmd_max_rate (m/s², m/s², rad/s² per second of each axis): the plain
-# route filters a scenario's commands as the node does, so the two routes can be compared
-NODE_CMD_MAX_RATE = (1.0, 1.0, 2.0)
 
 
 def node_command_filter(

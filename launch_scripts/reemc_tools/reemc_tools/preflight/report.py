@@ -9,7 +9,7 @@ Definitions (they are what report.md states):
   termination height), or the node reported a fall (`DAMPING` for `fall` / `base_too_low`).
 - **tracking error** per axis: the mean over ticks of |command − measured| (vx, vy in m/s in the
   heading frame, yaw rate in rad/s), the evaluator's definition (`reemc_train.evaluate`), with
-  the command the node applied (clamped and rate-limited, from /policy/state), over
+  the command the node applied (the script clamped and rate-limited as the node does), over
   the window from `SETTLE_S` after the node started WALKING to the end of the run (or the fall).
   A run tracks when all three are ≤ `TRACKING_LIMIT`.
 - **GO** when no scenario fell and at least `TRACKING_SHARE` of the runs track.
@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
+from sim_bridge.scenario import node_rate_limited
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -188,27 +189,19 @@ def last_counters(states: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
 # one run
 
 
-def applied_command(run: RunData) -> FloatArray | None:
-    """(n, 3): the command the node gave the policy at each of `run.t`, from /policy/state.
+def applied_command(run: RunData, walking_since: float) -> FloatArray:
+    """(n, 3): the command the node gave the policy at each of `run.t`.
 
-    The node clamps and rate-limits what it is sent (policy_node's `core/command.rs`: 1 m/s²
-    and 2 rad/s² by default), so a script's new command reaches the policy over up to a
-    second: measured
-    against the script, a policy would be charged for the node's own filter (in the `random`
-    scripts, most of the error). Between two states the filtered command moves at most at
-    the rate limit, so interpolating them is exact to a few mm/s. None without such states."""
-    pts = sorted(
-        (float(s["time_s"]), [float(c) for c in s["command"]])
-        for s in run.states
-        if isinstance(s.get("time_s"), (int, float))
-        and isinstance(s.get("command"), Sequence)
-        and len(s["command"]) == 3
-    )
-    if not pts or len(run.t) == 0:
-        return None
-    ts = np.array([p[0] for p in pts])
-    cs = np.array([p[1] for p in pts])
-    return np.stack([np.interp(run.t, ts, cs[:, i]) for i in range(3)], axis=1)
+    The node clamps and rate-limits what it is sent (`NODE_CMD_MAX_RATE`, its defaults), so a
+    script's new command reaches the policy over up to a second: measured against the script,
+    a policy would be charged for the node's own filter (in the `random` scripts, most of the
+    error). The filter is replayed per tick from the script; /policy/state reports the node's
+    command too, but a few times a second of sim time only (linear between them it was off by
+    up to 0.1 m/s at each change)."""
+    if len(run.t) == 0:
+        return np.zeros((0, 3))
+    dt = float(np.median(np.diff(run.t))) if len(run.t) > 1 else 0.0
+    return node_rate_limited(run.t, run.command, walking_since, dt)
 
 
 def _sorted_unique(run: RunData) -> RunData:
@@ -260,8 +253,8 @@ def evaluate_run(
     walking_since = walking[0] if walking else None
     fall_phase = None if fall_time is None else mode_at(trs, fall_time)
     errs: list[float] | None = None
-    applied = applied_command(run)
-    if n and walking_since is not None and applied is not None:
+    if n and walking_since is not None:
+        applied = applied_command(run, walking_since)
         lo = walking_since + settle_s
         hi = fall_time if fall_time is not None else math.inf
         keep = (run.t >= lo) & (run.t < hi)
@@ -528,8 +521,8 @@ def report_markdown(
         "- Tracking error: per axis the mean over ticks of |command − measured| (vx, vy m/s in "
         f"the heading frame, yaw rate rad/s), from {SETTLE_S:g} s after the node entered "
         "WALKING to the end of the run; a run tracks when all three are within the limit. "
-        "The command is the one the node applied (clamped and rate-limited, as /policy/state "
-        "reports it): scripts whose command changes (side, turn, random) include the policy's "
+        "The command is the one the node applied (the script clamped and rate-limited as the "
+        "node does): scripts whose command changes (side, turn, random) include the policy's "
         "response to each change, not the node's filter.",
         "- Every run: `policy_node` + `sim_bridge` over DDS in lockstep, each in its own "
         "private network namespace (`unshare -n`, loopback only) with its own ROS_DOMAIN_ID.",
