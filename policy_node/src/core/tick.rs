@@ -106,8 +106,8 @@ pub struct Controller {
     mount_check: Option<MountCheck>,
     /// This STANDING's ramp (s): 0 when it snapped to the default pose.
     ramp_s: f64,
-    /// While a STANDING that did not snap on its first sample is young: the mean pose of its
-    /// samples so far, and how many, for the snap decided again on it ([`SNAP_SAMPLES`]).
+    /// While STANDING may still snap to the default pose (its first [`SNAP_SAMPLES`] ticks):
+    /// the mean pose of its samples so far, and how many.
     snap_window: Option<(Vec<f64>, u32)>,
     /// What the excitation and the IMU check did since the node last took them (its log).
     notes: Vec<Note>,
@@ -475,13 +475,6 @@ impl Controller {
         self.cmd.reset();
     }
 
-    /// This STANDING starts at the default pose: no ramp.
-    fn snap_to_default(&mut self) {
-        self.stand_from.copy_from_slice(&self.defaults);
-        self.machine.skip_ramp();
-        self.ramp_s = 0.0;
-    }
-
     /// Run one control step at controller time `now` (s).
     pub fn tick(&mut self, now: f64) -> TickReport {
         self.counters.ticks += 1;
@@ -496,54 +489,45 @@ impl Controller {
         if self.machine.sensors(fault, fall, now, &mut transitions) {
             let pos = &self.joints.as_ref().expect("no fault ⇒ joints").value;
             self.stand_from.copy_from_slice(&pos.position);
-            let off = pos
-                .position
-                .iter()
-                .zip(&self.defaults)
-                .map(|(q, d)| (q - d).abs());
             self.ramp_s = self.params.stand_ramp_s;
-            self.snap_window = None;
-            if self.params.snaps(off.fold(0.0, f64::max)) {
-                // already standing: a ramp from one noisy sample would move a robot that
-                // balances on a few millimetres of sole (0.016 rad at the ankles tips REEM-C)
-                self.snap_to_default();
-            } else if self.params.snaps(0.0) {
-                self.snap_window = Some((pos.position.clone(), 1));
-            }
+            // `stand_snap_rad` 0: always the ramp
+            self.snap_window = self
+                .params
+                .snaps(0.0)
+                .then(|| (vec![0.0; self.defaults.len()], 0));
             if let Some(c) = self.mount_check.as_mut() {
                 c.restart();
             }
-        } else if let Some((mean, n)) = self.snap_window.as_mut() {
-            // One sample's noise can put a joint past `stand_snap_rad` while the robot stands
-            // at the default pose (the box's noise x2 does on ~15 % of starts), and a weak
-            // servo cannot hold it through a 2 s ramp and the settle: decide again on the mean
-            // of the first samples. The ramp has moved < 5 % of the way by then, so a pose
-            // truly off stays off.
-            if self.machine.mode() != Mode::Standing {
+        }
+        // Already standing at the default pose: no ramp, since a ramp from one noisy sample
+        // would move a robot that balances on a few millimetres of sole (0.016 rad at the
+        // ankles tips REEM-C). Decided on the first sample, and while that did not snap, again
+        // on the mean of the first `SNAP_SAMPLES`: one sample's noise can put a joint past
+        // `stand_snap_rad` (the box's noise x2 does on ~15 % of starts), and a weak servo
+        // cannot hold the default pose through a 2 s ramp and the settle. The ramp has moved
+        // < 5 % of the way by then, so a pose truly off stays off.
+        if self.machine.mode() != Mode::Standing {
+            self.snap_window = None;
+        } else if let (true, Some((mean, n))) = (sensors_ok, self.snap_window.as_mut()) {
+            let q = &self.joints.as_ref().expect("no fault ⇒ joints").value;
+            *n += 1;
+            let k = f64::from(*n);
+            for (m, x) in mean.iter_mut().zip(&q.position) {
+                *m += (x - *m) / k;
+            }
+            let off = mean
+                .iter()
+                .zip(&self.defaults)
+                .map(|(m, d)| (m - d).abs())
+                .fold(0.0, f64::max);
+            let last = *n >= SNAP_SAMPLES;
+            if self.params.snaps(off) {
                 self.snap_window = None;
-            } else if sensors_ok {
-                let q = &self
-                    .joints
-                    .as_ref()
-                    .expect("no fault ⇒ joints")
-                    .value
-                    .position;
-                *n += 1;
-                let k = f64::from(*n);
-                for (m, x) in mean.iter_mut().zip(q) {
-                    *m += (x - *m) / k;
-                }
-                let off = mean
-                    .iter()
-                    .zip(&self.defaults)
-                    .map(|(m, d)| (m - d).abs())
-                    .fold(0.0, f64::max);
-                if self.params.snaps(off) {
-                    self.snap_to_default();
-                    self.snap_window = None;
-                } else if *n >= SNAP_SAMPLES {
-                    self.snap_window = None;
-                }
+                self.stand_from.copy_from_slice(&self.defaults);
+                self.machine.skip_ramp();
+                self.ramp_s = 0.0;
+            } else if last {
+                self.snap_window = None;
             }
         }
         // STANDING holding the default pose: how long since its ramp ended (s).

@@ -27,6 +27,7 @@ from sim_bridge.scenario import (
     CommandScript,
     RandomCommands,
     Scenario,
+    node_rate_limited,
     tick_time,
 )
 from sim_bridge.variant import Variant
@@ -266,14 +267,10 @@ def node_command_filter(
     and rate limited from zero at WALKING's start (`policy_node::core::command`), as a function
     of sim time on the tick grid."""
     n = int(round(duration_s / dt)) + 2
-    table = np.zeros((n, 3))
-    cur = np.zeros(3)
-    k0 = int(round(walk_s / dt))
-    for k in range(k0, n):
-        target = np.asarray(script.command_at(tick_time(k, dt), ranges))
-        step = np.asarray(max_rate) * dt
-        cur = np.clip(cur + np.clip(target - cur, -step, step), ranges.lower, ranges.upper)
-        table[k] = cur
+    t = [tick_time(k, dt) for k in range(n)]
+    sent = [script.command_at(tk, ranges) for tk in t]  # clamped to the ranges
+    start = tick_time(int(round(walk_s / dt)), dt)
+    table = node_rate_limited(t, sent, start, dt, max_rate)
 
     def at(t: float) -> tuple[float, float, float]:
         c = table[min(int(round(t / dt)), n - 1)]
