@@ -119,6 +119,7 @@ SETTABLE_ENV = (
     "cmd_extreme_prob",
     "base_height_target",
     "cmd_change_s",
+    "feet_cross_needs_overlap",
 )
 
 # DomainRandomization fields `--set dr.KEY=VALUE` may change: how the box is drawn, not what the

@@ -230,6 +230,12 @@ class EnvConfig:
     max_tilt_rad: float = 0.8
     joint_limit_margin: float = 0.05
     min_feet_distance: float = 0.08  # lateral, heading frame: below, the feet would collide
+    # Feet count as crossed (the termination, `feet_separation`) only while the soles overlap
+    # fore-aft in the heading frame (closer than a sole's length). Off, the lateral distance
+    # alone counts, and a diagonal walk's staggered feet (0.3-0.5 m apart fore-aft, their
+    # sideways distance shrunk by vy x the step time: 0.15 m at vy 0.3) end the episode as
+    # crossed, though they cannot touch. Off for runs configured before it existed.
+    feet_cross_needs_overlap: bool = False
     # lateral distance of the sole sites below which `feet_separation` charges: 1 cm inside the
     # standing width (0.15 m), 2 cm before the soles' boxes touch (0.12 m; both from reemc.xml,
     # checked by a test)

@@ -54,6 +54,7 @@ from reemc_train.mdp_types import RobotConsts as RobotConsts
 from reemc_train.mdp_types import RobotState as RobotState
 from reemc_train.rewards import REWARD_NAMES as REWARD_NAMES
 from reemc_train.rewards import contact as contact
+from reemc_train.rewards import feet_could_cross as feet_could_cross
 from reemc_train.rewards import feet_lateral_distance as feet_lateral_distance
 from reemc_train.rewards import raw_terms as raw_terms
 from reemc_train.rewards import reward_terms as reward_terms
@@ -115,7 +116,7 @@ def termination_reasons(cfg: EnvConfig, rc: RobotConsts, rs: RobotState) -> dict
         "joint_limits": jnp.any(
             (rs.q < rc.lower - cfg.joint_limit_margin) | (rs.q > rc.upper + cfg.joint_limit_margin)
         ),
-        "feet_crossed": sep < cfg.min_feet_distance,
+        "feet_crossed": (sep < cfg.min_feet_distance) & feet_could_cross(cfg, rc, rs),
         "non_finite": ~jnp.all(jnp.isfinite(rs.q)) | ~jnp.all(jnp.isfinite(rs.base_pos)),
     }
 

@@ -35,6 +35,7 @@ class RobotConsts(NamedTuple):
     action_scale: jax.Array
     mass: float
     dt: float
+    sole_length: float  # m, heel to toe (`robot.sole_length`, from the MJCF)
 
 
 class RobotState(NamedTuple):

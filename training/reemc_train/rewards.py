@@ -27,6 +27,13 @@ def feet_lateral_distance(rs: RobotState) -> jax.Array:
     return heading_frame(rs.base_quat, rs.foot_pos[0] - rs.foot_pos[1])[1]
 
 
+def feet_could_cross(cfg: EnvConfig, rc: RobotConsts, rs: RobotState) -> jax.Array:
+    """Whether the feet's sideways distance can make them collide: always, or (with
+    `feet_cross_needs_overlap`) only while the soles overlap fore-aft in the heading frame."""
+    fore_aft = heading_frame(rs.base_quat, rs.foot_pos[0] - rs.foot_pos[1])[0]
+    return jnp.abs(fore_aft) < rc.sole_length if cfg.feet_cross_needs_overlap else jnp.array(True)
+
+
 def contact(rs: RobotState, rc: RobotConsts) -> jax.Array:
     """Measured foot contact: more than 5 % of body weight on the sole."""
     return rs.foot_force > 0.05 * rc.mass * 9.81
@@ -83,7 +90,8 @@ def raw_terms(
         "base_height": (rs.base_pos[2] - cfg.base_height_target) ** 2,
         # metres closer than the threshold: graded where the feet-crossed termination (0.08 m)
         # is all or nothing
-        "feet_separation": jnp.maximum(cfg.feet_separation_min - feet_lateral_distance(rs), 0.0),
+        "feet_separation": feet_could_cross(cfg, rc, rs)
+        * jnp.maximum(cfg.feet_separation_min - feet_lateral_distance(rs), 0.0),
         # bounded at 3 m/s so a foot flung in a fall cannot dominate the return
         "feet_slip": jnp.sum(
             now_contact * jnp.minimum(jnp.sum(rs.foot_linvel[:, :2] ** 2, axis=-1), 9.0)

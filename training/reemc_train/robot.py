@@ -26,6 +26,8 @@ class Robot:
     effort_limit: np.ndarray
     urdf_effort_limit: np.ndarray  # the URDF's (the robustness box's lower end)
     mass: float
+    # length of a foot's collision box (reemc.xml's `left_foot`, `right_foot`), heel to toe
+    sole_length: float
     sensor: dict[str, slice]  # sensor name -> slice of sensordata
     mjcf_sha256: str
     control_substeps: int
@@ -41,6 +43,13 @@ class Robot:
 
 
 CONTROL_PERIOD_S = 0.02  # 50 Hz, the policy rate
+
+
+def sole_length(m: mujoco.MjModel) -> float:
+    """Heel to toe of the feet's boxes (both the same)."""
+    left, right = (2.0 * float(m.geom(n).size[0]) for n in ("left_foot", "right_foot"))
+    assert abs(left - right) < 1e-9, (left, right)
+    return left
 
 
 def load_robot() -> Robot:
@@ -71,6 +80,7 @@ def load_robot() -> Robot:
         effort_limit=m.actuator_forcerange[:, 1].copy(),
         urdf_effort_limit=np.array([urdf_effort_limit(n) for n in names]),
         mass=float(m.body_subtreemass[1]),
+        sole_length=sole_length(m),
         sensor=sensors,
         mjcf_sha256=model_sha256(MODEL_PATH),
         control_substeps=substeps,

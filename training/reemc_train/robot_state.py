@@ -25,6 +25,7 @@ def robot_consts(robot: Robot, cfg: mdp.EnvConfig) -> mdp.RobotConsts:
         action_scale=jnp.asarray(cfg.action_scale, jnp.float32),
         mass=robot.mass,
         dt=robot.control_period_s,
+        sole_length=robot.sole_length,
     )
 
 

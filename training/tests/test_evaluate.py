@@ -245,3 +245,12 @@ def test_dr_on_plays_the_policy_s_own_draw() -> None:
     lats = [v1.run((0.0, 0.0, 0.0), 0.04, dr=True, seed=s).draw for s in range(24)]
     assert {d["latency_substeps"] for d in lats} == set(range(lo, hi + 1))
     assert all(d["scenario"] == [0.0] * len(box_draw.AXES) for d in lats)
+
+
+def test_falls_are_judged_alike_whatever_the_training_ended_episodes_on() -> None:
+    # v1 trained with the sideways distance alone ending an episode; the evaluator judges every
+    # policy's feet crossed only while the soles overlap fore-aft
+    v1 = REPO / "weights" / "reemc_walk_v1"
+    trained = json.loads((v1 / "provenance.json").read_text())["env_config"]
+    assert not trained.get("feet_cross_needs_overlap", False)
+    assert ev.Evaluator(v1).cfg.feet_cross_needs_overlap

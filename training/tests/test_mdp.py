@@ -373,6 +373,47 @@ def test_termination(rc) -> None:
     assert not any(bool(v) for v in mdp.termination_reasons(CFG, rc, standing(rc)).values())
 
 
+def test_sole_length_is_the_mjcf_foot_box(robot: Robot, rc) -> None:
+    assert rc.sole_length == pytest.approx(2 * robot.model.geom("left_foot").size[0])
+    assert 0.15 < rc.sole_length < 0.3  # a humanoid's foot, not a unit slip
+
+
+def test_staggered_feet_are_not_crossed_when_overlap_is_required(rc) -> None:
+    # a diagonal walk's double support: the leading foot 0.40 m ahead and only 0.03 m further
+    # out; side by side the same 0.03 m is a collision
+    staggered = standing(rc, foot_pos=jnp.array([[0.2, 0.015, 0.0], [-0.2, -0.015, 0.0]]))
+    side_by_side = standing(rc, foot_pos=jnp.array([[0.0, 0.015, 0.0], [0.0, -0.015, 0.0]]))
+    gated = dataclasses.replace(CFG, feet_cross_needs_overlap=True)
+
+    def crossed(cfg, rs) -> bool:
+        return bool(mdp.termination_reasons(cfg, rc, rs)["feet_crossed"])
+
+    def charged(cfg, rs) -> float:
+        return float(
+            mdp.reward_terms(cfg, rc, rs, mstate(rc), jnp.zeros(12), False)["feet_separation"]
+        )
+
+    # lateral distance alone (the default, runs before the option): both count
+    assert crossed(CFG, staggered) and crossed(CFG, side_by_side)
+    assert charged(CFG, staggered) < 0 and charged(CFG, side_by_side) < 0
+    # soles overlapping fore-aft required: only side by side
+    assert not crossed(gated, staggered) and crossed(gated, side_by_side)
+    assert charged(gated, staggered) == 0.0
+    assert charged(gated, side_by_side) == pytest.approx(
+        W.feet_separation * (0.14 - 0.03), rel=1e-4
+    )
+    # the fore-aft distance is the heading frame's: turned 90 deg, the world's y is fore-aft
+    turned = quat_axis_angle([0, 0, 1], math.pi / 2)
+    sideways_world = standing(
+        rc, base_quat=turned, foot_pos=jnp.array([[-0.015, 0.2, 0.0], [0.015, -0.2, 0.0]])
+    )
+    assert not crossed(gated, sideways_world) and crossed(CFG, sideways_world)
+    # at a sole's length apart the soles no longer overlap
+    edge = rc.sole_length / 2
+    just_apart = standing(rc, foot_pos=jnp.array([[edge, 0.015, 0.0], [-edge - 1e-3, -0.015, 0.0]]))
+    assert not crossed(gated, just_apart)
+
+
 def test_action_to_target_clamps(rc) -> None:
     t = mdp.action_to_target(rc, jnp.ones(12))
     assert np.all(np.asarray(t) <= np.asarray(rc.upper) + 1e-7)

@@ -76,7 +76,10 @@ class Evaluator:
         self.policy: Policy = load_policy(
             policy_dir, list(self.robot.joint_names), self.robot.mjcf_sha256
         )
-        self.cfg = env_config_of(policy_dir)
+        # Falls are judged alike for every policy, whatever its training ended episodes on: feet
+        # are crossed only while the soles overlap fore-aft (a diagonal walk's staggered feet
+        # are not; `EnvConfig.feet_cross_needs_overlap`)
+        self.cfg = replace(env_config_of(policy_dir), feet_cross_needs_overlap=True)
         self._check_contract()
         self.lay = StateLayout(self.robot)
         m = self.robot.model
