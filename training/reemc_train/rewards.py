@@ -22,16 +22,22 @@ from reemc_train.mdp_types import MdpState, RobotConsts, RobotState
 REWARD_NAMES = tuple(f.name for f in dataclasses.fields(RewardWeights))
 
 
+def feet_offset(rs: RobotState) -> jax.Array:
+    """Left foot minus right foot in the heading frame: fore-aft, sideways, up."""
+    return heading_frame(rs.base_quat, rs.foot_pos[0] - rs.foot_pos[1])
+
+
 def feet_lateral_distance(rs: RobotState) -> jax.Array:
     """Left foot minus right foot, sideways in the heading frame (positive: not crossed)."""
-    return heading_frame(rs.base_quat, rs.foot_pos[0] - rs.foot_pos[1])[1]
+    return feet_offset(rs)[1]
 
 
 def feet_could_cross(cfg: EnvConfig, rc: RobotConsts, rs: RobotState) -> jax.Array:
     """Whether the feet's sideways distance can make them collide: always, or (with
     `feet_cross_needs_overlap`) only while the soles overlap fore-aft in the heading frame."""
-    fore_aft = heading_frame(rs.base_quat, rs.foot_pos[0] - rs.foot_pos[1])[0]
-    return jnp.abs(fore_aft) < rc.sole_length if cfg.feet_cross_needs_overlap else jnp.array(True)
+    if not cfg.feet_cross_needs_overlap:
+        return jnp.array(True)
+    return jnp.abs(feet_offset(rs)[0]) < rc.sole_length
 
 
 def contact(rs: RobotState, rc: RobotConsts) -> jax.Array:
