@@ -169,7 +169,7 @@ def test_compare_reads_arms_from_their_reports(tmp_path: Path) -> None:
 
     v1 = Path(__file__).resolve().parents[2] / "weights" / "reemc_walk_v1" / "eval"
     out = tmp_path / "ab.md"
-    compare.main([f"v1={v1}", f"again={v1}", "--out", str(out)])
+    compare.main([f"v1={v1}", f"again={v1}", "--out", str(out), "--baseline", str(v1)])
     rows = json.loads(out.with_suffix(".json").read_text())
     box = json.loads((v1 / "box_report.json").read_text())["box"]
     assert [r["arm"] for r in rows] == ["v1", "again"]
@@ -177,6 +177,52 @@ def test_compare_reads_arms_from_their_reports(tmp_path: Path) -> None:
     assert rows[0]["targets"] == 16 and rows[0]["targets_met"] == 16
     assert f"| v1 | {box['runs'] - box['falls']} / {box['runs']} |" in out.read_text()
     assert rows[0]["dr_on_mirror"]["pairs"] == 16  # 4 speeds x 4 mirrored (vy, yaw) pairs
+    assert (rows[0]["release_met"], rows[0]["release"]) == (3, 3)  # v1 against itself
+    assert rows[0]["dr_off_vx_at_05ms"] == pytest.approx(0.530, abs=5e-4)
+
+
+def test_policy_readme_states_the_terminations_and_release_targets(tmp_path: Path) -> None:
+    """The README takes the fall thresholds from the policy's own provenance, and with a
+    comparison lists issue 22's release targets against it."""
+    import shutil
+
+    from reemc_train.evaluate.report import write_readme
+
+    v1 = REPO / "weights" / "reemc_walk_v1"
+    pol = tmp_path / "pol"
+    shutil.copytree(v1, pol)
+    prov = json.loads((pol / "provenance.json").read_text())
+    prov["env_config"]["min_feet_distance"] = 0.123
+    (pol / "provenance.json").write_text(json.dumps(prov))
+    rep = json.loads((pol / "eval" / "report.json").read_text())
+    write_readme(pol, rep, pol / "eval", v1 / "eval")
+    text = (pol / "README.md").read_text()
+    assert "soles closer than 0.123 m sideways" in text
+    assert "| DR off: 0.5 m/s forward, mean vx within 0.05 m/s, no fall | 0.530 m/s" in text
+    assert "grid tracking share >= the baseline's 91.7% | 91.7% | met |" in text
+
+
+def test_release_targets_judge_speed_and_tracking_against_the_baseline() -> None:
+    """Issue 22: a successor's forward speed within 0.05 m/s at 1.0 and 0.5 m/s (DR off), and
+    grid tracking no worse than the policy it replaces."""
+    v1 = json.loads((REPO / "weights" / "reemc_walk_v1" / "eval" / "report.json").read_text())
+    assert all(ok for _, _, ok in ev.release_verdicts(v1, v1))
+    rep = copy.deepcopy(v1)
+    part = rep["dr_off"]
+    half = next(r for r in part["grid"] if r["command"] == [0.5, 0.0, 0.0])
+    half["mean_vx"] = 0.555  # 0.055 over
+    part["tracking_pass_share"] -= 1 / len(part["grid"])
+    part["forward_1ms"]["mean_vx"] = 1.049  # within, but it fell
+    part["forward_1ms"]["fell"] = True
+    got = {c: (shown, ok) for c, shown, ok in ev.release_verdicts(rep, v1)}
+    assert len(got) == 3 and not any(ok for _, ok in got.values())
+    half_c = next(c for c in got if "0.5 m/s" in c)
+    assert got[half_c][0].startswith("0.555 m/s")
+    assert any("91.7%" in c for c in got)  # the baseline's own figure, in the criterion
+    part["forward_1ms"]["fell"] = False
+    half["mean_vx"] = 0.549
+    met = [c for c, _, ok in ev.release_verdicts(rep, v1) if ok]
+    assert len(met) == 2 and not any("tracking" in c for c in met)
 
 
 def test_one_sided_pairs_a_command_with_its_mirror() -> None:

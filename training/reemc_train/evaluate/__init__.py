@@ -20,6 +20,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen rendering; must precede i
 from reemc_train.evaluate.cli import main as main  # noqa: E402
 from reemc_train.evaluate.criteria import CRITERIA as CRITERIA  # noqa: E402
 from reemc_train.evaluate.criteria import grid_pass as grid_pass  # noqa: E402
+from reemc_train.evaluate.criteria import release_verdicts as release_verdicts  # noqa: E402
 from reemc_train.evaluate.criteria import verdicts as verdicts  # noqa: E402
 from reemc_train.evaluate.metrics import SETTLE_S as SETTLE_S  # noqa: E402
 from reemc_train.evaluate.metrics import summarize as summarize  # noqa: E402

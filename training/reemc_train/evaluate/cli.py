@@ -19,7 +19,7 @@ import json
 from pathlib import Path
 
 from reemc_train.evaluate import box_sweep
-from reemc_train.evaluate.criteria import verdicts
+from reemc_train.evaluate.criteria import release_verdicts, verdicts
 from reemc_train.evaluate.report import write_readme, write_summary_into
 from reemc_train.evaluate.rollout import Evaluator
 from reemc_train.evaluate.suite import evaluate
@@ -70,8 +70,17 @@ def main(argv: list[str] | None = None) -> None:
         metavar="EVAL_DIR",
         help="with --readme: another policy's eval folder, side by side",
     )
+    p.add_argument(
+        "--baseline",
+        type=Path,
+        metavar="EVAL_DIR",
+        help="the policy this one would replace (its report.json): also judge issue 22's release"
+        " targets (forward speed at 1.0 and 0.5 m/s, grid tracking no worse than it)",
+    )
     a = p.parse_args(argv)
     out = a.out or a.policy / "eval"
+    if a.baseline and not (a.baseline / "report.json").is_file():
+        p.error(f"{a.baseline}: no report.json (run reemc-eval on the baseline policy first)")
     if a.box or a.box_only:
         run_box(a.policy, out, a.quick, not a.no_pictures)
         if a.box_only:
@@ -98,3 +107,8 @@ def main(argv: list[str] | None = None) -> None:
         )
     for crit, got, ok in verdicts(rep):
         print(f"  [{'met' if ok else 'MISSED'}] {crit}: {got}")
+    if a.baseline:
+        print(f"release targets against {a.baseline}:")
+        base = json.loads((a.baseline / "report.json").read_text())
+        for crit, got, ok in release_verdicts(rep, base):
+            print(f"  [{'met' if ok else 'MISSED'}] {crit}: {got}")

@@ -1,13 +1,16 @@
 """Compare training arms (an A/B) by the evaluator's own reports, side by side.
 
     python -m reemc_train.evaluate.compare ARM=EVAL_DIR [ARM=EVAL_DIR ...] [--out FILE.md]
+        [--baseline weights/reemc_walk_v1/eval]
 
 Each EVAL_DIR is what `reemc-eval POLICY --box --out EVAL_DIR` wrote (box_report.json and
 report.json). The table gives, per arm: the box's falls and tracking share, random command
 sequences and pushes without a fall, the nominal targets met (DR off and on), the mean
-forward speed at 1.0 m/s, and how one-sided the policy is: of the DR-on grid's commands whose
-left-right mirror (vx, -vy, -yaw) is a different grid command, how many pass tracking where
-their mirror does not. Numbers only from the reports' own rows; nothing is re-simulated here.
+forward speed at 1.0 and 0.5 m/s, with --baseline issue 22's release targets met against the
+policy an arm would replace (`criteria.release_verdicts`), and how one-sided the policy is:
+of the DR-on grid's commands whose left-right mirror (vx, -vy, -yaw) is a different grid
+command, how many pass tracking where their mirror does not. Numbers only from the reports'
+own rows; nothing is re-simulated here.
 """
 
 from __future__ import annotations
@@ -17,7 +20,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from reemc_train.evaluate.criteria import grid_pass, verdicts
+from reemc_train.evaluate.criteria import grid_pass, grid_row, release_verdicts, verdicts
 
 
 def one_sided(grid: list[dict[str, Any]]) -> dict[str, Any]:
@@ -45,7 +48,7 @@ def one_sided(grid: list[dict[str, Any]]) -> dict[str, Any]:
     }
 
 
-def arm_row(name: str, eval_dir: Path) -> dict[str, Any]:
+def arm_row(name: str, eval_dir: Path, baseline: dict[str, Any] | None = None) -> dict[str, Any]:
     box = json.loads((eval_dir / "box_report.json").read_text())
     row: dict[str, Any] = {
         "arm": name,
@@ -68,6 +71,13 @@ def arm_row(name: str, eval_dir: Path) -> dict[str, Any]:
             f = rep[k].get("forward_1ms") or {}
             row[f"{k}_vx_at_1ms"] = f.get("mean_vx")
             row[f"{k}_grid_tracking"] = rep[k].get("tracking_pass_share")
+        half = grid_row(rep["dr_off"], (0.5, 0.0, 0.0))
+        row["dr_off_vx_at_05ms"] = None if half is None else half["mean_vx"]
+        if baseline is not None:
+            rv = release_verdicts(rep, baseline)
+            row["release_met"] = sum(ok for _, _, ok in rv)
+            row["release"] = len(rv)
+            row["release_missed"] = [c for c, _, ok in rv if not ok]
         row["dr_on_mirror"] = one_sided(rep["dr_on"]["grid"])
     return row
 
@@ -75,19 +85,21 @@ def arm_row(name: str, eval_dir: Path) -> dict[str, Any]:
 def table(rows: list[dict[str, Any]]) -> str:
     head = (
         "| arm | box: no fall | box: tracking ≤ 0.15 | random commands: falls | pushes: falls "
-        "| nominal targets met | grid tracking DR off / on | vx at 1.0 m/s DR off "
-        "| DR-on grid: one-sided pairs, mean gap |\n"
-        "|---|---|---|---|---|---|---|---|---|\n"
+        "| nominal targets met | release targets met | grid tracking DR off / on "
+        "| vx at 1.0 / 0.5 m/s DR off | DR-on grid: one-sided pairs, mean gap |\n"
+        "|---|---|---|---|---|---|---|---|---|---|\n"
     )
     lines = []
     for r in rows:
         vx = r.get("dr_off_vx_at_1ms")
+        vx5 = r.get("dr_off_vx_at_05ms")
         lines.append(
             f"| {r['arm']} | {r['box_runs'] - r['box_falls']} / {r['box_runs']} "
             f"| {r['box_tracking_share']:.1%} | {r['random_falls']} | {r['push_falls']} "
             f"| {r.get('targets_met', '–')} / {r.get('targets', '–')} "
+            f"| {r.get('release_met', '–')} / {r.get('release', '–')} "
             f"| {_pct(r.get('dr_off_grid_tracking'))} / {_pct(r.get('dr_on_grid_tracking'))} "
-            f"| {'–' if vx is None else f'{vx:.2f}'} | {_mirror(r.get('dr_on_mirror'))} |"
+            f"| {_speed(vx)} / {_speed(vx5)} | {_mirror(r.get('dr_on_mirror'))} |"
         )
     return head + "\n".join(lines) + "\n"
 
@@ -98,6 +110,10 @@ def _mirror(m: dict[str, Any] | None) -> str:
     return f"{len(m['one_sided'])} / {m['pairs']}, {m['mean_gap']:.3f}"
 
 
+def _speed(x: float | None) -> str:
+    return "–" if x is None else f"{x:.3f}"
+
+
 def _pct(x: float | None) -> str:
     return "–" if x is None else f"{x:.0%}"
 
@@ -106,7 +122,18 @@ def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("arms", nargs="+", metavar="ARM=EVAL_DIR")
     p.add_argument("--out", type=Path, help="write the table (markdown) and a .json beside it")
+    p.add_argument(
+        "--baseline",
+        type=Path,
+        metavar="EVAL_DIR",
+        help="the replaced policy's eval folder (report.json): count issue 22's release targets",
+    )
     a = p.parse_args(argv)
+    baseline = None
+    if a.baseline:
+        if not (a.baseline / "report.json").is_file():
+            p.error(f"{a.baseline}: no report.json")
+        baseline = json.loads((a.baseline / "report.json").read_text())
     rows = []
     for spec in a.arms:
         name, sep, d = spec.partition("=")
@@ -114,7 +141,7 @@ def main(argv: list[str] | None = None) -> None:
             p.error(f"{spec!r}: expected ARM=EVAL_DIR")
         if not (Path(d) / "box_report.json").is_file():
             p.error(f"{d}: no box_report.json (run reemc-eval POLICY --box --out {d})")
-        rows.append(arm_row(name, Path(d)))
+        rows.append(arm_row(name, Path(d), baseline))
     md = table(rows)
     print(md)
     if a.out:

@@ -27,6 +27,9 @@ GRID_TRACKING_SHARE_MIN = 0.90
 STANDING_EXCURSION_MAX = 0.2  # m
 PUSH_SURVIVAL_MIN = 0.8
 PUSH_N, PUSH_S = 50.0, 0.2  # the lateral push trial's force and duration, at 0.5 m/s
+# issue 22's release targets for a successor policy, on the nominal robot (DR off)
+SPEED_TARGETS = (1.0, 0.5)  # m/s forward
+SPEED_DEV_MAX = 0.05  # m/s, mean forward speed after the settling time
 
 _CMP: dict[str, Callable[[Any, Any], bool]] = {
     "<=": operator.le,
@@ -216,6 +219,57 @@ CRITERIA: tuple[Criterion, ...] = (
 )
 
 PARTS = (("dr_off", "DR off"), ("dr_on", "DR on"))
+
+
+def grid_row(part: dict[str, Any], command: tuple[float, float, float]) -> dict[str, Any] | None:
+    for r in part["grid"]:
+        if all(abs(a - b) < 1e-6 for a, b in zip(r["command"], command, strict=True)):
+            return r
+    return None
+
+
+def _speed(target: float) -> Callable[[dict[str, Any]], dict[str, Any] | None]:
+    def measure(part: dict[str, Any]) -> dict[str, Any] | None:
+        # 1.0 m/s has its own run (the forward target's); other speeds are grid commands
+        r = part["forward_1ms"] if target == 1.0 else grid_row(part, (target, 0.0, 0.0))
+        if r is None:
+            return None
+        return {"vx": r["mean_vx"], "dev": abs(r["mean_vx"] - target), "fell": r["fell"]}
+
+    return measure
+
+
+def release_criteria(baseline_tracking: float) -> tuple[Criterion, ...]:
+    """Issue 22's nominal-tracking targets for a policy that replaces another: its mean forward
+    speed within SPEED_DEV_MAX of each SPEED_TARGETS command, and its grid tracking share no
+    worse than the baseline's (the policy it replaces, measured by the same evaluator)."""
+    speed = tuple(
+        Criterion(
+            "{part}: " + f"{t:.1f} m/s forward" + ", mean vx within {threshold} m/s, no fall",
+            _speed(t),
+            "dev",
+            "<=",
+            SPEED_DEV_MAX,
+            "{vx:.3f} m/s, fell={fell}",
+            no_fall=True,
+        )
+        for t in SPEED_TARGETS
+    )
+    tracking = Criterion(
+        "{part}: grid tracking share >= the baseline's " + f"{baseline_tracking:.1%}",
+        lambda p: {"share": p["tracking_pass_share"]},
+        "share",
+        ">=",
+        baseline_tracking,
+        "{share:.1%}",
+    )
+    return (*speed, tracking)
+
+
+def release_verdicts(rep: dict[str, Any], baseline: dict[str, Any]) -> list[tuple[str, str, bool]]:
+    """`release_criteria` on the nominal robot (DR off), against a baseline's report.json."""
+    crit = release_criteria(baseline["dr_off"]["tracking_pass_share"])
+    return [v for c in crit if (v := c.judge("DR off", rep["dr_off"])) is not None]
 
 
 def verdicts(rep: dict[str, Any]) -> list[tuple[str, str, bool]]:

@@ -12,7 +12,7 @@ import numpy as np
 from PIL import Image
 from sim_bridge import box
 
-from reemc_train.evaluate.criteria import verdicts
+from reemc_train.evaluate.criteria import release_verdicts, verdicts
 from reemc_train.evaluate.metrics import SETTLE_S
 from reemc_train.evaluate.rollout import Evaluator, Trace
 
@@ -121,28 +121,28 @@ def write_readme(
         "",
         "## How well it walks",
         "",
-        "Plain MuJoCo (not MJX), from the exported files only (`reemc-eval`), domain"
-        " randomisation off and then on (one physics draw per command: friction, masses, payload,"
-        " gains, latency, sensor noise). Each command is held for 20 s from the standing keyframe."
-        " Tracking error is the mean over every 20 ms tick of |commanded - measured| (heading-"
-        "frame vx, vy; world yaw rate), so the sway within a step counts; the grid and forward"
-        " criteria use the whole 20 s. A fall is any training termination (base below"
-        " 0.7 m, tilt over 0.8 rad, a joint 0.05 rad past its limit, feet crossed: soles closer"
-        " than 0.08 m sideways while they overlap fore-aft; evaluations before 2026-12-24 counted"
-        " the sideways distance alone, which a diagonal walk's staggered feet undercut). The gait"
-        " is"
-        " judged over the grid's walking commands that did not fall; slip is the mean horizontal"
-        " speed of the sole at its floor contact points while the foot carries more than 5 % of"
-        " body weight (report.json also has `stance_site_speed_m_s`, the sole site's speed, which"
-        " also counts the foot rolling over toe or heel). Pushes: both sides at 10 points of the"
-        " gait cycle.",
+        "Plain MuJoCo (not MJX), from the exported files only (`reemc-eval`), domain randomisation"
+        " off and then on (one physics draw per command: friction, masses, payload, gains, latency,"
+        " sensor noise). Each command is held for 20 s from the standing keyframe. Tracking error"
+        " is the mean over every 20 ms tick of |commanded - measured| (heading-frame vx, vy; world"
+        " yaw rate), so the sway within a step counts; the grid and forward criteria use the whole"
+        " 20 s. A fall is any training termination (base below"
+        f" {env['min_base_height']} m, tilt over {env['max_tilt_rad']} rad, a joint"
+        f" {env['joint_limit_margin']} rad past its limit, feet crossed: soles closer than"
+        f" {env['min_feet_distance']} m sideways while they overlap fore-aft;"
+        " evaluations before 2026-12-24 counted the sideways distance alone,"
+        " which a diagonal walk's staggered feet undercut). The gait is judged over the grid's"
+        " walking commands that did not fall; slip is the mean horizontal speed of the sole at its"
+        " floor contact points while the foot carries more than 5 % of body weight (report.json"
+        " also has `stance_site_speed_m_s`, the sole site's speed, which also counts the foot"
+        " rolling over toe or heel). Pushes: both sides at 10 points of the gait cycle.",
         "",
     ]
     theirs: dict[str, tuple[str, bool]] = {}
+    base: dict[str, Any] | None = None
     if compare is not None and (compare / "report.json").exists():
-        theirs = {
-            c: (g, o) for c, g, o in verdicts(json.loads((compare / "report.json").read_text()))
-        }
+        base = json.loads((compare / "report.json").read_text())
+        theirs = {c: (g, o) for c, g, o in verdicts(base)}
         lines += [
             f"| criterion | measured | | {compare.parent.name} |",
             "|---|---|---|---|",
@@ -155,6 +155,10 @@ def write_readme(
             g, o = theirs.get(crit, ("-", False))
             row += f" {g} ({'met' if o else 'missed'}) |"
         lines.append(row)
+    if base is not None:
+        # a successor's release targets (issue 22), judged against the policy compared with
+        for crit, got, ok in release_verdicts(rep, base):
+            lines.append(f"| {crit} | {got} | {'met' if ok else '**missed**'} | – |")
     for key, label in (("dr_off", "DR off"), ("dr_on", "DR on")):
         lines += [
             "",
