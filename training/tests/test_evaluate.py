@@ -193,11 +193,18 @@ def test_policy_readme_states_the_terminations_and_release_targets(tmp_path: Pat
     shutil.copytree(v1, pol)
     prov = json.loads((pol / "provenance.json").read_text())
     prov["env_config"]["min_feet_distance"] = 0.123
+    prov["env_config"]["dr"]["kp_scale"] = [0.5499999999999999, 1.6]
+    prov["changes"].append(dict(prov["changes"][-1]))  # logged twice (both arms of an A/B)
     (pol / "provenance.json").write_text(json.dumps(prov))
     rep = json.loads((pol / "eval" / "report.json").read_text())
     write_readme(pol, rep, pol / "eval", v1 / "eval")
     text = (pol / "README.md").read_text()
     assert "soles closer than 0.123 m sideways" in text
+    assert "kp x[0.55, 1.6]" in text
+    last = prov["changes"][-1]
+    assert text.count(f"| {last['at_env_steps']:,} |") == sum(
+        c["at_env_steps"] == last["at_env_steps"] for c in prov["changes"][:-1]
+    )
     assert "| DR off: 0.5 m/s forward, mean vx within 0.05 m/s, no fall | 0.530 m/s" in text
     assert "grid tracking share >= the baseline's 91.7% | 91.7% | met |" in text
 

@@ -88,6 +88,7 @@ def write_readme(
     prov = json.loads((policy_dir / "provenance.json").read_text())
     meta = json.loads((policy_dir / "policy.json").read_text())
     env = prov["env_config"]
+    dr = env["dr"]
     rel = eval_dir.relative_to(policy_dir) if eval_dir.is_relative_to(policy_dir) else eval_dir
     hours = prov.get("wall_time_s", 0) / 3600
     lines = [
@@ -104,19 +105,19 @@ def write_readme(
         f"- Gait clock: double support {meta['gait_clock']['double_support_s']} s, single support"
         f" {meta['gait_clock']['single_support_s']} s (cycle {meta['gait_clock']['cycle_s']} s).",
         f"- Domain randomisation during training: {'on' if env['dr']['enabled'] else 'off'}"
-        f" (friction {env['dr']['friction']}, link masses x{env['dr']['mass_scale']}, payload"
-        f" {env['dr']['base_mass_add_kg']} kg, kp x{env['dr']['kp_scale']},"
-        f" kd x{env['dr']['kd_scale']},"
-        f" latency {env['dr']['latency_substeps']} x 5 ms, pushes {env['dr']['push_velocity']} m/s"
-        f" every {env['dr']['push_interval_s']} s, sensor noise)." + _box_dr_words(env),
+        f" (friction {_g(dr['friction'])}, link masses x{_g(dr['mass_scale'])}, payload"
+        f" {_g(dr['base_mass_add_kg'])} kg, kp x{_g(dr['kp_scale'])},"
+        f" kd x{_g(dr['kd_scale'])},"
+        f" latency {_g(dr['latency_substeps'])} x 5 ms, pushes {_g(dr['push_velocity'])} m/s"
+        f" every {_g(dr['push_interval_s'])} s, sensor noise)." + _box_dr_words(env),
         "- Reward weights at export: "
         + ", ".join(f"{k} {v:g}" for k, v in prov["reward_weights"].items())
         + ".",
     ]
-    for c in prov.get("changes", []):
-        what = {**c.get("reward_weights", {}), **c.get("env", {}), **c.get("dr", {})}
-        changed = ", ".join(f"{k} {old} → {new}" for k, (old, new) in what.items())
-        lines.append(f"- Changed at {c['at_env_steps']:,} steps: {changed}. {c['note']}")
+    lines += _changes_section(prov.get("changes", []))
+    ab = _ab_summary(prov)
+    if ab:
+        lines += ["", "## How its training was chosen: the A/B runs", "", ab.strip()]
     lines += [
         "",
         "## How well it walks",
@@ -188,6 +189,60 @@ def write_readme(
     ]
     lines += box_section(eval_dir, rel, compare)
     (policy_dir / "README.md").write_text("\n".join(lines))
+
+
+def _g(x: Any) -> str:
+    """A number or a range as written by a person: 0.55, not 0.5499999999999999."""
+    if isinstance(x, (list, tuple)):
+        return "[" + ", ".join(_g(v) for v in x) + "]"
+    if isinstance(x, float):
+        return f"{x:.6g}"
+    return str(x)
+
+
+def _cell(text: str) -> str:
+    return " ".join(str(text).split()).replace("|", "\\|")
+
+
+def _changes_section(changes: list[dict[str, Any]]) -> list[str]:
+    """Every entry of the run's changes.json once (a change logged by both arms of an A/B, or
+    twice at a restart, is shown once), in order: what changed, or what was decided, and why."""
+    rows, seen = [], set()
+    for c in changes:
+        what = {**c.get("reward_weights", {}), **c.get("env", {}), **c.get("dr", {})}
+        key = (c["at_env_steps"], c.get("note"), c.get("choice"), json.dumps(what, sort_keys=True))
+        if key in seen:
+            continue
+        seen.add(key)
+        if c.get("choice"):
+            kind = f"decided: {c['choice']}"
+        elif what:
+            kind = ", ".join(f"{k} {_g(old)} → {_g(new)}" for k, (old, new) in what.items())
+        else:
+            kind = "–"
+        rows.append(f"| {c['at_env_steps']:,} | {_cell(kind)} | {_cell(c.get('note', ''))} |")
+    if not rows:
+        return []
+    return [
+        "",
+        "Every configuration change and decision of the run (its `changes.json`, with the"
+        " evidence each decision was taken on):",
+        "",
+        "| at env steps | change | why |",
+        "|---|---|---|",
+        *rows,
+    ]
+
+
+def _ab_summary(prov: dict[str, Any]) -> str | None:
+    """The run's own A/B summary (`AB.md` in the source run folder), when it keeps one."""
+    src = prov.get("source_run")
+    if not src:
+        return None
+    f = Path(src) / "AB.md"
+    if not f.is_absolute():
+        f = Path(__file__).resolve().parents[3] / f
+    return f.read_text() if f.is_file() else None
 
 
 def _box_dr_words(env: dict[str, Any]) -> str:
