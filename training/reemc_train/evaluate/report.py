@@ -115,6 +115,13 @@ def write_readme(
         + ".",
     ]
     lines += _changes_section(prov.get("changes", []))
+    if (policy_dir / "learning_curves.png").exists():
+        lines += [
+            "",
+            "Learning curves (the run's `metrics.csv` up to this checkpoint):",
+            "",
+            "![learning curves](learning_curves.png)",
+        ]
     ab = _ab_summary(prov)
     if ab:
         lines += ["", "## How its training was chosen: the A/B runs", "", ab.strip()]
@@ -188,7 +195,33 @@ def write_readme(
         "",
     ]
     lines += box_section(eval_dir, rel, compare)
+    lines += preflight_section(policy_dir / "preflight")
     (policy_dir / "README.md").write_text("\n".join(lines))
+
+
+def preflight_section(pre: Path) -> list[str]:
+    """The preflight committed with the policy (`launch_scripts/preflight --out`), when there
+    is one: its verdict and figures, from its own report.json."""
+    f = pre / "report.json"
+    if not f.is_file():
+        return []
+    r = json.loads(f.read_text())
+    falls, not_tracking = r["falls"], r["not_tracking"]
+    return [
+        "",
+        "## Preflight",
+        "",
+        f"`launch_scripts/preflight --policy {r['policy']}` (the default battery over DDS, each"
+        f" scenario in its own network namespace): **{r['verdict']}**. {r['runs']} scenarios,"
+        f" {len(falls)} fell{(': ' + ', '.join(map(str, falls))) if falls else ''},"
+        f" {len(r['errors'])} broken, {r['tracking_share']:.0%} tracked within 0.15"
+        f"{(' (not: ' + ', '.join(map(str, not_tracking)) + ')') if not_tracking else ''};"
+        f" {r['wall_s']:.0f} s on {r['cpu_count']} cores, {r['jobs']} at a time, started"
+        f" {r['started']} at commit `{r['git_commit']}`. Report: `preflight/report.md`.",
+        "",
+        "![preflight: every scenario](preflight/heatmap_overview.png)",
+        "",
+    ]
 
 
 def _g(x: Any) -> str:
@@ -235,14 +268,18 @@ def _changes_section(changes: list[dict[str, Any]]) -> list[str]:
 
 
 def _ab_summary(prov: dict[str, Any]) -> str | None:
-    """The run's own A/B summary (`AB.md` in the source run folder), when it keeps one."""
+    """The run's own A/B summary (`AB.md` in the source run folder, or in the run a release
+    checkpoint was taken from: its parent), when it keeps one."""
     src = prov.get("source_run")
     if not src:
         return None
-    f = Path(src) / "AB.md"
-    if not f.is_absolute():
-        f = Path(__file__).resolve().parents[3] / f
-    return f.read_text() if f.is_file() else None
+    run = Path(src)
+    if not run.is_absolute():
+        run = Path(__file__).resolve().parents[3] / run
+    for f in (run / "AB.md", run.parent / "AB.md"):
+        if f.is_file():
+            return f.read_text()
+    return None
 
 
 def _box_dr_words(env: dict[str, Any]) -> str:
