@@ -27,7 +27,7 @@ REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def _default_policy() -> str:
-    trained = os.path.join(REPO, "weights", "reemc_walk_v1")
+    trained = os.path.join(REPO, "weights", "reemc_walk_v2")
     if os.path.exists(os.path.join(trained, "policy.json")):
         return trained
     return os.path.join(REPO, "weights", "random_init")

@@ -9,5 +9,5 @@ def pytest_configure(config: pytest.Config) -> None:
     config.addinivalue_line(
         "markers",
         "needs_trained_policy: closed-loop walking checks; they FAIL (never skip) while "
-        "weights/reemc_walk_v1 is missing. Deselect with -m 'not needs_trained_policy'.",
+        "weights/reemc_walk_v2 is missing. Deselect with -m 'not needs_trained_policy'.",
     )

@@ -1,9 +1,9 @@
 """Closed-loop walking in lockstep: the demo (sim_bridge + policy_node over DDS, inside its own
-`unshare -n` namespace) with weights/reemc_walk_v1, checked from /sim/ground_truth and
-/policy/state.
+`unshare -n` namespace) with the shipped policy (weights/reemc_walk_v2), checked from
+/sim/ground_truth and /policy/state.
 
 Marked `needs_trained_policy`: with the random policy these cannot pass, so they FAIL with a
-clear message while weights/reemc_walk_v1 is missing (never skip: a skipped walking check would
+clear message while weights/reemc_walk_v2 is missing (never skip: a skipped walking check would
 read as a pass). Until the policy exists, deselect them with `-m "not needs_trained_policy"`.
 
 The thresholds below are the lead engineer's to set (docs/ and README state the claims).
@@ -25,7 +25,7 @@ import test_bridge_dds as h
 ROOT = Path(__file__).resolve().parent.parent
 # REEMC_WALK_POLICY=weights/<other> runs the same checks against another export (e.g. a
 # candidate checkpoint, or random_init to see the harness fail on the thresholds)
-POLICY = Path(os.environ.get("REEMC_WALK_POLICY", ROOT / "weights" / "reemc_walk_v1")).resolve()
+POLICY = Path(os.environ.get("REEMC_WALK_POLICY", _sil.TRAINED_POLICY)).resolve()
 
 pytestmark = pytest.mark.needs_trained_policy
 

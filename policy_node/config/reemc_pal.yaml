@@ -10,7 +10,7 @@
 # (geometry_msgs/WrenchStamped in left_sole_link / right_sole_link).
 /**:
   ros__parameters:
-    policy_dir: weights/reemc_walk_v1
+    policy_dir: weights/reemc_walk_v2
     mode: realtime
     # PAL's topics
     joint_states_topic: /joint_states     # all joints; ours are matched by name

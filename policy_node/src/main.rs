@@ -61,7 +61,7 @@ ROS arguments (rcl's syntax, as `ros2 run` and `ros2 launch` pass them), after -
   --log-level [LOGGER:=]LEVEL, --log-config-file, --log-file-name, -e/--enclave,
   --enable-/--disable-{stdout,rosout,external-lib}-logs   accepted (logging is RUST_LOG's)
 With --check the resolved node name and topics are printed.
-Example: policy_node --check --ros-args -p policy_dir:=weights/reemc_walk_v1 \\
+Example: policy_node --check --ros-args -p policy_dir:=weights/reemc_walk_v2 \\
            -r /imu/data:=/base_imu -r __ns:=/reemc
 A real REEM-C (PAL's topics, IMU mount, leg controllers): --params-file config/reemc_pal.yaml";
 

@@ -1,6 +1,7 @@
 """Export Brax PPO parameters as the policy contract (docs/CONTRACT.md).
 
-    reemc-export --run training/runs/reemc_walk_v1 --out weights/reemc_walk_v1
+    reemc-export --run training/runs/reemc_walk_v2/release_570.2M --out weights/reemc_walk_v2 \
+        --name reemc_walk_v2                             # the shipped policy
     reemc-export --random --out weights/random_init      # randomly initialised, for integration
 
 Test vectors are computed with Brax's own deterministic inference function, so a reader that

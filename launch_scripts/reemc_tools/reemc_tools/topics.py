@@ -17,7 +17,7 @@ from sim_bridge import msgs
 #: repository root (launch_scripts/reemc_tools/reemc_tools/topics.py -> repo)
 ROOT = Path(__file__).resolve().parents[3]
 WEIGHTS = ROOT / "weights"
-TRAINED_POLICY = WEIGHTS / "reemc_walk_v1"
+TRAINED_POLICY = WEIGHTS / "reemc_walk_v2"
 RANDOM_POLICY = WEIGHTS / "random_init"
 
 
@@ -73,7 +73,7 @@ def ros_type_of_dds(dds_type: str) -> str | None:
 
 
 def default_policy() -> Path:
-    """weights/reemc_walk_v1 if it was exported, else the random policy."""
+    """weights/reemc_walk_v2 (the shipped policy) if it was exported, else the random policy."""
     if (TRAINED_POLICY / "policy.json").exists():
         return TRAINED_POLICY
     return RANDOM_POLICY

@@ -1,8 +1,10 @@
 """`reemc-eval`: evaluate an exported policy in plain MuJoCo, from the exported files and MJCF.
 
-    reemc-eval weights/reemc_walk_v1                  # full report into weights/reemc_walk_v1/eval/
-    reemc-eval weights/reemc_walk_v1 --quick          # a few commands, no pictures
-    reemc-eval weights/reemc_walk_v1 --box-only       # only the robustness box's sweep
+    reemc-eval weights/reemc_walk_v2                  # full report into weights/reemc_walk_v2/eval/
+    reemc-eval weights/reemc_walk_v2 --quick          # a few commands, no pictures
+    reemc-eval weights/reemc_walk_v2 --box-only       # only the robustness box's sweep
+    reemc-eval weights/reemc_walk_v2 --box --readme --compare weights/reemc_walk_v1/eval \
+        --baseline weights/reemc_walk_v1/eval         # how v2 was shipped (its README)
 
 The policy runs through `contract.Policy` (numpy, from policy.safetensors) — not through Brax —
 and the observation through the MDP definition training used, built from the exported
