@@ -47,17 +47,17 @@ def test_soak_two_minutes(tmp_path):
     )
     assert (out / "soak.png").stat().st_size > 10_000
     # The stack's part is strict: no DAMPING but a fall's (no stale sensor, no refused input).
-    # Whether the policy falls under a random joystick is the policy's part: reemc_walk_v1 falls
-    # on 2 of 20 random 20 s command sequences in plain MuJoCo (weights/reemc_walk_v1/eval/
-    # box_report.json; issue 13), so two minutes of it may hold one fall. The 1-hour soak's
-    # target of 0 falls is for the robust policy (reemc_walk_v2).
+    # The policy's part: the shipped reemc_walk_v2 walks every one of 20 random 20 s command
+    # sequences in plain MuJoCo (weights/reemc_walk_v2/eval/box_report.json) and fell 0 times
+    # in the 1-hour soak (BENCHMARKS §8), so two minutes of it hold no fall. (reemc_walk_v1
+    # falls on 2 of those 20 sequences: REEMC_WALK_POLICY does not apply here.)
     falls = [
         x
         for x in rep["safety_transitions"]
         if x["to"] == "DAMPING" and _kind(x["reason"]) in ("fall", "base_too_low")
     ]
     assert rep["damping_entries"] == len(falls), why
-    assert rep["falls"] <= 1, why
+    assert rep["falls"] == 0, why
     for who, g in rep["rss_growth_after_1min"].items():
         assert g is not None and g <= 0.05, f"{who} RSS grew {g}: {why}"
     assert rep["cmd_vel"]["lost"] == 0 and rep["cmd_vel"]["repeated"] == 0, why
