@@ -15,6 +15,7 @@ from sim_bridge import box
 from reemc_train.evaluate.criteria import release_verdicts, verdicts
 from reemc_train.evaluate.metrics import SETTLE_S
 from reemc_train.evaluate.rollout import Evaluator, Trace
+from reemc_train.export import REPO_ROOT
 
 matplotlib.use("Agg")  # offscreen; before pyplot
 import matplotlib.pyplot as plt  # noqa: E402
@@ -104,7 +105,7 @@ def write_readme(
         f"- Source run `{prov.get('source_run')}`, git commit `{prov.get('git_commit')}`.",
         f"- Gait clock: double support {meta['gait_clock']['double_support_s']} s, single support"
         f" {meta['gait_clock']['single_support_s']} s (cycle {meta['gait_clock']['cycle_s']} s).",
-        f"- Domain randomisation during training: {'on' if env['dr']['enabled'] else 'off'}"
+        f"- Domain randomisation during training: {'on' if dr['enabled'] else 'off'}"
         f" (friction {_g(dr['friction'])}, link masses x{_g(dr['mass_scale'])}, payload"
         f" {_g(dr['base_mass_add_kg'])} kg, kp x{_g(dr['kp_scale'])},"
         f" kd x{_g(dr['kd_scale'])},"
@@ -275,7 +276,7 @@ def _ab_summary(prov: dict[str, Any]) -> str | None:
         return None
     run = Path(src)
     if not run.is_absolute():
-        run = Path(__file__).resolve().parents[3] / run
+        run = REPO_ROOT / run  # the exporter records the run as given, from the repository
     for f in (run / "AB.md", run.parent / "AB.md"):
         if f.is_file():
             return f.read_text()
@@ -289,10 +290,10 @@ def _box_dr_words(env: dict[str, Any]) -> str:
         return ""
     change = env.get("cmd_change_s")
     return (
-        f" The robustness box (sim_bridge/box.py): whole-robot mass {dr['whole_mass_kg']} kg,"
-        f" effort limits {dr['effort_blend']} of the way from the URDF's to the MJCF's, IMU"
-        f" mounted up to {dr['imu_tilt_deg']} deg off in roll and pitch, sensor noise"
-        f" x{dr['noise_scale']}; each axis drawn from its whole range with probability"
+        f" The robustness box (sim_bridge/box.py): whole-robot mass {_g(dr['whole_mass_kg'])} kg,"
+        f" effort limits {_g(dr['effort_blend'])} of the way from the URDF's to the MJCF's, IMU"
+        f" mounted up to {_g(dr['imu_tilt_deg'])} deg off in roll and pitch, sensor noise"
+        f" x{_g(dr['noise_scale'])}; each axis drawn from its whole range with probability"
         f" {dr.get('box_full_prob', 1.0)}, else from its inner {dr.get('box_inner', 0.5):.0%};"
         + (f" commands changing every {change[0]:g}-{change[1]:g} s." if change else "")
     )
