@@ -88,11 +88,16 @@ def _lockstep_run(seed: int, ticks: int, cmd: tuple[float, float, float], bag: P
 
 def inner_determinism_and_bag_replay() -> None:
     _sil.assert_netns()
-    from reemc_tools.bag import Player, read_bag
+    from reemc_tools.bag import Player, read_bag, recorder_cyclone_config
 
     ticks = 250
     cmd = (0.4, -0.1, 0.3)
-    bag = Path(tempfile.mkdtemp()) / "run1"
+    tmp = Path(tempfile.mkdtemp())
+    # this process records: the recorder's socket buffer, as `reemc-bag record` and preflight
+    uri = recorder_cyclone_config(tmp)
+    if uri:
+        os.environ["CYCLONEDDS_URI"] = uri
+    bag = tmp / "run1"
     a, _, log_a = _lockstep_run(7, ticks, cmd, bag)
     b, _, _ = _lockstep_run(7, ticks, cmd, None)
     ca, cb = a.by_stamp("cmds"), b.by_stamp("cmds")
@@ -113,6 +118,10 @@ def inner_determinism_and_bag_replay() -> None:
     rec_by_stamp = {a.msgs.ns_from_time(m.header.stamp): list(m.position) for m in recorded}
     rec_actions = [list(m.decode().data) for m in read_bag(bag, ["/policy/action"])]
     assert len(rec_by_stamp) == ticks, f"bag holds {len(rec_by_stamp)} of {ticks} commands"
+    for topic in ("/joint_states", "/imu/data"):
+        stamps = {a.msgs.ns_from_time(m.decode().header.stamp) for m in msgs_ if m.topic == topic}
+        lost = sorted(set(rec_by_stamp) - stamps)
+        assert not lost, f"recorder lost {len(lost)} of {ticks} {topic}, e.g. {lost[:5]}"
     assert rec_actions == [list(x.data) for x in a.got["act"]], "bag actions = live actions"
 
     c = _sil.Observer()

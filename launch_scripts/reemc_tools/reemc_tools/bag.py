@@ -14,8 +14,10 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import signal
 import sys
+import tempfile
 import threading
 import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -174,8 +176,6 @@ def recorder_cyclone_config(out_dir: Path, rcvbuf: str = "4MB") -> str | None:
     """A CYCLONEDDS_URI for a recording process: the shipped loopback recipe plus a larger
     socket receive buffer (a Python recorder must not lose best-effort samples while a lockstep
     run streams at hundreds of ticks per second). None when the user chose their own config."""
-    import os
-
     from sim_bridge import dds
 
     if (
@@ -216,9 +216,15 @@ def resolve_specs(dp: Any, topics: Sequence[str], wait_s: float = 1.0) -> dict[s
 
 
 class Recorder:
-    """Records DDS topics into a BagWriter as the samples arrive (listener callbacks). Log times
-    are the DDS source timestamps (when the publisher wrote, host clock), so a replay keeps the
-    original order across topics."""
+    """Records DDS topics into a BagWriter. Log times are the DDS source timestamps (when the
+    publisher wrote, host clock), so a replay keeps the original order across topics.
+
+    A thread of its own takes the samples, never a DDS listener: a Python listener runs on
+    Cyclone's receive thread and needs the GIL there, so whenever this process is busy (an
+    observer deserialising, a loaded host) the receive thread stalls, the socket overflows and
+    every best-effort sample behind it is lost (a lockstep run on a loaded host kept 37 of 250
+    /joint_states). Taken from a thread, the samples wait in the readers' deep histories, in C,
+    and a slow recorder lags instead of dropping."""
 
     def __init__(
         self,
@@ -227,16 +233,18 @@ class Recorder:
         specs: Iterable[TopicSpec],
         on_message: Callable[[str, Any, int], None] | None = None,
     ) -> None:
-        from cyclonedds.core import Listener
+        from cyclonedds.core import InstanceState, ReadCondition, SampleState, ViewState, WaitSet
         from cyclonedds.sub import DataReader
         from cyclonedds.topic import Topic
         from sim_bridge import dds
 
         self.bag = bag
-        self._readers: list[Any] = []
+        self._readers: list[tuple[str, type, Any]] = []
         self._by_name: dict[str, Any] = {}
         self._on_message = on_message
         self.last_arrival = time.monotonic()
+        self._ws = WaitSet(dp)
+        self._conds: list[Any] = []
         for spec in specs:
             bag.add_topic(spec)
             # best effort matches every writer; a deep history so a slow recorder lags, not drops
@@ -244,10 +252,17 @@ class Recorder:
             if spec.transient_local:
                 qos = dds.rosout_qos()
             topic = Topic(dp, dds.dds_topic_name(spec.name), spec.twin)
-            listener = Listener(on_data_available=self._make_cb(spec.name, spec.twin))
-            r = DataReader(dp, topic, qos=qos, listener=listener)
-            self._readers.append(r)
+            r = DataReader(dp, topic, qos=qos)
+            cond = ReadCondition(r, ViewState.Any | InstanceState.Any | SampleState.Any)
+            self._ws.attach(cond)
+            self._conds.append(cond)
+            self._readers.append((spec.name, spec.twin, r))
             self._by_name[spec.name] = r
+        self._mask = SampleState.Any | ViewState.Any | InstanceState.Any
+        self._take_lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="bag-recorder", daemon=True)
+        self._thread.start()
 
     def wait_matched(self, names: Iterable[str], timeout_s: float) -> bool:
         """Wait until each named topic's reader has matched a writer (discovery done)."""
@@ -259,30 +274,38 @@ class Recorder:
             time.sleep(0.02)
         return False
 
-    def _make_cb(self, name: str, twin: type) -> Callable[[Any], None]:
-        """Take raw CDR (no Python decode/encode round trip: the recorder must keep up with a
-        lockstep run); decode only when a callback wants the message."""
-        from cyclonedds.core import InstanceState, SampleState, ViewState
+    def _run(self) -> None:
+        from cyclonedds.util import duration
 
-        mask = SampleState.Any | ViewState.Any | InstanceState.Any
+        while not self._stop.is_set():
+            self._ws.wait(duration(milliseconds=50))  # in C, GIL released
+            self._take_all()
 
-        def cb(reader: Any) -> None:
-            ret = _ddspy_take(reader._ref, mask, 256)
-            if isinstance(ret, int):
-                return
-            now = time.time_ns()
-            self.last_arrival = time.monotonic()
-            for data, info in ret:
-                if not info.valid_data:
-                    continue
-                # log time = the writer's source timestamp (same host clock): the original
-                # order and spacing across topics even when the recorder takes in batches
-                t = int(info.source_timestamp) if info.source_timestamp > 0 else now
-                self.bag.write(name, t, bytes(data))
-                if self._on_message is not None:
-                    self._on_message(name, twin.deserialize(data), t)
-
-        return cb
+    def _take_all(self) -> int:
+        """Take every sample waiting in every reader (raw CDR: no Python decode/encode round
+        trip; decode only when a callback wants the message). Returns how many were written."""
+        n = 0
+        with self._take_lock:
+            for name, twin, reader in self._readers:
+                while True:
+                    ret = _ddspy_take(reader._ref, self._mask, 256)
+                    if isinstance(ret, int) or not ret:
+                        break
+                    now = time.time_ns()
+                    self.last_arrival = time.monotonic()
+                    for data, info in ret:
+                        if not info.valid_data:
+                            continue
+                        # log time = the writer's source timestamp (same host clock): the
+                        # original order and spacing across topics when taken in batches
+                        t = int(info.source_timestamp) if info.source_timestamp > 0 else now
+                        self.bag.write(name, t, bytes(data))
+                        n += 1
+                        if self._on_message is not None:
+                            self._on_message(name, twin.deserialize(data), t)
+                    if len(ret) < 256:
+                        break
+        return n
 
     def wait_idle(self, idle_s: float = 0.5, max_s: float = 30.0) -> None:
         """Wait until nothing arrived for idle_s (the recorder caught up), at most max_s."""
@@ -291,6 +314,13 @@ class Recorder:
             time.sleep(0.05)
 
     def close(self) -> None:
+        """Stop the taking thread, write what is still waiting in the readers, close the bag."""
+        self._stop.set()
+        self._thread.join(timeout=5.0)
+        self._take_all()
+        for cond in self._conds:
+            self._ws.detach(cond)
+        self._conds.clear()
         self._readers.clear()
         self.bag.close()
 
@@ -424,6 +454,11 @@ class Player:
 def _cmd_record(a: argparse.Namespace) -> int:
     topics = a.topics or DEFAULT_RECORD
     out = Path(a.output or time.strftime("rosbag2_%Y_%m_%d-%H_%M_%S"))
+    # a larger socket receive buffer, as preflight's and the demo's recorders (the config file
+    # goes to a temporary folder: the bag directory must not exist yet)
+    uri = recorder_cyclone_config(Path(tempfile.mkdtemp(prefix="reemc-bag-")))
+    if uri:
+        os.environ["CYCLONEDDS_URI"] = uri
     dp = _participant()
     specs = resolve_specs(dp, topics)
     bag = BagWriter(out)
