@@ -208,6 +208,18 @@ def test_policy_readme_states_the_terminations_and_release_targets(tmp_path: Pat
     assert "| DR off: 0.5 m/s forward, mean vx within 0.05 m/s, no fall | 0.530 m/s" in text
     assert "grid tracking share >= the baseline's 91.7% | 91.7% | met |" in text
 
+    # --baseline, not --compare, is what the release targets are judged against when given
+    better = tmp_path / "better"
+    better.mkdir()
+    brep = json.loads(json.dumps(rep))
+    brep["dr_off"]["tracking_pass_share"] = 1.0
+    (better / "report.json").write_text(json.dumps(brep))
+    write_readme(pol, rep, pol / "eval", None, better)
+    text = (pol / "README.md").read_text()
+    assert "grid tracking share >= the baseline's 100.0% | 91.7% | **missed** |\n" in text
+    write_readme(pol, rep, pol / "eval", v1 / "eval", better)
+    assert "the baseline's 100.0% | 91.7% | **missed** | – |" in (pol / "README.md").read_text()
+
 
 def test_release_targets_judge_speed_and_tracking_against_the_baseline() -> None:
     """Issue 22: a successor's forward speed within 0.05 m/s at 1.0 and 0.5 m/s (DR off), and

@@ -70,14 +70,16 @@ def main(argv: list[str] | None = None) -> None:
         "--compare",
         type=Path,
         metavar="EVAL_DIR",
-        help="with --readme: another policy's eval folder, side by side",
+        help="with --readme: another policy's eval folder, side by side (and, without"
+        " --baseline, the one the README's release targets are judged against)",
     )
     p.add_argument(
         "--baseline",
         type=Path,
         metavar="EVAL_DIR",
         help="the policy this one would replace (its report.json): also judge issue 22's release"
-        " targets (forward speed at 1.0 and 0.5 m/s, grid tracking no worse than it)",
+        " targets (forward speed at 1.0 and 0.5 m/s, grid tracking no worse than it), printed"
+        " and, with --readme, in the README",
     )
     a = p.parse_args(argv)
     out = a.out or a.policy / "eval"
@@ -92,7 +94,7 @@ def main(argv: list[str] | None = None) -> None:
     else:
         rep = evaluate(a.policy, out, a.quick, not a.no_pictures)
     if a.readme:
-        write_readme(a.policy, rep, out, a.compare)
+        write_readme(a.policy, rep, out, a.compare, a.baseline)
     if a.summary_into:
         write_summary_into(a.summary_into, a.policy, rep)
     for k in ("dr_off", "dr_on"):

@@ -83,9 +83,16 @@ def filmstrip(ev: Evaluator, path: Path, n: int = 6) -> None:
 
 
 def write_readme(
-    policy_dir: Path, rep: dict[str, Any], eval_dir: Path, compare: Path | None = None
+    policy_dir: Path,
+    rep: dict[str, Any],
+    eval_dir: Path,
+    compare: Path | None = None,
+    baseline: Path | None = None,
 ) -> None:
-    """The policy's README: how it was made and how well it walks, from provenance and report."""
+    """The policy's README: how it was made and how well it walks, from provenance and report.
+    `compare`: another policy's eval folder, side by side; `baseline`: the eval folder of the
+    policy this one would replace, against which the release targets are judged (the compared
+    one when not given)."""
     prov = json.loads((policy_dir / "provenance.json").read_text())
     meta = json.loads((policy_dir / "policy.json").read_text())
     env = prov["env_config"]
@@ -164,10 +171,15 @@ def write_readme(
             g, o = theirs.get(crit, ("-", False))
             row += f" {g} ({'met' if o else 'missed'}) |"
         lines.append(row)
-    if base is not None:
-        # a successor's release targets (issue 22), judged against the policy compared with
-        for crit, got, ok in release_verdicts(rep, base):
-            lines.append(f"| {crit} | {got} | {'met' if ok else '**missed**'} | – |")
+    release_base = base
+    if baseline is not None and (baseline / "report.json").exists():
+        release_base = json.loads((baseline / "report.json").read_text())
+    if release_base is not None:
+        # a successor's release targets (issue 22), judged against the policy it would replace
+        for crit, got, ok in release_verdicts(rep, release_base):
+            lines.append(
+                f"| {crit} | {got} | {'met' if ok else '**missed**'} |" + (" – |" if theirs else "")
+            )
     for key, label in (("dr_off", "DR off"), ("dr_on", "DR on")):
         lines += [
             "",
