@@ -66,3 +66,29 @@ def test_a_robot_standing_first_starts_the_policy_later() -> None:
     assert moved_early < 0.1 and not o.fell  # holding the default pose: no walking yet
     assert o.vel[o.t > 2.5, 0].mean() > 0.3  # then the policy walks
     assert o.walk_start_s == 1.0
+
+
+def test_fall_labels_name_the_variant_and_the_command() -> None:
+    """A reader must be able to find a fall again: a list of `axis|kp_scale|0.6` four times
+    said which variant but not which of its commands."""
+    rows = [
+        {"group": "axis", "axis": "kp_scale", "value": "0.6", "variant": "kp_scale=0.6",
+         "command": [1.0, 0.0, 0.0], "fell": True},
+        {"group": "axis", "axis": "kp_scale", "value": "0.6", "variant": "kp_scale=0.6",
+         "command": [-0.3, 0.2, 0.0], "fell": True},
+        {"group": "corner", "axis": "3", "value": "", "variant": "corner3",
+         "command": [0.5, 0.3, -0.5], "fell": False},
+        {"group": "random", "axis": "8", "value": "", "variant": "nominal",
+         "command": [0.1, 0.2, 0.3], "fell": True},
+        {"group": "push", "axis": "90", "value": "200", "variant": "nominal",
+         "command": [0.5, 0.0, 0.0], "fell": True},
+    ]  # fmt: skip
+    rep = {"rows": rows}
+    assert box_sweep.fallen(rep) == [
+        "kp_scale=0.6 at (+1.0, +0.0, +0.0)",
+        "kp_scale=0.6 at (-0.3, +0.2, +0.0)",
+    ]
+    assert box_sweep.fallen(rep, ("random", "push")) == [
+        "random sequence 8",
+        "push from 90 deg, 200 N",
+    ]

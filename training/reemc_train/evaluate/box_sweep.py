@@ -128,10 +128,29 @@ def box_episodes(ev: Evaluator, quick: bool = False) -> list[Episode]:
     return eps
 
 
+BOX_GROUPS = ("nominal", "axis", "corner")
+
+
+def fall_label(row: dict[str, Any]) -> str:
+    """What a reader needs to find a fall again: the variant and the command it walked."""
+    if row["group"] == "random":
+        return f"random sequence {row['axis']}"
+    if row["group"] == "push":
+        return f"push from {row['axis']} deg, {row['value']} N"
+    c = ", ".join(f"{x:+.1f}" for x in row["command"])
+    return f"{row['variant']} at ({c})"
+
+
+def fallen(rep: dict[str, Any], groups: tuple[str, ...] = BOX_GROUPS) -> list[str]:
+    """The falls of a report's rows in these groups, labelled (reports written before the
+    labels carried the command have only `group|axis|value` in their `fallen` lists)."""
+    return [fall_label(r) for r in rep["rows"] if r["fell"] and r["group"] in groups]
+
+
 def _judge(rows: list[dict[str, Any]], tracked: bool) -> dict[str, Any]:
     n = len(rows)
     fell = [r for r in rows if r["fell"]]
-    out: dict[str, Any] = {"runs": n, "falls": len(fell), "fallen": [r["label"] for r in fell]}
+    out: dict[str, Any] = {"runs": n, "falls": len(fell), "fallen": [fall_label(r) for r in fell]}
     if tracked:
         ok = [not r["fell"] and r["err_max"] <= TRACKING_MAX for r in rows]
         out["tracking_share"] = sum(ok) / n if n else 0.0
@@ -148,7 +167,7 @@ def sweep(ev: Evaluator, quick: bool = False, duration_s: float = EPISODE_S) -> 
         s = _clip(o, RANDOM_S if o.episode.label.startswith("random") else duration_s)
         group, axis, value = o.episode.label.split("|")
         rows.append({**s, "group": group, "axis": axis, "value": value})
-    box_rows = [r for r in rows if r["group"] in ("nominal", "axis", "corner")]
+    box_rows = [r for r in rows if r["group"] in BOX_GROUPS]
     report = {
         "episode_s": duration_s,
         "axes": [a.__dict__ for a in box.AXES],

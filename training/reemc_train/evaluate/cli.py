@@ -36,9 +36,14 @@ def run_box(policy: Path, out: Path, quick: bool, pictures: bool) -> dict:
         box_sweep.plot_heatmaps(rep, out)
     for crit, got, ok in rep["verdicts"]:
         print(f"  [{'met' if ok else 'MISSED'}] {crit}: {got}")
-    for group in ("box", "random_commands", "pushes"):
-        if rep[group]["fallen"]:
-            print(f"  {group}: fell: {', '.join(rep[group]['fallen'][:20])}")
+    for name, groups in (
+        ("box", box_sweep.BOX_GROUPS),
+        ("random", ("random",)),
+        ("pushes", ("push",)),
+    ):
+        fell = box_sweep.fallen(rep, groups)
+        if fell:
+            print(f"  {name}: fell: {'; '.join(fell[:20])}")
     return rep
 
 

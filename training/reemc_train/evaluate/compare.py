@@ -20,6 +20,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+from reemc_train.evaluate import box_sweep
 from reemc_train.evaluate.criteria import grid_pass, grid_row, release_verdicts, verdicts
 
 
@@ -54,7 +55,7 @@ def arm_row(name: str, eval_dir: Path, baseline: dict[str, Any] | None = None) -
         "arm": name,
         "box_runs": box["box"]["runs"],
         "box_falls": box["box"]["falls"],
-        "box_fallen": box["box"]["fallen"],
+        "box_fallen": box_sweep.fallen(box),
         "box_tracking_share": box["box"]["tracking_share"],
         "random_falls": box["random_commands"]["falls"],
         "push_falls": box["pushes"]["falls"],

@@ -12,6 +12,7 @@ import numpy as np
 from PIL import Image
 from sim_bridge import box
 
+from reemc_train.evaluate import box_sweep
 from reemc_train.evaluate.criteria import release_verdicts, verdicts
 from reemc_train.evaluate.metrics import SETTLE_S
 from reemc_train.evaluate.rollout import Evaluator, Trace
@@ -349,8 +350,10 @@ def box_section(eval_dir: Path, rel: Path, compare: Path | None) -> list[str]:
             f" leg joint): {pal['falls']} falls in {pal['runs']} commands, tracking within"
             f" 0.15 on {pal['tracking_share']:.0%}.",
         ]
-    if rep["box"]["fallen"]:
-        lines += ["", "Fell: " + ", ".join(f"`{f}`" for f in rep["box"]["fallen"][:40]) + "."]
+    fell = box_sweep.fallen(rep)
+    if fell:
+        more = f" and {len(fell) - 40} more" if len(fell) > 40 else ""
+        lines += ["", "Fell: " + ", ".join(f"`{f}`" for f in fell[:40]) + more + "."]
     lines += ["", f"![box heatmaps]({rel}/box_heatmaps.png)", ""]
     return lines
 
