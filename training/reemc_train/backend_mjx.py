@@ -38,6 +38,7 @@ from reemc_train.run_folder import (
     hardware,
     load_checkpoint,
     plot_curves,
+    read_changes,
     save_checkpoint,
 )
 
@@ -304,7 +305,8 @@ def train_mjx(
     except TimeoutError as e:
         print(f"stopped: {e}; the last checkpoint is kept")
     (run / "hardware.txt").write_text(hardware() + "\n" + str(jax.devices()) + "\n")
-    plot_curves(run / "metrics.csv", run / "curves.png")
+    # its rows are Brax evaluations (fresh episodes each), not iterations after a reset
+    plot_curves(run / "metrics.csv", run / "curves.png", 0, read_changes(run))
 
 
 def make_networks_factory(

@@ -30,7 +30,14 @@ from reemc_train.config import PPOConfig, env_config_from_dict, ppo_config_from_
 from reemc_train.networks import make_networks
 from reemc_train.robot import Robot, load_robot
 from reemc_train.robot_state import robot_consts
-from reemc_train.run_folder import brax_params, git_commit, load_checkpoint
+from reemc_train.run_folder import (
+    brax_params,
+    git_commit,
+    load_checkpoint,
+    plot_curves,
+    read_changes,
+    warmup_iterations,
+)
 
 FORMAT = "reemc-walk-policy"
 FORMAT_VERSION = 1
@@ -237,12 +244,26 @@ def export_from_run(run: Path, out: Path, name: str | None = None) -> None:
         "wall_time_s": float(ts.wall_s),
         "hardware": meta.get("hardware"),
         "git_commit": git_commit(),
-        "changes": json.loads((run / "changes.json").read_text())
-        if (run / "changes.json").exists()
-        else [],
+        "changes": read_changes(run),
         "trained_on_mjcf_sha256": meta.get("mjcf_sha256"),
     }
     write_policy(out, brax_params(ts), cfg, ppo, prov, name)
+    # the curves up to this checkpoint (a release folder beside its run keeps no metrics.csv)
+    metrics = next(
+        (d / "metrics.csv" for d in (run, run.parent) if (d / "metrics.csv").exists()), None
+    )
+    if metrics is not None:
+        mjx = cfgd["profile"].get("backend") == "mjx"
+        period = json.loads((out / "policy.json").read_text())["control_period_s"]
+        warmup = 0 if mjx else warmup_iterations(cfg.episode_s, period, ppo.unroll_length)
+        plot_curves(
+            metrics,
+            out / "learning_curves.png",
+            warmup,
+            prov["changes"],
+            float(ts.env_steps),
+            ppo.unroll_length,
+        )
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -132,7 +132,69 @@ class MetricsLog:
             w.writerow(row)
 
 
-def plot_curves(metrics_csv: Path, out_png: Path) -> None:
+EPISODE_COLUMNS = ("episode_return", "episode_length", "fall_share")
+
+
+WARMUP_EPISODES = 3
+
+
+def warmup_iterations(episode_s: float, control_period_s: float, unroll_length: int) -> int:
+    """Iterations after every env was reset (a start or a resume) before the episode statistics
+    mean the policy again: for one episode length only short episodes can end, and the ends
+    stay bunched by the common start for a few more (three episode lengths: v2's curves still
+    dipped at each resume with one). Until then they read low (return, length) or high (fall
+    share) because of the reset."""
+    return WARMUP_EPISODES * math.ceil(episode_s / control_period_s / max(unroll_length, 1))
+
+
+def is_reset_row(row: dict[str, str], unroll_length: int) -> bool:
+    """The first iteration after every env was reset: marked `envs_reset` (the native route,
+    since 2026-12-24); in older rows, no finished episode (NaN) or a mean finished-episode
+    length within one unroll (every episode that ended, ended in the iteration's own steps,
+    which a trained policy shows only straight after a reset)."""
+    if row.get("envs_reset") not in (None, ""):
+        return float(row["envs_reset"]) > 0
+    ret, length = row.get("episode_return"), row.get("episode_length")
+    if ret in (None, "") or math.isnan(float(ret)):
+        return True
+    return length not in (None, "") and float(length) <= unroll_length
+
+
+def curve_mask(rows: list[dict[str, str]], warmup: int, unroll_length: int = 0) -> list[bool]:
+    """Which rows' episode statistics to plot: not the `warmup` iterations from a reset row."""
+    keep, since = [], None
+    for r in rows:
+        it = int(float(r.get("iteration") or 0))
+        if warmup and is_reset_row(r, unroll_length):
+            since = it
+        keep.append(since is None or it - since >= warmup)
+    return keep
+
+
+def rolling_median(y: list[float], window: int = 25) -> list[float]:
+    """A centred running median over the finite points (NaN where a point is not finite)."""
+    import numpy as np
+
+    a = np.asarray(y, dtype=float)
+    ok = np.flatnonzero(np.isfinite(a))
+    out = np.full(a.shape, np.nan)
+    h = window // 2
+    for j, i in enumerate(ok):
+        out[i] = np.median(a[ok[max(0, j - h) : j + h + 1]])
+    return out.tolist()
+
+
+def plot_curves(
+    metrics_csv: Path,
+    out_png: Path,
+    warmup: int = 0,
+    changes: list[dict[str, Any]] | None = None,
+    upto_steps: float | None = None,
+    unroll_length: int = 0,
+) -> None:
+    """The run's curves: each raw value faint, its running median bold. The episode statistics
+    skip `warmup` iterations after each reset of every env (`warmup_iterations`; otherwise every
+    resume draws a spike), and dotted lines mark the env steps of the run's `changes`."""
     # matplotlib only where a picture is drawn: a training step or a checkpoint load need not
     # pay its import
     import matplotlib
@@ -142,30 +204,61 @@ def plot_curves(metrics_csv: Path, out_png: Path) -> None:
 
     with open(metrics_csv) as f:
         rows = list(csv.DictReader(f))
+    if upto_steps is not None:
+        rows = [r for r in rows if float(r["env_steps"]) <= upto_steps]
     if not rows:
         return
     x = [float(r["env_steps"]) / 1e6 for r in rows]
+    keep = curve_mask(rows, warmup, unroll_length)
 
     def col(k: str) -> list[float]:
-        return [float(r[k]) if r.get(k) not in (None, "") else math.nan for r in rows]
+        v = [float(r[k]) if r.get(k) not in (None, "") else math.nan for r in rows]
+        return (
+            [a if ok else math.nan for a, ok in zip(v, keep, strict=True)]
+            if k in (EPISODE_COLUMNS)
+            else v
+        )
+
+    def curve(a: Any, k: str, label: str | None = None) -> None:
+        y = col(k)
+        (line,) = a.plot(x, y, alpha=0.25, lw=0.6)
+        a.plot(x, rolling_median(y), color=line.get_color(), lw=1.4, label=label)
 
     fig, ax = plt.subplots(2, 2, figsize=(13, 8))
-    ax[0, 0].plot(x, col("episode_return"))
+    curve(ax[0, 0], "episode_return")
     ax[0, 0].set_title("episode return")
-    ax[0, 1].plot(x, col("episode_length"))
+    curve(ax[0, 1], "episode_length")
     ax[0, 1].set_title("episode length (control steps)")
-    ax[1, 0].plot(x, col("fall_share"))
+    curve(ax[1, 0], "fall_share")
     ax[1, 0].set_title("share of episode ends that are falls")
     for n in mdp.REWARD_NAMES:
-        ax[1, 1].plot(x, col(f"reward/{n}"), label=n)
+        curve(ax[1, 1], f"reward/{n}", label=n)
     ax[1, 1].set_title("reward terms (weighted, mean per step)")
     ax[1, 1].legend(fontsize=6, ncol=2)
+    marks = sorted(
+        {float(c["at_env_steps"]) / 1e6 for c in changes or [] if c.get("at_env_steps") is not None}
+    )
+    marks = [m for m in marks if x[0] <= m <= x[-1]]
     for a in ax.flat:
-        a.set_xlabel("env steps (M)")
+        for m in marks:
+            a.axvline(m, color="grey", ls=":", lw=0.8)
+        a.set_xlabel("env steps (M)" + ("; dotted: a logged change" if marks else ""))
         a.grid(alpha=0.3)
+    if warmup:
+        fig.suptitle(
+            f"faint: per iteration; bold: running median of 25; episode statistics skip the"
+            f" {warmup} iterations after each reset of every env (start or resume)",
+            fontsize=9,
+        )
     fig.tight_layout()
     fig.savefig(out_png, dpi=90)
     plt.close(fig)
+
+
+def read_changes(run: Path) -> list[dict[str, Any]]:
+    """The run's changes.json ([] when it has none)."""
+    f = run / "changes.json"
+    return json.loads(f.read_text()) if f.exists() else []
 
 
 def log_change(run: Path, entry: dict[str, Any]) -> None:

@@ -45,7 +45,9 @@ from reemc_train.run_folder import (
     load_checkpoint,
     log_ppo_change,
     plot_curves,
+    read_changes,
     save_checkpoint,
+    warmup_iterations,
 )
 
 
@@ -95,8 +97,22 @@ def run_native(
         smoothing=0.1,
     )
 
+    warmup = warmup_iterations(env_cfg.episode_s, robot.control_period_s, ppo_cfg.unroll_length)
+
+    def curves() -> None:
+        plot_curves(
+            run / "metrics.csv",
+            run / "curves.png",
+            warmup,
+            read_changes(run),
+            unroll_length=ppo_cfg.unroll_length,
+        )
+
+    first = [True]  # this process's first iteration follows a reset of every env
+
     def on_iter(ts: TrainState, m: dict[str, float]) -> None:
-        log.write(m)
+        log.write({**m, "envs_reset": float(first[0])})
+        first[0] = False
         bar.update(int(ts.env_steps - bar.n))
         bar.set_postfix(
             ret=f"{m['episode_return']:.1f}",
@@ -107,7 +123,7 @@ def run_native(
             save_checkpoint(ckpt, ts, meta)
             if env.adr is not None:
                 env.adr.save(adr_file)
-            plot_curves(run / "metrics.csv", run / "curves.png")
+            curves()
 
     ts = train(
         env, ppo_cfg, steps, seed=seed, resume=resume, on_iteration=on_iter, deadline=deadline
@@ -115,7 +131,7 @@ def run_native(
     save_checkpoint(ckpt, ts, meta)
     if env.adr is not None:
         env.adr.save(adr_file)
-    plot_curves(run / "metrics.csv", run / "curves.png")
+    curves()
     bar.close()
     return ts
 

@@ -47,6 +47,33 @@ def test_cpu_smoke_training_improves_return_and_resumes(tmp_path: Path) -> None:
     rows2 = list(csv.DictReader(open(run / "metrics.csv")))
     assert len(rows2) == len(rows) + 2
     assert int(rows2[-1]["env_steps"]) == steps + 64 * 20 * 2
+    # each process's first iteration is marked: every env was reset there (the curves skip
+    # the episode statistics after it), and the export draws the curves up to its checkpoint
+    assert [float(r["envs_reset"]) for r in rows2] == [1.0] + [0.0] * (len(rows) - 1) + [1.0, 0.0]
+    assert (tmp_path / "pol" / "learning_curves.png").is_file()
+
+
+def test_curves_skip_the_episode_statistics_after_each_reset() -> None:
+    from reemc_train.run_folder import curve_mask, rolling_median, warmup_iterations
+
+    # 20 s episodes at 50 Hz, 20 steps per env per iteration: 50 iterations per episode
+    assert warmup_iterations(20.0, 0.02, 20) == 150
+
+    def row(it: int, length: float, reset: str = "") -> dict[str, str]:
+        return {"iteration": str(it), "episode_return": str(length * 4), "episode_length":
+                str(length), "envs_reset": reset}  # fmt: skip
+
+    rows = [row(i, 800) for i in range(1, 11)]
+    rows[3] = row(4, 15)  # an older log's resume: only episodes shorter than one unroll ended
+    rows[3]["envs_reset"] = ""
+    rows[6]["episode_return"] = "nan"  # an older log's resume: no episode ended at all
+    assert curve_mask(rows, 2, unroll_length=20) == [1, 1, 1, 0, 0, 1, 0, 0, 1, 1]
+    marked = [row(i, 800, "1.0" if i == 5 else "0.0") for i in range(1, 9)]
+    marked[1]["episode_length"] = "10"  # marked rows trust the mark, not the length
+    assert curve_mask(marked, 3, unroll_length=20) == [1, 1, 1, 1, 0, 0, 0, 1]
+    assert curve_mask(rows, 0, unroll_length=20) == [True] * 10
+    med = rolling_median([1.0, float("nan"), 3.0, 100.0, 5.0], window=3)
+    assert np.isnan(med[1]) and med[0] == 2.0 and med[2] == 3.0 and med[3] == 5.0
 
 
 def test_gpu_route_resumes_where_it_stopped(tmp_path: Path, robot: Robot) -> None:
