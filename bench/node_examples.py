@@ -2,6 +2,9 @@
 store their figures as JSON.
 
     python bench/node_examples.py --n 300000 --out bench/results/node_examples.json [--criterion]
+
+The latency example also times every shipped policy (`weights/reemc_walk_*`) side by side, each
+with its own network size (v1 is 128 x 4, v2 256 x 4), beside `weights/random_init`.
 """
 
 from __future__ import annotations
@@ -27,19 +30,46 @@ CRIT = re.compile(
     r" (?P<hi>[\d.]+) (?P<u3>\S+)\]"
 )
 UNIT = {"ns": 1e-3, "µs": 1.0, "us": 1.0, "ms": 1e3}
+POLICY = re.compile(
+    r"^policy (?P<name>\S+) \((?P<shape>[^,]+), (?P<kb>[\d.]+) kB\) (?P<what>mlp|tick):\s+"
+    r"p50 (?P<p50>[\d.]+) µs\s+p90 (?P<p90>[\d.]+)"
+    r"\s+p99 (?P<p99>[\d.]+)\s+min (?P<min>[\d.]+)"
+)
 
 
-def latency_example(n: int, timeout: float) -> dict[str, Any]:
+def shipped_policies() -> list[Path]:
+    return sorted(
+        d for d in (REPO / "weights").glob("reemc_walk_*") if (d / "policy.json").is_file()
+    )
+
+
+def latency_example(n: int, timeout: float, policies: list[Path]) -> dict[str, Any]:
     exe = REPO / "target" / "release" / "examples" / "latency"
     if not exe.exists():
         raise SystemExit(f"{exe} missing: cargo build --release -p policy_node --example latency")
+    rel = [str(p.relative_to(REPO)) for p in policies]
     r = proctree.run(  # a timeout ends cargo and what it started
-        [str(exe), str(n)], capture_output=True, text=True, timeout=timeout, check=True, cwd=REPO
+        [str(exe), str(n), *rel],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        check=True,
+        cwd=REPO,
     )
-    out: dict[str, Any] = {"command": f"target/release/examples/latency {n}", "rows": {}}
+    out: dict[str, Any] = {
+        "command": " ".join(["target/release/examples/latency", str(n), *rel]),
+        "rows": {},
+        "policies": {},
+    }
     for line in r.stdout.splitlines():
         if line.startswith("cpu dispatch"):
             out["dispatch"] = line.split(":", 1)[1].strip()
+        if pm := POLICY.match(line.strip()):
+            e = out["policies"].setdefault(
+                pm["name"], {"shape": pm["shape"], "weights_kb": float(pm["kb"])}
+            )
+            e[pm["what"]] = {k: float(pm[k]) for k in ("p50", "p90", "p99", "min")}
+            continue
         m = LINE.match(line.strip())
         if m:
             key = f"mlp {m['arch']}" if m["arch"] else "tick_walking"
@@ -94,12 +124,18 @@ def main() -> None:
     p.add_argument("--criterion", action="store_true")
     p.add_argument("--timeout", type=float, default=300)
     a = p.parse_args()
-    res: dict[str, Any] = {"latency_example": latency_example(a.n, a.timeout)}
+    policies = [*shipped_policies(), REPO / "weights" / "random_init"]
+    res: dict[str, Any] = {"latency_example": latency_example(a.n, a.timeout, policies)}
     if a.criterion:
         res["criterion"] = criterion(a.timeout)
     write_json(a.out, res)
     for k, v in res["latency_example"]["rows"].items():
         print(f"{k:24s} p50 {v['p50']:.2f} µs p99 {v['p99']:.2f}")
+    for k, v in res["latency_example"]["policies"].items():
+        print(
+            f"{k:16s} {v['shape']:24s} mlp p50 {v['mlp']['p50']:.2f} µs,"
+            f" tick {v['tick']['p50']:.2f}"
+        )
 
 
 if __name__ == "__main__":

@@ -183,6 +183,21 @@ def main() -> None:
             w("|---|---|---|---|---|")
             for k, v in le["rows"].items():
                 w(f"| {k} | {v['p50']:.2f} | {v['p90']:.2f} | {v['p99']:.2f} | {v['min']:.2f} |")
+            if le.get("policies"):
+                w("")
+                w(
+                    "Each shipped policy with its own network, side by side in the same run (ten"
+                    " alternating blocks):"
+                )
+                w("")
+                w("| policy | network | weights + biases | MLP p50 µs | p99 | tick p50 µs | p99 |")
+                w("|---|---|---|---|---|---|---|")
+                for k, v in le["policies"].items():
+                    m, t = v["mlp"], v["tick"]
+                    w(
+                        f"| {k} | {v['shape']} | {v['weights_kb']:.1f} kB | {m['p50']:.2f} |"
+                        f" {m['p99']:.2f} | {t['p50']:.2f} | {t['p99']:.2f} |"
+                    )
             if "criterion" in ex:
                 w("")
                 w(
