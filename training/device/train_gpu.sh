@@ -15,8 +15,9 @@
 # privileged state (training/reemc_train/privileged.py). Resuming a symmetric checkpoint keeps
 # its actor and starts a new critic, its normaliser measured on a short rollout first;
 # CRITIC=actor is the paper's symmetric one. Brax's trainer has no frozen-actor warm-up.
-# A carried checkpoint keeps its networks' sizes (a widened actor too). Brax's trainer has no
-# place for the mirror loss of the CPU route (reemc_train/symmetry.py): here it is not charged.
+# A carried checkpoint keeps its networks' sizes (a widened actor too). SYMMETRY=1.0 (default,
+# reemc_walk_v2's weight) charges the CPU route's mirror loss (reemc_train/symmetry.py), added to
+# Brax's PPO loss (backend_mjx.mirror_loss_in_brax); SYMMETRY=0 trains with Brax's loss alone.
 set -uo pipefail
 minutes="${1:-9}"
 profile="${PROFILE:-gpu}"
@@ -44,7 +45,7 @@ run="$out/run"
 if [ -n "${RESUME:-}" ]; then mkdir -p "$run"; cp "$RESUME"/checkpoint.pkl "$run"/; fi
 start=$(date +%s)
 python3 -m reemc_train.train --profile "$profile" --run "$run" --minutes "$minutes" --quiet \
-  --dr "${DR:-box}" --critic "${CRITIC:-privileged}" \
+  --dr "${DR:-box}" --critic "${CRITIC:-privileged}" --symmetry "${SYMMETRY:-1.0}" \
   ${STEPS:+--steps "$STEPS"} --export "$run/policy"
 rc=$?
 echo "train exit $rc after $(( $(date +%s) - start )) s"

@@ -7,10 +7,12 @@ same layout the native backend gets from `mujoco.rollout`, and calls the same MD
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import json
 import pickle
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -26,7 +28,7 @@ from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 from mujoco import mjx
 
-from reemc_train import actuation, mdp, privileged
+from reemc_train import actuation, mdp, privileged, symmetry
 from reemc_train.config import PPOConfig
 from reemc_train.networks import critic_stats, make_networks, with_critic_key
 from reemc_train.robot import Robot, load_robot
@@ -54,6 +56,48 @@ def patch_jax_for_brax() -> None:
         return jax.tree.map(lambda y: jax.device_put(jnp.stack([y] * len(devices)), sh), x)
 
     jax.device_put_replicated = device_put_replicated  # type: ignore[attr-defined]
+
+
+@contextlib.contextmanager
+def mirror_loss_in_brax(robot: Robot, coef: float, actor_key: str | None) -> Iterator[None]:
+    """For the length of one `ppo.train`, Brax's PPO loss plus `coef` x the native route's mirror
+    loss (`symmetry.symmetry_loss`, on the same batch, the same observation's mirror). Brax's
+    trainer takes no extra loss term, but it builds its loss from `losses.compute_ppo_loss` when
+    `train` is called, so that is the one name replaced here, and put back after."""
+    if not coef:
+        yield
+        return
+    mirror = symmetry.Mirror.of(robot)
+    original = ppo_losses.compute_ppo_loss
+    traced = [0]
+
+    def with_mirror(
+        params: Any, normalizer_params: Any, data: Any, rng: Any, ppo_network: Any, **kw: Any
+    ) -> tuple[jax.Array, dict[str, Any]]:
+        traced[0] += 1  # at trace time: the jitted update holds the term
+        total, metrics = original(params, normalizer_params, data, rng, ppo_network, **kw)
+        sym = symmetry.symmetry_loss(
+            ppo_network.policy_network.apply,
+            normalizer_params,
+            params.policy,
+            data.observation,
+            mirror,
+            actor_key,
+        )
+        total = total + coef * sym
+        return total, {**metrics, "total_loss": total, "symmetry_loss": sym}
+
+    ppo_losses.compute_ppo_loss = with_mirror
+    print(f"the mirror loss (weight {coef:g}) is added to Brax's PPO loss", flush=True)
+    try:
+        yield
+    finally:
+        ppo_losses.compute_ppo_loss = original
+    if not traced[0]:
+        raise RuntimeError(
+            "Brax's ppo.train did not build its loss from losses.compute_ppo_loss: the mirror"
+            " loss was not charged (a Brax that changed how it builds the loss)"
+        )
 
 
 class ReemcMjxEnv(Env):
@@ -271,36 +315,38 @@ def train_mjx(
     episode_length = int(
         prof.get("episode_length", round(env_cfg.episode_s / robot.control_period_s))
     )
+    actor_key = privileged.ACTOR_KEY if critic else None
     try:
-        _, params, _ = ppo.train(
-            environment=env,
-            num_timesteps=steps - done_steps,
-            num_evals=num_evals,
-            episode_length=episode_length,
-            num_eval_envs=int(prof.get("num_eval_envs", 128)),
-            restore_params=restore,
-            restore_value_fn=restore_value,
-            num_envs=ppo_cfg.num_envs,
-            batch_size=int(prof.get("batch_size", 256)),
-            num_minibatches=ppo_cfg.num_minibatches,
-            unroll_length=ppo_cfg.unroll_length,
-            num_updates_per_batch=ppo_cfg.num_updates_per_batch,
-            learning_rate=ppo_cfg.learning_rate,
-            entropy_cost=ppo_cfg.entropy_cost,
-            discounting=ppo_cfg.discounting,
-            gae_lambda=ppo_cfg.gae_lambda,
-            clipping_epsilon=ppo_cfg.clipping_epsilon,
-            max_grad_norm=ppo_cfg.max_grad_norm,
-            reward_scaling=ppo_cfg.reward_scaling,
-            normalize_observations=True,
-            network_factory=net_factory,
-            randomization_fn=functools.partial(randomization_fn, robot, env_cfg)
-            if env_cfg.dr.enabled
-            else None,
-            progress_fn=progress,
-            policy_params_fn=policy_params_fn,
-            seed=seed,
-        )
+        with mirror_loss_in_brax(robot, ppo_cfg.symmetry_coef, actor_key):
+            _, params, _ = ppo.train(
+                environment=env,
+                num_timesteps=steps - done_steps,
+                num_evals=num_evals,
+                episode_length=episode_length,
+                num_eval_envs=int(prof.get("num_eval_envs", 128)),
+                restore_params=restore,
+                restore_value_fn=restore_value,
+                num_envs=ppo_cfg.num_envs,
+                batch_size=int(prof.get("batch_size", 256)),
+                num_minibatches=ppo_cfg.num_minibatches,
+                unroll_length=ppo_cfg.unroll_length,
+                num_updates_per_batch=ppo_cfg.num_updates_per_batch,
+                learning_rate=ppo_cfg.learning_rate,
+                entropy_cost=ppo_cfg.entropy_cost,
+                discounting=ppo_cfg.discounting,
+                gae_lambda=ppo_cfg.gae_lambda,
+                clipping_epsilon=ppo_cfg.clipping_epsilon,
+                max_grad_norm=ppo_cfg.max_grad_norm,
+                reward_scaling=ppo_cfg.reward_scaling,
+                normalize_observations=True,
+                network_factory=net_factory,
+                randomization_fn=functools.partial(randomization_fn, robot, env_cfg)
+                if env_cfg.dr.enabled
+                else None,
+                progress_fn=progress,
+                policy_params_fn=policy_params_fn,
+                seed=seed,
+            )
         _save(run, params, steps, wall(), ppo_cfg, robot)
     except TimeoutError as e:
         print(f"stopped: {e}; the last checkpoint is kept")

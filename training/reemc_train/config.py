@@ -80,8 +80,9 @@ class PPOConfig:
     # the policy's parameters stay as they are until this many env steps (a new critic warms up
     # on the actor's own experience before its advantages move the actor); 0: never frozen
     policy_frozen_until: int = 0
-    # weight of the mirror loss (`symmetry.symmetry_loss`, native trainer): the policy's mean
-    # at the mirrored observation should be the mirror of its mean; 0: not charged (still logged)
+    # weight of the mirror loss (`symmetry.symmetry_loss`; both trainers, on MJX added to Brax's
+    # loss by `backend_mjx.mirror_loss_in_brax`): the policy's mean at the mirrored observation
+    # should be the mirror of its mean; 0: not charged (the native trainer still logs it)
     symmetry_coef: float = 0.0
 
 

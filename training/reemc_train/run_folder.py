@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 import jax
+import numpy as np
 
 from reemc_train import box_draw, mdp
 from reemc_train.config import (
@@ -173,8 +174,6 @@ def curve_mask(rows: list[dict[str, str]], warmup: int, unroll_length: int = 0) 
 
 def rolling_median(y: list[float], window: int = 25) -> list[float]:
     """A centred running median over the finite points (NaN where a point is not finite)."""
-    import numpy as np
-
     a = np.asarray(y, dtype=float)
     ok = np.flatnonzero(np.isfinite(a))
     out = np.full(a.shape, np.nan)

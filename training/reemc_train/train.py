@@ -228,7 +228,8 @@ def main(argv: list[str] | None = None) -> None:
         metavar="COEF",
         help="weight of the mirror loss (reemc_train/symmetry.py: the policy's mean at the "
         "left-right mirrored observation should be the mirror of its mean), for a new or "
-        "resumed run; logged in changes.json; native trainer only",
+        "resumed run; logged in changes.json; both routes (on MJX it is added to Brax's PPO "
+        "loss)",
     )
     p.add_argument(
         "--learning-rate",
@@ -326,11 +327,6 @@ def main(argv: list[str] | None = None) -> None:
         ppo_cfg = changed
         saved = {**saved, "ppo": dataclasses.asdict(ppo_cfg)}
         cfg_file.write_text(json.dumps(saved, indent=1))
-    if prof["backend"] != "native" and ppo_cfg.symmetry_coef:
-        raise SystemExit(
-            "--symmetry: the mirror loss is in the native trainer; Brax's own (the MJX route) "
-            "has no place for it"
-        )
     deadline = time.time() + 60 * a.minutes if a.minutes else None
     t0 = time.time()
     if prof["backend"] != "native" and env_cfg.dr.enabled and env_cfg.dr.box_draw == "adr":

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import jax
 import numpy as np
+import pytest
 
 from reemc_train import mdp, privileged
 from reemc_train.config import PPOConfig
@@ -44,6 +45,8 @@ def test_two_devices_train_the_privileged_critic_and_export(tmp_path: Path, robo
         "privileged",
         "--dr",
         "box",
+        "--symmetry",
+        "1.0",
         "--quiet",
         "--steps",
         "2280",
@@ -53,6 +56,9 @@ def test_two_devices_train_the_privileged_critic_and_export(tmp_path: Path, robo
     p = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=1500)
     assert p.returncode == 0, p.stdout[-3000:] + p.stderr[-3000:]
     assert "the privileged critic starts" in p.stdout
+    # the mirror loss rides in Brax's PPO loss, on both devices (a Brax that stopped building
+    # its loss from losses.compute_ppo_loss would have failed the run)
+    assert "the mirror loss (weight 1) is added to Brax's PPO loss" in p.stdout
     # it ran on both devices
     assert (run / "hardware.txt").read_text().count("CpuDevice") == 2
     ts, _ = load_checkpoint(run / "checkpoint.pkl")
@@ -76,3 +82,65 @@ def test_two_devices_train_the_privileged_critic_and_export(tmp_path: Path, robo
     np.testing.assert_allclose(
         np.asarray(vectors["obs"][1]), np.asarray(ts.normalizer.mean[privileged.ACTOR_KEY]), 1e-6
     )
+
+
+def test_brax_s_loss_with_the_mirror_term_is_ppo_s_plus_the_weighted_mirror_loss(
+    robot: Robot,
+) -> None:
+    """`mirror_loss_in_brax` adds exactly coef x `symmetry.symmetry_loss` (the native route's
+    term) to Brax's PPO loss while it is active, and puts Brax's own back after."""
+    import jax.numpy as jnp
+    from brax.training import types
+    from brax.training.acme import running_statistics, specs
+    from brax.training.agents.ppo import losses as ppo_losses
+
+    from reemc_train import symmetry
+    from reemc_train.backend_mjx import mirror_loss_in_brax
+
+    cfg = PPOConfig(policy_hidden=(16,), value_hidden=(16,), critic="privileged")
+    sizes = {
+        privileged.ACTOR_KEY: (mdp.OBS_SIZE,),
+        privileged.CRITIC_KEY: (privileged.CRITIC_SIZE,),
+    }
+    net = make_networks(cfg, sizes, robot.nu)
+    from brax.training.agents.ppo.losses import PPONetworkParams
+
+    k = jax.random.split(jax.random.PRNGKey(3), 8)
+    params = PPONetworkParams(net.policy_network.init(k[0]), net.value_network.init(k[1]))
+    norm = running_statistics.init_state({n: specs.Array(v, jnp.float32) for n, v in sizes.items()})
+    b, t = 4, 5
+    obs = {n: jax.random.normal(k[2], (b, t, *v)) for n, v in sizes.items()}
+    data = types.Transition(
+        observation=obs,
+        action=jax.random.normal(k[3], (b, t, robot.nu)),
+        reward=jax.random.normal(k[4], (b, t)),
+        discount=jnp.ones((b, t)),
+        next_observation=obs,
+        extras={
+            "state_extras": {"truncation": jnp.zeros((b, t))},
+            "policy_extras": {
+                "raw_action": jax.random.normal(k[5], (b, t, robot.nu)),
+                "log_prob": jax.random.normal(k[6], (b, t)),
+                "distribution_params": jax.random.normal(k[6], (b, t, 2 * robot.nu)),
+            },
+        },
+    )
+    brax_own = ppo_losses.compute_ppo_loss
+    args = (params, norm, data, k[7])
+    base, _ = brax_own(*args, ppo_network=net)
+    mirror = symmetry.Mirror.of(robot)
+    sym = symmetry.symmetry_loss(
+        net.policy_network.apply, norm, params.policy, obs, mirror, privileged.ACTOR_KEY
+    )
+    assert float(sym) > 0.0
+    with mirror_loss_in_brax(robot, 0.5, privileged.ACTOR_KEY):
+        total, metrics = ppo_losses.compute_ppo_loss(*args, ppo_network=net)
+    assert float(total) == pytest.approx(float(base) + 0.5 * float(sym), rel=1e-5)
+    assert float(metrics["symmetry_loss"]) == pytest.approx(float(sym))
+    assert ppo_losses.compute_ppo_loss is brax_own
+    with mirror_loss_in_brax(robot, 0.0, privileged.ACTOR_KEY):  # weight 0: Brax's own, as is
+        assert ppo_losses.compute_ppo_loss is brax_own
+    # a trainer that never built its loss from that name: the run must not pass as mirrored
+    with pytest.raises(RuntimeError, match="mirror loss was not charged"):
+        with mirror_loss_in_brax(robot, 1.0, None):
+            pass
