@@ -88,15 +88,13 @@ def _lockstep_run(seed: int, ticks: int, cmd: tuple[float, float, float], bag: P
 
 def inner_determinism_and_bag_replay() -> None:
     _sil.assert_netns()
-    from reemc_tools.bag import Player, read_bag, recorder_cyclone_config
+    from reemc_tools.bag import Player, read_bag, use_recorder_cyclone_config
 
     ticks = 250
     cmd = (0.4, -0.1, 0.3)
     tmp = Path(tempfile.mkdtemp())
     # this process records: the recorder's socket buffer, as `reemc-bag record` and preflight
-    uri = recorder_cyclone_config(tmp)
-    if uri:
-        os.environ["CYCLONEDDS_URI"] = uri
+    use_recorder_cyclone_config(tmp)
     bag = tmp / "run1"
     a, _, log_a = _lockstep_run(7, ticks, cmd, bag)
     b, _, _ = _lockstep_run(7, ticks, cmd, None)

@@ -76,16 +76,17 @@ def mirror_loss_in_brax(robot: Robot, coef: float, actor_key: str | None) -> Ite
     ) -> tuple[jax.Array, dict[str, Any]]:
         traced[0] += 1  # at trace time: the jitted update holds the term
         total, metrics = original(params, normalizer_params, data, rng, ppo_network, **kw)
-        sym = symmetry.symmetry_loss(
+        return symmetry.add_symmetry_loss(
+            total,
+            metrics,
             ppo_network.policy_network.apply,
             normalizer_params,
-            params.policy,
+            params,
             data.observation,
             mirror,
+            coef,
             actor_key,
         )
-        total = total + coef * sym
-        return total, {**metrics, "total_loss": total, "symmetry_loss": sym}
 
     ppo_losses.compute_ppo_loss = with_mirror
     print(f"the mirror loss (weight {coef:g}) is added to Brax's PPO loss", flush=True)

@@ -198,12 +198,14 @@ def write_policy(
     ppo: PPOConfig,
     provenance: dict[str, Any],
     name: str | None = None,
-) -> None:
+) -> dict[str, Any]:
+    """The policy folder: contract, weights, test vectors, provenance. Returns the contract."""
     robot = load_robot()
     params = actor_params(params)
     out.mkdir(parents=True, exist_ok=True)
     name = name or out.name
-    (out / "policy.json").write_text(json.dumps(contract(robot, cfg, ppo, name), indent=1) + "\n")
+    meta = contract(robot, cfg, ppo, name)
+    (out / "policy.json").write_text(json.dumps(meta, indent=1) + "\n")
     save_file(tensors(params, robot.nu), str(out / "policy.safetensors"))
     (out / "test_vectors.json").write_text(json.dumps(test_vectors(params, ppo, robot, cfg)) + "\n")
     prov = {
@@ -215,6 +217,7 @@ def write_policy(
         "exported_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
     (out / "provenance.json").write_text(json.dumps(prov, indent=1) + "\n")
+    return meta
 
 
 def random_params(ppo: PPOConfig, seed: int) -> tuple[Any, Any, Any]:
@@ -247,15 +250,19 @@ def export_from_run(run: Path, out: Path, name: str | None = None) -> None:
         "changes": read_changes(run),
         "trained_on_mjcf_sha256": meta.get("mjcf_sha256"),
     }
-    write_policy(out, brax_params(ts), cfg, ppo, prov, name)
+    meta_out = write_policy(out, brax_params(ts), cfg, ppo, prov, name)
     # the curves up to this checkpoint (a release folder beside its run keeps no metrics.csv)
     metrics = next(
         (d / "metrics.csv" for d in (run, run.parent) if (d / "metrics.csv").exists()), None
     )
     if metrics is not None:
-        mjx = cfgd["profile"].get("backend") == "mjx"
-        period = json.loads((out / "policy.json").read_text())["control_period_s"]
-        warmup = 0 if mjx else warmup_iterations(cfg.episode_s, period, ppo.unroll_length)
+        # an MJX run's rows are Brax evaluations, fresh episodes each: nothing to skip
+        period = meta_out["control_period_s"]
+        warmup = (
+            0
+            if prov["backend"] == "mjx"
+            else warmup_iterations(cfg.episode_s, period, ppo.unroll_length)
+        )
         plot_curves(
             metrics,
             out / "learning_curves.png",

@@ -162,12 +162,17 @@ def train(
 
     def loss_with_symmetry(params: Any, normalizer: Any, data: types.Transition, key: jax.Array):
         total, metrics = loss_fn(params, normalizer, data, key)
-        sym = symmetry.symmetry_loss(
-            net.policy_network.apply, normalizer, params.policy, data.observation, mirror, actor_key
+        return symmetry.add_symmetry_loss(
+            total,
+            metrics,
+            net.policy_network.apply,
+            normalizer,
+            params,
+            data.observation,
+            mirror,
+            cfg.symmetry_coef,
+            actor_key,
         )
-        if cfg.symmetry_coef:  # a static choice: without it the gradients are PPO's own
-            total = total + cfg.symmetry_coef * sym
-        return total, {**metrics, "total_loss": total, "symmetry_loss": sym}
 
     grad_fn = jax.value_and_grad(loss_with_symmetry, has_aux=True)
 

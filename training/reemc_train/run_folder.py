@@ -262,10 +262,9 @@ def read_changes(run: Path) -> list[dict[str, Any]]:
 
 def log_change(run: Path, entry: dict[str, Any]) -> None:
     """Append one entry to the run's changes.json."""
-    log_file = run / "changes.json"
-    log = json.loads(log_file.read_text()) if log_file.exists() else []
+    log = read_changes(run)
     log.append(entry)
-    log_file.write_text(json.dumps(log, indent=1) + "\n")
+    (run / "changes.json").write_text(json.dumps(log, indent=1) + "\n")
 
 
 def _now() -> str:

@@ -134,6 +134,26 @@ class Mirror:
         return Mirror(obs=observation_mirror(joints), action=joints)
 
 
+def add_symmetry_loss(
+    total: jax.Array,
+    metrics: dict[str, Any],
+    policy_apply: Any,
+    normalizer: Any,
+    params: Any,
+    obs: Any,
+    mirror: Mirror,
+    coef: float,
+    actor_key: str | None = None,
+) -> tuple[jax.Array, dict[str, Any]]:
+    """PPO's loss and metrics with `coef` x `symmetry_loss` added (measured and logged at weight 0
+    too; not charged then): the one place either trainer adds the term. `params` is Brax's
+    `PPONetworkParams` (its `.policy`)."""
+    sym = symmetry_loss(policy_apply, normalizer, params.policy, obs, mirror, actor_key)
+    if coef:  # a static choice: without it the gradients are PPO's own
+        total = total + coef * sym
+    return total, {**metrics, "total_loss": total, "symmetry_loss": sym}
+
+
 def symmetry_loss(
     policy_apply: Any,
     normalizer: Any,

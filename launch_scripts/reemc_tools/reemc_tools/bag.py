@@ -191,6 +191,16 @@ def recorder_cyclone_config(out_dir: Path, rcvbuf: str = "4MB") -> str | None:
     return path.as_uri()
 
 
+def use_recorder_cyclone_config(out_dir: Path) -> str | None:
+    """Point this process's CYCLONEDDS_URI at `recorder_cyclone_config(out_dir)` (call it before
+    the first participant: Cyclone reads the config once per process). Returns the URI, None
+    where the user's own config stands."""
+    uri = recorder_cyclone_config(out_dir)
+    if uri is not None:
+        os.environ["CYCLONEDDS_URI"] = uri
+    return uri
+
+
 def resolve_specs(dp: Any, topics: Sequence[str], wait_s: float = 1.0) -> dict[str, TopicSpec]:
     """Topic names -> specs: the project's table, else the type a discovered writer offers."""
     from sim_bridge import dds
@@ -456,9 +466,7 @@ def _cmd_record(a: argparse.Namespace) -> int:
     out = Path(a.output or time.strftime("rosbag2_%Y_%m_%d-%H_%M_%S"))
     # a larger socket receive buffer, as preflight's and the demo's recorders (the config file
     # goes to a temporary folder: the bag directory must not exist yet)
-    uri = recorder_cyclone_config(Path(tempfile.mkdtemp(prefix="reemc-bag-")))
-    if uri:
-        os.environ["CYCLONEDDS_URI"] = uri
+    use_recorder_cyclone_config(Path(tempfile.mkdtemp(prefix="reemc-bag-")))
     dp = _participant()
     specs = resolve_specs(dp, topics)
     bag = BagWriter(out)

@@ -313,7 +313,7 @@ def run(a: argparse.Namespace) -> int:
     from cyclonedds.topic import Topic
     from sim_bridge import dds
 
-    from reemc_tools.bag import BagWriter, Recorder, recorder_cyclone_config
+    from reemc_tools.bag import BagWriter, Recorder, use_recorder_cyclone_config
 
     policy = Path(a.policy) if a.policy else default_policy()
     trained = is_trained(policy)
@@ -340,9 +340,7 @@ def run(a: argparse.Namespace) -> int:
     elif a.duration:
         total = a.duration
     child_env = dict(os.environ)  # the bridge and the node get the plain loopback config
-    rec_uri = recorder_cyclone_config(out)
-    if rec_uri is not None:
-        os.environ["CYCLONEDDS_URI"] = rec_uri
+    use_recorder_cyclone_config(out)
     dds_note = dds.configure_cyclone()
     where = "private namespace (lo only)" if netns.in_private_netns() else "HOST namespace"
     print(

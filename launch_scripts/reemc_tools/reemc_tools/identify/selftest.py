@@ -163,7 +163,7 @@ def run_session(
     from cyclonedds.topic import Topic
     from sim_bridge import dds, msgs
 
-    from reemc_tools.bag import BagWriter, Recorder, recorder_cyclone_config
+    from reemc_tools.bag import BagWriter, Recorder, use_recorder_cyclone_config
     from reemc_tools.topics import KNOWN_TOPICS, ROOT, load_contract, node_binary
 
     if not netns.in_private_netns():
@@ -214,10 +214,8 @@ def run_session(
         bridge_cmd += ["--harness", str(s.harness_m)]
     bridge_cmd += list(s.bridge_args)
 
-    rec_uri = recorder_cyclone_config(d)
     old_uri = os.environ.get("CYCLONEDDS_URI")
-    if rec_uri is not None:
-        os.environ["CYCLONEDDS_URI"] = rec_uri
+    use_recorder_cyclone_config(d)
     dds.configure_cyclone()
     dp = dds.make_participant(dds.domain_id_from_env())
     if old_uri is None:

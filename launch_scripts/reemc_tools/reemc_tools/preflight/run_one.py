@@ -180,15 +180,13 @@ def run(a: argparse.Namespace) -> int:
     from cyclonedds.topic import Topic
     from sim_bridge import dds, msgs
 
-    from reemc_tools.bag import BagWriter, Recorder, recorder_cyclone_config
+    from reemc_tools.bag import BagWriter, Recorder, use_recorder_cyclone_config
 
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     child_env = dict(os.environ, ROS_DISTRO="jazzy")
     child_env.setdefault("RUST_LOG", "info,rustdds=error,ros2_client=warn")
-    rec_uri = recorder_cyclone_config(out)
-    if rec_uri is not None:
-        os.environ["CYCLONEDDS_URI"] = rec_uri
+    use_recorder_cyclone_config(out)
     dds.configure_cyclone()
     dp = dds.make_participant(dds.domain_id_from_env())
     tr = Track()
