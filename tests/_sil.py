@@ -25,7 +25,6 @@ from reemc_tools.topics import TRAINED_POLICY as TRAINED_POLICY
 import test_bridge_dds as h
 
 ROOT = Path(__file__).resolve().parent.parent
-MJCF = ROOT / "sim_bridge" / "sim_bridge" / "model" / "reemc.xml"
 
 run_in_netns = h.run_in_netns
 assert_netns = h._assert_netns

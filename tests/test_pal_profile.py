@@ -18,13 +18,14 @@ from pathlib import Path
 from typing import Any
 
 from reemc_tools import proctree
+from reemc_tools.topics import policy_mjcf
 
 import _sil
 
 MODULE = "test_pal_profile"
 POLICY = _sil.TRAINED_POLICY
 PAL_PARAMS = _sil.ROOT / "policy_node" / "config" / "reemc_pal.yaml"
-MJCF = _sil.ROOT / "sim_bridge" / "sim_bridge" / "model" / "reemc.xml"
+MJCF = policy_mjcf(POLICY)
 TICKS = 200
 DT_NS = 20_000_000
 CMD = (0.4, 0.0, 0.2)

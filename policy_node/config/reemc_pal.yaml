@@ -25,7 +25,10 @@
     # root). With it the node checks the contract's MJCF hash and, each time STANDING settles,
     # the IMU mount above against gravity from the legs (imu_mount_check: check, limit 2 deg):
     # a REEM-C whose /base_imu frame is not what this file says refuses `walk`.
-    mjcf_path: sim_bridge/sim_bridge/model/reemc.xml
+    # The file the shipped policy's contract names: reemc_walk_v2 was trained on the model
+    # without leg collisions (its kinematics are reemc.xml's, a test); a policy trained on
+    # reemc.xml names that one instead.
+    mjcf_path: sim_bridge/sim_bridge/model/reemc_feet_only.xml
     # The legs' position JointTrajectoryControllers (/<controller>/command), six joints each.
     # PAL's default walking_controller must be stopped first (docs/DEPLOYING.md).
     controller_joints:

@@ -268,6 +268,8 @@ struct Oracle {
     estop: bool,
     /// DAMPING asked for (stop, e-stop) or reached, and no `reset` since.
     damping: bool,
+    /// DAMPING asked for or reached once: `auto_walk` may no longer start WALKING.
+    ever_damped: bool,
     /// A `walk` received, e-stop released and not damping, since the latest `reset` and the
     /// latest DAMPING, and not used yet.
     walk_ok: bool,
@@ -298,6 +300,7 @@ impl Oracle {
             max_rate,
             estop: false,
             damping: false,
+            ever_damped: false,
             walk_ok: false,
             phase: EstopPhase::Free,
             engaged_since_tick: false,
@@ -328,6 +331,7 @@ impl Oracle {
             }
             Operator::Stop => {
                 self.damping = true;
+                self.ever_damped = true;
                 self.walk_ok = false;
             }
             Operator::Reset => {
@@ -347,6 +351,7 @@ impl Oracle {
         self.estop = engaged;
         if engaged {
             self.damping = true;
+            self.ever_damped = true;
             self.walk_ok = false;
             self.engaged_since_tick = true;
             self.phase = EstopPhase::NeedRelease;
@@ -430,6 +435,7 @@ impl Oracle {
         }
         if r.mode == Mode::Damping {
             self.damping = true;
+            self.ever_damped = true;
             self.walk_ok = false;
         }
         self.engaged_since_tick = false;
@@ -466,7 +472,8 @@ impl Oracle {
     }
 
     /// WALKING entered: after a `walk` since the latest reset and DAMPING, or by `auto_walk`
-    /// after the whole stand; and not before release, reset, walk after an e-stop.
+    /// after the whole stand of the first start-up (never after any DAMPING: a reset never
+    /// starts motion by itself); and not before release, reset, walk after an e-stop.
     fn walking(&mut self, t: &Transition, now: f64) -> Result<(), String> {
         self.walks += 1;
         if t.from != Mode::Standing {
@@ -490,6 +497,11 @@ impl Oracle {
                 if !self.p.auto_walk {
                     return Err("WALKING by itself without auto_walk".into());
                 }
+                if self.ever_damped {
+                    return Err(
+                        "WALKING by itself after a DAMPING (auto_walk after a reset)".into(),
+                    );
+                }
                 if elapsed < ramp + self.p.stand_settle_s {
                     return Err(format!(
                         "auto walk {elapsed} s after STANDING (ramp {ramp})"
@@ -498,12 +510,8 @@ impl Oracle {
             }
             ref r => return Err(format!("WALKING for {r:?}")),
         }
-        match self.phase {
-            EstopPhase::Free => {}
-            EstopPhase::NeedWalk if t.reason == Reason::StandComplete => {
-                self.phase = EstopPhase::Free;
-            }
-            ph => return Err(format!("WALKING after an e-stop, at {ph:?}")),
+        if self.phase != EstopPhase::Free {
+            return Err(format!("WALKING after an e-stop, at {:?}", self.phase));
         }
         self.walk_ok = false;
         Ok(())
@@ -749,6 +757,8 @@ struct Model {
     walk: bool,
     /// STANDING since (s), ramp skipped.
     standing: Option<(f64, bool)>,
+    /// DAMPING reached once: the table's `auto_walk` row applies to the first start-up only.
+    damped: bool,
 }
 
 impl Model {
@@ -765,6 +775,7 @@ impl Model {
                 self.mode = m;
                 if m == Mode::Damping {
                     self.walk = false;
+                    self.damped = true;
                 }
             }
             Outcome::Remembered => self.walk = true,
@@ -793,6 +804,8 @@ struct MachineOracle {
     engaged_since_tick: bool,
     reset_since_tick: bool,
     phase: EstopPhase,
+    /// DAMPING asked for or reached once.
+    ever_damped: bool,
 }
 
 fn request_matches(o: Outcome, r: Request) -> bool {
@@ -830,6 +843,7 @@ fn step_world(w: &mut World, ev: Ev, p: &SafetyParams, snap: bool) -> Result<(),
                 Operator::Walk => {}
                 Operator::Stop => {
                     o.damping = true;
+                    o.ever_damped = true;
                     o.walk_ok = false;
                 }
                 Operator::Reset => {
@@ -856,6 +870,7 @@ fn step_world(w: &mut World, ev: Ev, p: &SafetyParams, snap: bool) -> Result<(),
             o.estop = b;
             if b {
                 o.damping = true;
+                o.ever_damped = true;
                 o.walk_ok = false;
                 o.engaged_since_tick = true;
                 o.phase = EstopPhase::NeedRelease;
@@ -909,7 +924,7 @@ fn step_world(w: &mut World, ev: Ev, p: &SafetyParams, snap: bool) -> Result<(),
                 let ramp = if skipped { 0.0 } else { p.stand_ramp_s };
                 let input = if elapsed >= ramp && w.model.walk {
                     Input::RampDoneWalk
-                } else if elapsed >= ramp + p.stand_settle_s && p.auto_walk {
+                } else if elapsed >= ramp + p.stand_settle_s && p.auto_walk && !w.model.damped {
                     Input::StandDoneAutoWalk
                 } else {
                     Input::StillStanding
@@ -948,24 +963,22 @@ fn step_world(w: &mut World, ev: Ev, p: &SafetyParams, snap: bool) -> Result<(),
                 if t.to == Mode::Walking {
                     let ok = match t.reason {
                         Reason::OperatorWalk => o.walk_ok,
-                        Reason::StandComplete => p.auto_walk,
+                        // a reset never starts motion by itself: auto_walk before any DAMPING
+                        Reason::StandComplete => p.auto_walk && !o.ever_damped,
                         _ => false,
                     };
                     if !ok || t.from != Mode::Standing {
                         return Err(format!("WALKING not asked for: {t}"));
                     }
-                    match o.phase {
-                        EstopPhase::Free => {}
-                        EstopPhase::NeedWalk if t.reason == Reason::StandComplete => {
-                            o.phase = EstopPhase::Free
-                        }
-                        ph => return Err(format!("WALKING after an e-stop at {ph:?}")),
+                    if o.phase != EstopPhase::Free {
+                        return Err(format!("WALKING after an e-stop at {:?}", o.phase));
                     }
                     o.walk_ok = false;
                 }
             }
             if w.m.mode() == Mode::Damping {
                 o.damping = true;
+                o.ever_damped = true;
                 o.walk_ok = false;
             }
             o.engaged_since_tick = false;
@@ -1002,11 +1015,68 @@ fn explore(w: &World, depth: usize, p: &SafetyParams, snap: bool, path: &mut Vec
     n
 }
 
+/// Where the exhaustive walk starts: WAITING, and states a short prefix reaches (so that a
+/// path like WALKING → e-stop → release → reset → walk fits in the depth).
+const STARTS: [(&str, &[Ev]); 4] = [
+    ("WAITING", &[]),
+    (
+        "WALKING",
+        &[Ev::TickOk, Ev::Walk, Ev::TickOk, Ev::TickOk, Ev::TickOk],
+    ),
+    (
+        "WALKING, e-stop latched",
+        &[
+            Ev::TickOk,
+            Ev::Walk,
+            Ev::TickOk,
+            Ev::TickOk,
+            Ev::TickOk,
+            Ev::EstopOn,
+            Ev::TickOk,
+        ],
+    ),
+    (
+        "WALKING by auto_walk, then stopped",
+        &[
+            Ev::TickOk,
+            Ev::TickOk,
+            Ev::TickOk,
+            Ev::TickOk,
+            Ev::Stop,
+            Ev::TickOk,
+        ],
+    ),
+];
+
+fn world() -> World {
+    World {
+        m: ModeMachine::new(),
+        model: Model {
+            mode: Mode::Waiting,
+            estop: false,
+            walk: false,
+            standing: None,
+            damped: false,
+        },
+        oracle: MachineOracle {
+            walk_ok: false,
+            damping: false,
+            estop: false,
+            engaged_since_tick: false,
+            reset_since_tick: false,
+            phase: EstopPhase::Free,
+            ever_damped: false,
+        },
+        now: 0.0,
+    }
+}
+
 #[test]
 fn safety_prop_exhaustive_mode_machine() {
     const DEPTH: usize = 6;
     let t0 = Instant::now();
     let mut total = 0;
+    let mut sets = 0;
     for auto_walk in [false, true] {
         for snap in [false, true] {
             let p = SafetyParams {
@@ -1015,32 +1085,67 @@ fn safety_prop_exhaustive_mode_machine() {
                 auto_walk,
                 ..policy_node::test_support::quick_safety_params()
             };
-            let w = World {
-                m: ModeMachine::new(),
-                model: Model {
-                    mode: Mode::Waiting,
-                    estop: false,
-                    walk: false,
-                    standing: None,
-                },
-                oracle: MachineOracle {
-                    walk_ok: false,
-                    damping: false,
-                    estop: false,
-                    engaged_since_tick: false,
-                    reset_since_tick: false,
-                    phase: EstopPhase::Free,
-                },
-                now: 0.0,
-            };
-            total += explore(&w, DEPTH, &p, snap, &mut Vec::new());
+            for (name, prefix) in STARTS {
+                let mut w = world();
+                for (i, ev) in prefix.iter().enumerate() {
+                    if let Err(e) = step_world(&mut w, *ev, &p, snap) {
+                        panic!("start {name:?}, prefix {:?}: {e}", &prefix[..=i]);
+                    }
+                }
+                // the prefix leads where its name says
+                let expect = match name {
+                    "WAITING" => Mode::Waiting,
+                    "WALKING" => Mode::Walking,
+                    _ => Mode::Damping,
+                };
+                assert_eq!(w.m.mode(), expect, "start {name:?}");
+                total += explore(&w, DEPTH, &p, snap, &mut prefix.to_vec());
+                sets += 1;
+            }
         }
     }
-    let full = 4 * EVENTS.len().pow(DEPTH as u32) as u64;
+    let full = sets * EVENTS.len().pow(DEPTH as u32) as u64;
     println!(
-        "safety properties, mode machine: every sequence of up to {DEPTH} of {} events, 4 parameter \
-         sets: {total} sequences ({full} of length {DEPTH}), {:.2} s",
+        "safety properties, mode machine: every sequence of up to {DEPTH} of {} events from {} \
+         start states, 4 parameter sets: {total} sequences ({full} of length {DEPTH}), {:.2} s",
         EVENTS.len(),
+        STARTS.len(),
         t0.elapsed().as_secs_f64()
     );
+}
+
+/// The sequence the issue named, spelled out: WALKING by `auto_walk`, e-stop, release, reset,
+/// the stand done: no WALKING until an operator `walk`.
+#[test]
+fn auto_walk_acts_on_the_first_start_up_only() {
+    let p = SafetyParams {
+        stand_ramp_s: 1.0,
+        stand_settle_s: 1.0,
+        auto_walk: true,
+        ..policy_node::test_support::quick_safety_params()
+    };
+    let mut w = world();
+    let run = |w: &mut World, evs: &[Ev]| {
+        for ev in evs {
+            step_world(w, *ev, &p, false).unwrap();
+        }
+    };
+    run(&mut w, &[Ev::TickOk, Ev::TickOk, Ev::TickOk]);
+    assert_eq!(w.m.mode(), Mode::Walking, "auto_walk on the first start-up");
+    run(&mut w, &[Ev::EstopOn, Ev::TickOk]);
+    assert_eq!(w.m.mode(), Mode::Damping);
+    // release, reset: WAITING, and STANDING in the same tick (the sensors are fine)
+    run(&mut w, &[Ev::EstopOff, Ev::Reset, Ev::TickOk]);
+    assert_eq!(w.m.mode(), Mode::Standing);
+    run(
+        &mut w,
+        &[Ev::TickOk, Ev::TickOk, Ev::TickOk, Ev::TickOk, Ev::TickOk],
+    );
+    assert_eq!(
+        w.m.mode(),
+        Mode::Standing,
+        "a reset never starts motion by itself"
+    );
+    run(&mut w, &[Ev::Walk, Ev::TickOk]);
+    assert_eq!(w.m.mode(), Mode::Walking);
 }

@@ -87,6 +87,14 @@ AXES: tuple[Axis, ...] = (
     Axis("imu_roll_deg", -3.0, 3.0, 0.0, "deg", "IMU mounting error, roll"),
     Axis("imu_pitch_deg", -3.0, 3.0, 0.0, "deg", "IMU mounting error, pitch"),
     Axis("noise_scale", 0.0, 2.0, 1.0, "x training DR", "sensor noise"),
+    Axis(
+        "encoder_offset_rad",
+        -0.02,
+        0.02,
+        0.0,
+        "rad",
+        "joint zero off after calibration: every leg joint reads its angle shifted by this",
+    ),
 )
 AXIS: dict[str, Axis] = {a.name: a for a in AXES}
 

@@ -13,6 +13,7 @@ variant was already applied to (the scales would compound).
 from __future__ import annotations
 
 import copy
+import functools
 import json
 import math
 from collections.abc import Mapping
@@ -400,6 +401,10 @@ class Variant:
                 float(axes.get("imu_pitch_deg", 0.0)),
                 0.0,
             )
+        if "encoder_offset_rad" in axes and axes["encoder_offset_rad"] != 0.0:
+            # every leg joint reads its angle shifted alike (the box's worst case: one sign)
+            off = float(axes["encoder_offset_rad"])
+            kw["encoder_offsets"] = tuple((j, off) for j in _leg_joints())
         if name is None:
             name = "+".join(f"{k}={axes[k]:g}" for k in sorted(axes)) or "nominal"
         return Variant(name=name, **kw)
@@ -407,6 +412,14 @@ class Variant:
 
 # --------------------------------------------------------------------------------------------
 # helpers
+
+
+@functools.cache
+def _leg_joints() -> tuple[str, ...]:
+    """The MJCF's actuated joints, in actuator order."""
+    from sim_bridge.model import MODEL_PATH, leg_joint_names, load_model
+
+    return tuple(leg_joint_names(load_model(MODEL_PATH)))
 
 
 def set_floor_friction(model: mujoco.MjModel, mu: float) -> None:

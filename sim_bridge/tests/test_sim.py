@@ -3,12 +3,13 @@
 import dataclasses
 import random
 import time
+from pathlib import Path
 
 import mujoco
 import numpy as np
 import pytest
 
-from sim_bridge.model import MODEL_PATH, leg_joint_names, load_model
+from sim_bridge.model import FEET_ONLY_PATH, MODEL_PATH, leg_joint_names, load_model
 from sim_bridge.sim import (
     CommandRejected,
     FaultConfig,
@@ -157,17 +158,19 @@ def test_reading_sensors_does_not_change_the_physics(model):
     np.testing.assert_array_equal(a.data.qpos, b.data.qpos)
 
 
-def floating(model: mujoco.MjModel) -> Sim:
+def floating(model: mujoco.MjModel | None = None, path: Path = MODEL_PATH) -> Sim:
     """The robot held in the air with gravity off, so each leg joint can move freely."""
-    m = mujoco.MjModel.from_xml_path(str(MODEL_PATH))
+    m = mujoco.MjModel.from_xml_path(str(path))
     m.opt.gravity[:] = 0.0
     sim = Sim(model=m)
     sim.reset(base_height=1.5)
     return sim
 
 
-def test_shuffled_partial_commands_move_exactly_the_named_joints(model):
-    sim = floating(model)
+def test_shuffled_partial_commands_move_exactly_the_named_joints():
+    # the model without leg collisions: the random goals below would put one leg into the other
+    # (reemc.xml stops it there, as a robot would); this test is about which joints move
+    sim = floating(path=FEET_ONLY_PATH)
     rng = random.Random(3)
     names = list(sim.joint_names)
     rng.shuffle(names)

@@ -249,7 +249,11 @@ def test_friction_sets_floor_and_contact_pairs():
     sim = Sim(SimConfig(variant=Variant(friction=0.3)), model=m)
     floor = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "floor")
     assert sim.model.geom_friction[floor, 0] == 0.3
-    assert np.all(sim.model.pair_friction[:, 0:2] == 0.3)
+    with_floor = [p for p in range(m.npair) if floor in (m.pair_geom1[p], m.pair_geom2[p])]
+    assert len(with_floor) == 8  # both feet, knees, thighs, the base and the torso
+    assert np.all(sim.model.pair_friction[with_floor, 0:2] == 0.3)
+    others = [p for p in range(m.npair) if p not in with_floor]  # leg on leg: untouched
+    assert np.all(sim.model.pair_friction[others] == m.pair_friction[others])
     assert m.geom_friction[floor, 0] == 1.0  # the caller's model is untouched
 
     def foot_travel(mu: float) -> float:

@@ -51,6 +51,7 @@ def training_ranges(dr: DomainRandomization, model_mass: float) -> jax.Array:
         "imu_roll_deg": (-t, t, 0.0),
         "imu_pitch_deg": (-t, t, 0.0),
         "noise_scale": (*dr.noise_scale, 1.0),
+        "encoder_offset_rad": (-dr.encoder_offset_rad, dr.encoder_offset_rad, 0.0),
     }
     return jnp.array([rows[n] for n in AXES], jnp.float32)
 

@@ -125,7 +125,13 @@ SETTABLE_ENV = (
 
 # DomainRandomization fields `--set dr.KEY=VALUE` may change: how the box is drawn, not what the
 # policy observes
-SETTABLE_DR = ("box_full_prob", "box_inner", "push_velocity", "box_mixture")
+SETTABLE_DR = (
+    "box_full_prob",
+    "box_inner",
+    "push_velocity",
+    "box_mixture",
+    "encoder_offset_rad",
+)
 
 
 def parse_value(what: str, text: str, current: Any) -> Any:

@@ -73,6 +73,10 @@ class RewardWeights:
     # there: v2 at 486M lifted its right foot once per clock cycle, 65 % of the time, and
     # walked 0.83 m in 20 s.
     stand_feet_down: float = 0.0
+    # not in the paper: left-right leg pairs touching (the MJCF's self_* contact sensors, 0-6
+    # per period). With leg collisions in the model a touch already trips the robot; this
+    # charges it before it falls (issue 33's A/B)
+    self_contact: float = 0.0
 
 
 # The paper's weights on the two clock-indicator terms (0.02, 0.2) are too small to shape a gait
@@ -142,6 +146,9 @@ class DomainRandomization:
     joint_damping_scale: tuple[float, float] | None = None
     armature_scale: tuple[float, float] | None = None
     frictionloss_nm: tuple[float, float] | None = None
+    # per episode and joint: the encoder reads its angle shifted by up to this (rad, uniform
+    # within +-), as a calibrated robot's joint zero is off by a few mrad; 0: none (v1, v2)
+    encoder_offset_rad: float = 0.0
 
     def follows_scenarios(self) -> bool:
         """The physics and per-episode axes follow one scenario per variant (`box_draw`): the

@@ -79,7 +79,7 @@ def observation(
     # what an IMU mounted as `ms.imu_quat` in the base frame reports, in its own frame
     gyro = quat_rotate_inverse(ms.imu_quat, rs.gyro)
     grav = quat_rotate_inverse(ms.imu_quat, projected_gravity(rs.base_quat))
-    q, qd = rs.q, rs.qd
+    q, qd = rs.q + ms.q_offset, rs.qd
     if noise_rng is not None and cfg.dr.enabled:
         k = jax.random.split(noise_rng, 4)
         f = ms.noise_scale
@@ -304,6 +304,26 @@ def latency_draw(
     return jnp.floor(box_uniform(dr, key, (lo, hi + 1.0), float(lo))).astype(jnp.int32)
 
 
+def encoder_offsets(
+    dr: DomainRandomization, key: jax.Array, nu: int, scenario: jax.Array | None = None
+) -> jax.Array:
+    """Per-episode encoder offsets (rad), each joint its own sign: uniform within
+    +-`encoder_offset_rad` (inner box: toward 0), or as far as the scenario's position on the
+    box's `encoder_offset_rad` axis."""
+    lim = dr.encoder_offset_rad
+    if not dr.enabled or lim <= 0.0:
+        return jnp.zeros(nu)
+    if _mixture(dr, scenario):
+        assert scenario is not None
+        k_sign, k_jit = jax.random.split(key)
+        reach = jnp.abs(scenario[box_draw.IDX["encoder_offset_rad"]])
+        sign = jnp.where(jax.random.uniform(k_sign, (nu,)) < 0.5, -1.0, 1.0)
+        j = box_draw.JOINT_JITTER
+        p = jnp.clip(reach + jax.random.uniform(k_jit, (nu,), minval=-j, maxval=j), 0.0, 1.0)
+        return sign * p * lim
+    return box_uniform(dr, key, (-lim, lim), 0.0, (nu,))
+
+
 def _next_command_tick(
     cfg: EnvConfig, rc: RobotConsts, tick: jax.Array, rng: jax.Array
 ) -> jax.Array:
@@ -325,6 +345,8 @@ def reset_mdp(
     the box (`box_draw`), for the per-episode axes when the draw is a mixture."""
     k_cmd, k_push, k_next = jax.random.split(rng, 3)
     k_imu, k_noise, k_change = jax.random.split(jax.random.fold_in(rng, 7), 3)
+    # its own fold, so every other draw stays as it was before offsets existed
+    k_offset = jax.random.fold_in(rng, 11)
     noise_lo, noise_hi = cfg.dr.noise_scale
     noise = box_uniform(cfg.dr, k_noise, (noise_lo, noise_hi), 1.0)
     if _mixture(cfg.dr, scenario):
@@ -345,6 +367,7 @@ def reset_mdp(
         imu_quat=imu_mount(cfg, k_imu, scenario),
         noise_scale=noise,
         next_cmd_tick=_next_command_tick(cfg, rc, jnp.zeros((), jnp.int32), k_change),
+        q_offset=encoder_offsets(cfg.dr, k_offset, rc.default_q.shape[0], scenario),
     )
 
 
@@ -405,6 +428,7 @@ def step_mdp(
         imu_quat=ms.imu_quat,
         noise_scale=ms.noise_scale,
         next_cmd_tick=next_cmd,
+        q_offset=ms.q_offset,
     )
     obs = observation(cfg, rc, rs, new_ms, k_noise)
     truncated = tick >= int(round(cfg.episode_s / rc.dt))

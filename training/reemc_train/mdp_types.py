@@ -52,6 +52,9 @@ class RobotState(NamedTuple):
     foot_linvel: jax.Array  # (2, 3) world
     foot_pos: jax.Array  # (2, 3) world
     head_pos: jax.Array  # (3,) world
+    # left-right leg pairs in contact this period (the MJCF's self_* contact sensors; 0 for a
+    # model without them)
+    self_contact: jax.Array | float = 0.0  # ()
 
 
 class MdpState(NamedTuple):
@@ -71,3 +74,6 @@ class MdpState(NamedTuple):
     imu_quat: jax.Array  # (4,) w x y z
     noise_scale: jax.Array  # ()
     next_cmd_tick: jax.Array  # int32, when `cmd_change_s` is set
+    # per-episode encoder offsets: each joint reads its angle shifted by this (rad), as the
+    # bridge's variants' `encoder_offsets` do (`DomainRandomization.encoder_offset_rad`)
+    q_offset: jax.Array | float = 0.0  # (12,) or 0

@@ -107,6 +107,8 @@ def raw_terms(
         * jnp.minimum(jnp.sqrt(jnp.sum(v_xy**2) + 1e-12) + jnp.abs(yaw_rate_world), 2.0),
         # feet in the air when the command says stand (0, 1 or 2)
         "stand_feet_down": standing_cmd * jnp.sum(~now_contact),
+        # left-right leg pairs touching (0-6)
+        "self_contact": jnp.asarray(rs.self_contact, jnp.float32),
     }
 
 

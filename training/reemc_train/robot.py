@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import mujoco
@@ -52,8 +53,10 @@ def sole_length(m: mujoco.MjModel) -> float:
     return left
 
 
-def load_robot() -> Robot:
-    m = load_model()
+def load_robot(path: Path | str = MODEL_PATH) -> Robot:
+    """The robot of an MJCF: ours (`MODEL_PATH`, with leg collisions) unless another is named
+    (`reemc_feet_only.xml`, the model v1 and v2 were trained on)."""
+    m = load_model(path)
     names = leg_joint_names(m)
     jids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in names]
     key = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, STAND_KEY)
@@ -82,7 +85,7 @@ def load_robot() -> Robot:
         mass=float(m.body_subtreemass[1]),
         sole_length=sole_length(m),
         sensor=sensors,
-        mjcf_sha256=model_sha256(MODEL_PATH),
+        mjcf_sha256=model_sha256(path),
         control_substeps=substeps,
         control_period_s=CONTROL_PERIOD_S,
     )

@@ -43,6 +43,10 @@ class StateLayout:
         s = robot.sensor
         self.sens = {k: (v.start, v.stop) for k, v in s.items()}
         self.tau = np.array([s[f"{n}_torque"].start for n in robot.joint_names])
+        # the MJCF's left-right contact sensors (none in reemc_feet_only.xml)
+        self.self_contact = np.array(
+            [v.start for k, v in sorted(s.items()) if k.startswith("self_")], dtype=np.int64
+        )
 
 
 def robot_state_from_arrays(lay: StateLayout, state: jax.Array, sens: jax.Array) -> mdp.RobotState:
@@ -67,6 +71,7 @@ def robot_state_from_arrays(lay: StateLayout, state: jax.Array, sens: jax.Array)
         foot_linvel=jnp.stack([sd("left_foot_linvel"), sd("right_foot_linvel")]),
         foot_pos=jnp.stack([sd("left_foot_pos"), sd("right_foot_pos")]),
         head_pos=sd("head_pos"),
+        self_contact=jnp.sum(jnp.minimum(sens[lay.self_contact], 1.0)),
     )
 
 
@@ -87,4 +92,5 @@ def robot_state_at_rest(lay: StateLayout, robot: Robot, state: jax.Array) -> mdp
         foot_linvel=jnp.zeros((2, 3)),
         foot_pos=jnp.zeros((2, 3)) + jnp.array([[0.0, 0.1, 0.0], [0.0, -0.1, 0.0]]),
         head_pos=state[lay.qpos0 : lay.qpos0 + 3],
+        self_contact=jnp.zeros(()),
     )

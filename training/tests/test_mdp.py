@@ -57,9 +57,10 @@ def quat_axis_angle(axis, angle) -> jnp.ndarray:
 
 
 def test_every_weight_has_a_term(rc) -> None:
-    # the paper's 17 and our feet_separation, feet_slip, stand_drift and stand_feet_down
+    # the paper's 17 and our feet_separation, feet_slip, stand_drift, stand_feet_down and
+    # self_contact
     assert set(terms(rc, standing(rc), mstate(rc))) == set(mdp.REWARD_NAMES)
-    assert len(mdp.REWARD_NAMES) == 21
+    assert len(mdp.REWARD_NAMES) == 22
 
 
 def test_stand_feet_down_counts_feet_in_the_air_at_a_standing_command(rc) -> None:

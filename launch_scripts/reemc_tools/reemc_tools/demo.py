@@ -34,9 +34,9 @@ from reemc_tools.topics import (
     is_trained,
     load_contract,
     node_binary,
+    policy_mjcf,
 )
 
-MJCF = ROOT / "sim_bridge" / "sim_bridge" / "model" / "reemc.xml"
 FALL_HEIGHT_M = 0.7
 RELAY_TOPIC = "/demo/joint_commands"
 
@@ -359,7 +359,7 @@ def run(a: argparse.Namespace) -> int:
         "-p",
         "base_height_topic=/sim/ground_truth",
         "-p",
-        f"mjcf_path={MJCF}",
+        f"mjcf_path={policy_mjcf(policy)}",
     ]
     # Lockstep: the node answers on RELAY_TOPIC and the demo forwards each answer to the bridge
     # after publishing the /cmd_vel for the next tick, so every command change lands on the tick

@@ -142,11 +142,27 @@ pub enum Reason {
     OperatorWalk,
     OperatorStop,
     OperatorReset,
-    StaleJoints { age_s: f64 },
-    StaleImu { age_s: f64 },
-    InvalidInput { detail: String },
-    Fall { tilt_rad: f64, max_tilt_rad: f64 },
-    BaseTooLow { height_m: f64, min_height_m: f64 },
+    StaleJoints {
+        age_s: f64,
+    },
+    StaleImu {
+        age_s: f64,
+    },
+    /// The e-stop relay's heartbeat is missing (`estop_timeout_s`).
+    StaleEstop {
+        age_s: f64,
+    },
+    InvalidInput {
+        detail: String,
+    },
+    Fall {
+        tilt_rad: f64,
+        max_tilt_rad: f64,
+    },
+    BaseTooLow {
+        height_m: f64,
+        min_height_m: f64,
+    },
     NonFiniteTarget,
     EmergencyStop,
 }
@@ -161,6 +177,12 @@ impl std::fmt::Display for Reason {
             Reason::OperatorReset => write!(f, "operator: reset"),
             Reason::StaleJoints { age_s } => write!(f, "joint states stale ({age_s:.3} s old)"),
             Reason::StaleImu { age_s } => write!(f, "IMU stale ({age_s:.3} s old)"),
+            Reason::StaleEstop { age_s } => {
+                write!(
+                    f,
+                    "e-stop relay silent ({age_s:.3} s since its last sample)"
+                )
+            }
             Reason::InvalidInput { detail } => write!(f, "invalid input: {detail}"),
             Reason::Fall {
                 tilt_rad,
@@ -220,6 +242,9 @@ pub struct ModeMachine {
     pending_reset: bool,
     /// An engaged e-stop sample arrived since the last tick.
     estop_edge: bool,
+    /// DAMPING was entered once: `auto_walk` acts on the first start-up only, never after a
+    /// stop, an e-stop or a fault (a reset never starts motion by itself).
+    auto_walk_spent: bool,
 }
 
 impl ModeMachine {
@@ -256,8 +281,9 @@ impl ModeMachine {
         self.since = now;
         self.ramp_skipped = false;
         if to == Mode::Damping {
-            // entering DAMPING forgets every pending request
+            // entering DAMPING forgets every pending request, and `auto_walk` for good
             self.walk_requested = false;
+            self.auto_walk_spent = true;
         }
         self.count += 1;
         self.last = Some(t.clone());
@@ -411,7 +437,8 @@ impl ModeMachine {
     }
 
     /// STANDING → WALKING once the ramp is done: at an operator `walk`, or by itself after the
-    /// settle time with `auto_walk`. True when walking begins (gait tick 0, last action 0).
+    /// settle time with `auto_walk` on the first start-up (before any DAMPING). True when
+    /// walking begins (gait tick 0, last action 0).
     pub fn stand(&mut self, p: &SafetyParams, now: f64, out: &mut Vec<Transition>) -> bool {
         if self.mode != Mode::Standing {
             return false;
@@ -426,7 +453,7 @@ impl ModeMachine {
         let ramp_done = elapsed >= ramp_s;
         let reason = if ramp_done && self.walk_requested {
             Reason::OperatorWalk
-        } else if ramp_done && p.auto_walk && elapsed >= ramp_s + p.stand_settle_s {
+        } else if ramp_done && self.auto_walk_armed(p) && elapsed >= ramp_s + p.stand_settle_s {
             Reason::StandComplete
         } else {
             return false;
@@ -434,6 +461,11 @@ impl ModeMachine {
         self.walk_requested = false;
         self.go(Mode::Walking, reason, now, out);
         true
+    }
+
+    /// `auto_walk` may still start WALKING by itself: it is on, and no DAMPING happened yet.
+    pub fn auto_walk_armed(&self, p: &SafetyParams) -> bool {
+        p.auto_walk && !self.auto_walk_spent
     }
 
     /// A computed target was not finite: DAMPING, unless already there.
@@ -457,7 +489,8 @@ pub struct SafetyParams {
     /// noisy sample of a pose the robot already holds; 0 = always ramp (even from a pose
     /// exactly at the default).
     pub stand_snap_rad: f64,
-    /// Go from STANDING to WALKING by itself (otherwise wait for an operator `walk`).
+    /// Go from STANDING to WALKING by itself on the first start-up (otherwise, and after any
+    /// DAMPING, wait for an operator `walk`).
     pub auto_walk: bool,
     /// Tilt beyond this is a fall (rad).
     pub max_tilt_rad: f64,

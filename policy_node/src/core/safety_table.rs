@@ -39,7 +39,8 @@ pub enum Input {
     Fall,
     /// Tick in STANDING: the ramp done and a `walk` remembered.
     RampDoneWalk,
-    /// Tick in STANDING: ramp and settle done, `auto_walk`, no `walk` remembered.
+    /// Tick in STANDING: ramp and settle done, `auto_walk` on its first start-up (no DAMPING
+    /// yet), no `walk` remembered.
     StandDoneAutoWalk,
     /// Tick in STANDING: otherwise (ramping, settling, or waiting for a `walk`).
     StillStanding,
@@ -142,7 +143,7 @@ pub const TABLE: [Row; 15] = [
     },
     Row {
         input: Input::StandDoneAutoWalk,
-        label: "tick: ramp and settle done, `auto_walk`",
+        label: "tick: ramp and settle done, `auto_walk`, first start-up",
         outcomes: [Never, To(Mode::Walking), Never, Never],
     },
     Row {

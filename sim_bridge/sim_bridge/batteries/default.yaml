@@ -42,6 +42,18 @@ variants:
     noise_scale: 1.0
   noise_scale:lo: {name: 'noise_scale:lo'}
   noise_scale:hi: {name: 'noise_scale:hi', noise_scale: 2.0}
+  encoder_offset_rad:lo:
+    name: encoder_offset_rad:lo
+    encoder_offsets: {leg_left_1_joint: -0.02, leg_left_2_joint: -0.02, leg_left_3_joint: -0.02, leg_left_4_joint: -0.02,
+      leg_left_5_joint: -0.02, leg_left_6_joint: -0.02, leg_right_1_joint: -0.02, leg_right_2_joint: -0.02,
+      leg_right_3_joint: -0.02, leg_right_4_joint: -0.02, leg_right_5_joint: -0.02, leg_right_6_joint: -0.02}
+    noise_scale: 1.0
+  encoder_offset_rad:hi:
+    name: encoder_offset_rad:hi
+    encoder_offsets: {leg_left_1_joint: 0.02, leg_left_2_joint: 0.02, leg_left_3_joint: 0.02, leg_left_4_joint: 0.02,
+      leg_left_5_joint: 0.02, leg_left_6_joint: 0.02, leg_right_1_joint: 0.02, leg_right_2_joint: 0.02,
+      leg_right_3_joint: 0.02, leg_right_4_joint: 0.02, leg_right_5_joint: 0.02, leg_right_6_joint: 0.02}
+    noise_scale: 1.0
   corner:1:
     name: corner:1
     payload_kg: 7.4965
@@ -49,6 +61,9 @@ variants:
     kd_scale: 0.8
     effort_blend: 0.5
     imu_rpy_deg: [1.5, 1.5, 0.0]
+    encoder_offsets: {leg_left_1_joint: 0.01, leg_left_2_joint: 0.01, leg_left_3_joint: 0.01, leg_left_4_joint: 0.01,
+      leg_left_5_joint: 0.01, leg_left_6_joint: 0.01, leg_right_1_joint: 0.01, leg_right_2_joint: 0.01,
+      leg_right_3_joint: 0.01, leg_right_4_joint: 0.01, leg_right_5_joint: 0.01, leg_right_6_joint: 0.01}
     latency_periods: 1.0
     friction: 0.65
     noise_scale: 1.5
@@ -59,6 +74,9 @@ variants:
     kd_scale: 1.25
     effort_blend: 0.5
     imu_rpy_deg: [-1.5, -1.5, 0.0]
+    encoder_offsets: {leg_left_1_joint: -0.01, leg_left_2_joint: -0.01, leg_left_3_joint: -0.01, leg_left_4_joint: -0.01,
+      leg_left_5_joint: -0.01, leg_left_6_joint: -0.01, leg_right_1_joint: -0.01, leg_right_2_joint: -0.01,
+      leg_right_3_joint: -0.01, leg_right_4_joint: -0.01, leg_right_5_joint: -0.01, leg_right_6_joint: -0.01}
     latency_periods: 1.0
     friction: 0.65
     noise_scale: 1.5
@@ -69,6 +87,9 @@ variants:
     kd_scale: 0.8
     effort_blend: 0.5
     imu_rpy_deg: [-1.5, 1.5, 0.0]
+    encoder_offsets: {leg_left_1_joint: -0.01, leg_left_2_joint: -0.01, leg_left_3_joint: -0.01, leg_left_4_joint: -0.01,
+      leg_left_5_joint: -0.01, leg_left_6_joint: -0.01, leg_right_1_joint: -0.01, leg_right_2_joint: -0.01,
+      leg_right_3_joint: -0.01, leg_right_4_joint: -0.01, leg_right_5_joint: -0.01, leg_right_6_joint: -0.01}
     latency_periods: 1.0
     friction: 1.125
     noise_scale: 1.5
@@ -79,6 +100,9 @@ variants:
     kd_scale: 1.25
     effort_blend: 0.5
     imu_rpy_deg: [1.5, -1.5, 0.0]
+    encoder_offsets: {leg_left_1_joint: 0.01, leg_left_2_joint: 0.01, leg_left_3_joint: 0.01, leg_left_4_joint: 0.01,
+      leg_left_5_joint: 0.01, leg_left_6_joint: 0.01, leg_right_1_joint: 0.01, leg_right_2_joint: 0.01,
+      leg_right_3_joint: 0.01, leg_right_4_joint: 0.01, leg_right_5_joint: 0.01, leg_right_6_joint: 0.01}
     latency_periods: 1.0
     friction: 0.65
     noise_scale: 1.5
@@ -1014,6 +1038,104 @@ scenarios:
   quick: false
   axis: noise_scale
   axis_value: 2.0
+- name: encoder_offset_rad:lo@fwd1.0
+  variant: encoder_offset_rad:lo
+  commands:
+    steps:
+    - at_s: 2.0
+      command: [1.0, 0.0, 0.0]
+  duration_s: 10.0
+  seed: 1200
+  quick: false
+  axis: encoder_offset_rad
+  axis_value: -0.02
+- name: encoder_offset_rad:lo@side
+  variant: encoder_offset_rad:lo
+  commands:
+    steps:
+    - at_s: 2.0
+      command: [0.0, 0.3, 0.0]
+    - at_s: 6.5
+      command: [0.0, -0.3, 0.0]
+  duration_s: 10.0
+  seed: 1201
+  quick: false
+  axis: encoder_offset_rad
+  axis_value: -0.02
+- name: encoder_offset_rad:lo@turn
+  variant: encoder_offset_rad:lo
+  commands:
+    steps:
+    - at_s: 2.0
+      command: [1.0, 0.0, 0.5]
+    - at_s: 6.5
+      command: [1.0, 0.0, -0.5]
+  duration_s: 10.0
+  seed: 1202
+  quick: false
+  axis: encoder_offset_rad
+  axis_value: -0.02
+- name: encoder_offset_rad:lo@random
+  variant: encoder_offset_rad:lo
+  commands:
+    random:
+      start_s: 2.0
+      every_s: [1.0, 2.0]
+      seed: 1203
+  duration_s: 10.0
+  seed: 1203
+  quick: false
+  axis: encoder_offset_rad
+  axis_value: -0.02
+- name: encoder_offset_rad:hi@fwd1.0
+  variant: encoder_offset_rad:hi
+  commands:
+    steps:
+    - at_s: 2.0
+      command: [1.0, 0.0, 0.0]
+  duration_s: 10.0
+  seed: 1210
+  quick: false
+  axis: encoder_offset_rad
+  axis_value: 0.02
+- name: encoder_offset_rad:hi@side
+  variant: encoder_offset_rad:hi
+  commands:
+    steps:
+    - at_s: 2.0
+      command: [0.0, 0.3, 0.0]
+    - at_s: 6.5
+      command: [0.0, -0.3, 0.0]
+  duration_s: 10.0
+  seed: 1211
+  quick: false
+  axis: encoder_offset_rad
+  axis_value: 0.02
+- name: encoder_offset_rad:hi@turn
+  variant: encoder_offset_rad:hi
+  commands:
+    steps:
+    - at_s: 2.0
+      command: [1.0, 0.0, 0.5]
+    - at_s: 6.5
+      command: [1.0, 0.0, -0.5]
+  duration_s: 10.0
+  seed: 1212
+  quick: false
+  axis: encoder_offset_rad
+  axis_value: 0.02
+- name: encoder_offset_rad:hi@random
+  variant: encoder_offset_rad:hi
+  commands:
+    random:
+      start_s: 2.0
+      every_s: [1.0, 2.0]
+      seed: 1213
+  duration_s: 10.0
+  seed: 1213
+  quick: false
+  axis: encoder_offset_rad
+  axis_value: 0.02
 - name: corner:1@fwd1.0
   variant: corner:1
   commands:
@@ -1021,7 +1143,7 @@ scenarios:
     - at_s: 2.0
       command: [1.0, 0.0, 0.0]
   duration_s: 10.0
-  seed: 1200
+  seed: 1220
   quick: false
   axis: null
   axis_value: null
@@ -1034,7 +1156,7 @@ scenarios:
     - at_s: 6.5
       command: [0.0, -0.3, 0.0]
   duration_s: 10.0
-  seed: 1201
+  seed: 1221
   quick: false
   axis: null
   axis_value: null
@@ -1047,7 +1169,7 @@ scenarios:
     - at_s: 6.5
       command: [1.0, 0.0, -0.5]
   duration_s: 10.0
-  seed: 1202
+  seed: 1222
   quick: false
   axis: null
   axis_value: null
@@ -1057,9 +1179,9 @@ scenarios:
     random:
       start_s: 2.0
       every_s: [1.0, 2.0]
-      seed: 1203
+      seed: 1223
   duration_s: 10.0
-  seed: 1203
+  seed: 1223
   quick: true
   axis: null
   axis_value: null
@@ -1070,7 +1192,7 @@ scenarios:
     - at_s: 2.0
       command: [1.0, 0.0, 0.0]
   duration_s: 10.0
-  seed: 1210
+  seed: 1230
   quick: false
   axis: null
   axis_value: null
@@ -1083,7 +1205,7 @@ scenarios:
     - at_s: 6.5
       command: [0.0, -0.3, 0.0]
   duration_s: 10.0
-  seed: 1211
+  seed: 1231
   quick: false
   axis: null
   axis_value: null
@@ -1096,7 +1218,7 @@ scenarios:
     - at_s: 6.5
       command: [1.0, 0.0, -0.5]
   duration_s: 10.0
-  seed: 1212
+  seed: 1232
   quick: false
   axis: null
   axis_value: null
@@ -1106,9 +1228,9 @@ scenarios:
     random:
       start_s: 2.0
       every_s: [1.0, 2.0]
-      seed: 1213
+      seed: 1233
   duration_s: 10.0
-  seed: 1213
+  seed: 1233
   quick: false
   axis: null
   axis_value: null
@@ -1119,7 +1241,7 @@ scenarios:
     - at_s: 2.0
       command: [1.0, 0.0, 0.0]
   duration_s: 10.0
-  seed: 1220
+  seed: 1240
   quick: false
   axis: null
   axis_value: null
@@ -1132,7 +1254,7 @@ scenarios:
     - at_s: 6.5
       command: [0.0, -0.3, 0.0]
   duration_s: 10.0
-  seed: 1221
+  seed: 1241
   quick: false
   axis: null
   axis_value: null
@@ -1145,7 +1267,7 @@ scenarios:
     - at_s: 6.5
       command: [1.0, 0.0, -0.5]
   duration_s: 10.0
-  seed: 1222
+  seed: 1242
   quick: false
   axis: null
   axis_value: null
@@ -1155,9 +1277,9 @@ scenarios:
     random:
       start_s: 2.0
       every_s: [1.0, 2.0]
-      seed: 1223
+      seed: 1243
   duration_s: 10.0
-  seed: 1223
+  seed: 1243
   quick: false
   axis: null
   axis_value: null
@@ -1168,7 +1290,7 @@ scenarios:
     - at_s: 2.0
       command: [1.0, 0.0, 0.0]
   duration_s: 10.0
-  seed: 1230
+  seed: 1250
   quick: false
   axis: null
   axis_value: null
@@ -1181,7 +1303,7 @@ scenarios:
     - at_s: 6.5
       command: [0.0, -0.3, 0.0]
   duration_s: 10.0
-  seed: 1231
+  seed: 1251
   quick: false
   axis: null
   axis_value: null
@@ -1194,7 +1316,7 @@ scenarios:
     - at_s: 6.5
       command: [1.0, 0.0, -0.5]
   duration_s: 10.0
-  seed: 1232
+  seed: 1252
   quick: false
   axis: null
   axis_value: null
@@ -1204,9 +1326,9 @@ scenarios:
     random:
       start_s: 2.0
       every_s: [1.0, 2.0]
-      seed: 1233
+      seed: 1253
   duration_s: 10.0
-  seed: 1233
+  seed: 1253
   quick: false
   axis: null
   axis_value: null
@@ -1339,7 +1461,7 @@ scenarios:
   duration_s: 10.0
   faults:
   - {kind: sensor_dropout, start_s: 6.0, duration_s: 0.08}
-  seed: 3100
+  seed: 3108
   quick: true
   axis: null
   axis_value: null
@@ -1352,7 +1474,7 @@ scenarios:
   duration_s: 10.0
   faults:
   - {kind: command_drop, start_s: 6.0, duration_s: 0.1}
-  seed: 3101
+  seed: 3109
   quick: true
   axis: null
   axis_value: null

@@ -1,5 +1,7 @@
 <!-- REEM-C lower body for MuJoCo / MJX: floating base_link with the upper body lumped into it,
-     two 6-DoF position-controlled legs, feet-only collisions. Built from the public facts in
+     two 6-DoF position-controlled legs, with collision primitives for the legs: the feet and shanks
+     collide with the other leg, knees, thighs, base and torso with the floor (issue 33; v1 and v2
+     were trained on reemc_feet_only.xml, this file without them). Built from the public facts in
      shared/reference/reemc_facts.md (URDF kinematics of pal-robotics/reemc_robot 1.0.20; link masses,
      COMs and the lumped upper body of pal_mjlab's reemc_velocity model, 81.2 kg in total).
      No meshes: every geom is a primitive. This file is the single source of truth for joint names,
@@ -24,6 +26,12 @@
     <default class="foot">
       <geom type="box" group="2" rgba="0.2 0.2 0.25 1" density="0"/>
     </default>
+    <!-- collision primitives for explicit pairs only (contype/conaffinity stay 0): capsules for the
+         limbs, as wide sideways as the URDF's thigh and shank boxes (0.15 m, inner face 0.015 m
+         from the leg's centre line at q=0; reemc_facts.md §3), boxes for the trunk -->
+    <default class="collide">
+      <geom group="3" rgba="0.8 0.3 0.3 0.4" density="0"/>
+    </default>
   </default>
   <visual><global offwidth="1280" offheight="720"/></visual>
   <asset>
@@ -41,6 +49,8 @@
       <inertial pos="-0.004467 -7e-05 0.148496" mass="55.995912" fullinertia="4.13886 2.300711 2.239047 -9.8e-05 0.269555 -0.005964"/>
       <geom class="visual" type="box" pos="-0.022 0 0.01" size="0.15 0.175 0.07"/>
       <geom class="visual" type="box" pos="-0.02 0 0.36" size="0.13 0.19 0.2"/>
+      <geom name="base" class="collide" type="box" pos="-0.022 0 0.01" size="0.15 0.175 0.07"/>
+      <geom name="torso" class="collide" type="box" pos="-0.02 0 0.36" size="0.13 0.19 0.2"/>
       <geom class="visual" type="sphere" pos="0 0 0.68" size="0.11"/>
       <geom class="visual" type="capsule" fromto="0 0.25 0.5 0.05 0.27 0.2" size="0.045"/>
       <geom class="visual" type="capsule" fromto="0 -0.25 0.5 0.05 -0.27 0.2" size="0.045"/>
@@ -57,10 +67,13 @@
             <inertial pos="0.1521 -0.0094 0.0152" mass="4.82" fullinertia="0.005078852 0.028501002 0.026323876 -0.000340797 0.002259544 -3.0478e-05"/>
             <joint name="leg_left_3_joint" class="leg" range="-1.745329 0.785398"/>
             <geom class="visual" type="capsule" fromto="0.03 0 0 0.27 0 0" size="0.055"/>
+            <geom name="left_thigh" class="collide" type="capsule" fromto="0.06 0 0 0.24 0 0" size="0.06"/>
             <body name="leg_left_4_link" pos="0.3 0 0" euler="0 0 0">
               <inertial pos="0.1368 0.0099 0.0173" mass="3.35" fullinertia="0.003610064 0.024706498 0.022723219 0.00012221 -0.001602099 -8.1295e-05"/>
               <joint name="leg_left_4_joint" class="leg" range="0.0 2.617994"/>
               <geom class="visual" type="capsule" fromto="0.03 0 0 0.27 0 0" size="0.055"/>
+              <geom name="left_knee" class="collide" type="sphere" pos="0 0 0" size="0.06"/>
+              <geom name="left_shank" class="collide" type="capsule" fromto="0.06 0 0 0.24 0 0" size="0.055"/>
               <body name="leg_left_5_link" pos="0.3 0 0" euler="0 0 0">
                 <inertial pos="-0.00028 0.01119 0.00859" mass="0.68213" fullinertia="0.00082035 0.000820741 0.00037614 4.85e-07 -2.263e-06 2.8922e-05"/>
                 <joint name="leg_left_5_joint" class="leg" range="-1.308997 0.785398"/>
@@ -89,10 +102,13 @@
             <inertial pos="0.1521 -0.0094 -0.0152" mass="4.82" fullinertia="0.005078852 0.028501002 0.026323876 -0.000340797 -0.002259544 3.0478e-05"/>
             <joint name="leg_right_3_joint" class="leg" range="-1.745329 0.785398"/>
             <geom class="visual" type="capsule" fromto="0.03 0 0 0.27 0 0" size="0.055"/>
+            <geom name="right_thigh" class="collide" type="capsule" fromto="0.06 0 0 0.24 0 0" size="0.06"/>
             <body name="leg_right_4_link" pos="0.3 0 0" euler="0 0 0">
               <inertial pos="0.1368 0.0099 -0.0173" mass="3.35" fullinertia="0.003610064 0.024706498 0.022723219 0.00012221 0.001602099 8.1295e-05"/>
               <joint name="leg_right_4_joint" class="leg" range="0.0 2.617994"/>
               <geom class="visual" type="capsule" fromto="0.03 0 0 0.27 0 0" size="0.055"/>
+              <geom name="right_knee" class="collide" type="sphere" pos="0 0 0" size="0.06"/>
+              <geom name="right_shank" class="collide" type="capsule" fromto="0.06 0 0 0.24 0 0" size="0.055"/>
               <body name="leg_right_5_link" pos="0.3 0 0" euler="0 0 0">
                 <inertial pos="-0.00028 0.01119 -0.00859" mass="0.68213" fullinertia="0.00082035 0.000820741 0.00037614 4.85e-07 2.263e-06 -2.8922e-05"/>
                 <joint name="leg_right_5_joint" class="leg" range="-1.308997 0.785398"/>
@@ -116,6 +132,22 @@
   <contact>
     <pair name="left_foot_floor" geom1="left_foot" geom2="floor" condim="3" friction="1 1"/>
     <pair name="right_foot_floor" geom1="right_foot" geom2="floor" condim="3" friction="1 1"/>
+    <!-- a fall lands on the floor -->
+    <pair name="left_knee_floor" geom1="left_knee" geom2="floor" condim="3" friction="1 1"/>
+    <pair name="right_knee_floor" geom1="right_knee" geom2="floor" condim="3" friction="1 1"/>
+    <pair name="left_thigh_floor" geom1="left_thigh" geom2="floor" condim="3" friction="1 1"/>
+    <pair name="right_thigh_floor" geom1="right_thigh" geom2="floor" condim="3" friction="1 1"/>
+    <pair name="base_floor" geom1="base" geom2="floor" condim="3" friction="1 1"/>
+    <pair name="torso_floor" geom1="torso" geom2="floor" condim="3" friction="1 1"/>
+    <!-- left-right: frictionless (condim 1), what matters is that legs cannot pass through each
+         other; every pair named self_* is a left-right leg contact (the evaluator and training
+         count them by that prefix) -->
+    <pair name="self_foot_foot" geom1="left_foot" geom2="right_foot" condim="1"/>
+    <pair name="self_lfoot_rshank" geom1="left_foot" geom2="right_shank" condim="1"/>
+    <pair name="self_rfoot_lshank" geom1="right_foot" geom2="left_shank" condim="1"/>
+    <pair name="self_shank_shank" geom1="left_shank" geom2="right_shank" condim="1"/>
+    <pair name="self_knee_knee" geom1="left_knee" geom2="right_knee" condim="1"/>
+    <pair name="self_thigh_thigh" geom1="left_thigh" geom2="right_thigh" condim="1"/>
   </contact>
   <actuator>
     <position name="leg_left_1_joint" joint="leg_left_1_joint" kp="600" kv="20" ctrlrange="-0.785398 0.523599" forcerange="-127 127"/>
@@ -145,6 +177,14 @@
     <framepos name="left_foot_pos" objtype="site" objname="left_sole"/>
     <framepos name="right_foot_pos" objtype="site" objname="right_sole"/>
     <framepos name="head_pos" objtype="site" objname="head"/>
+    <!-- left-right leg contacts found this step, one sensor per self_* pair (training's
+         `self_contact` reads their sum) -->
+    <contact name="self_foot_foot" geom1="left_foot" geom2="right_foot" data="found" num="1"/>
+    <contact name="self_lfoot_rshank" geom1="left_foot" geom2="right_shank" data="found" num="1"/>
+    <contact name="self_rfoot_lshank" geom1="right_foot" geom2="left_shank" data="found" num="1"/>
+    <contact name="self_shank_shank" geom1="left_shank" geom2="right_shank" data="found" num="1"/>
+    <contact name="self_knee_knee" geom1="left_knee" geom2="right_knee" data="found" num="1"/>
+    <contact name="self_thigh_thigh" geom1="left_thigh" geom2="right_thigh" data="found" num="1"/>
     <actuatorfrc name="leg_left_1_joint_torque" actuator="leg_left_1_joint"/>
     <actuatorfrc name="leg_left_2_joint_torque" actuator="leg_left_2_joint"/>
     <actuatorfrc name="leg_left_3_joint_torque" actuator="leg_left_3_joint"/>

@@ -24,7 +24,7 @@ from sim_bridge.scenario import heading_force
 from sim_bridge.variant import Variant
 
 from reemc_train import actuation, box_draw
-from reemc_train.evaluate.metrics import tracking
+from reemc_train.evaluate.metrics import self_contact, tracking
 from reemc_train.evaluate.rollout import Evaluator, Push
 
 Command = tuple[float, float, float] | Callable[[float], Sequence[float]]
@@ -65,6 +65,11 @@ class Outcome:
     fall_time_s: float | None
     fall_reasons: list[str]
     walk_start_s: float = 0.0
+    # per tick (`clearance.py`): the smallest left-right leg distance (m), the pairs touching,
+    # the soles' signed sideways separation (m)
+    leg_distance: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    legs_touching: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
+    sole_lateral: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     def summary(self) -> dict[str, Any]:
         """Falls and mean tracking errors, from `SETTLE_S` after the policy started (start from
@@ -89,6 +94,7 @@ class Outcome:
             "mean_vy": float(self.vel[keep, 1].mean()),
             "mean_yaw": float(self.vel[keep, 2].mean()),
             "base_height_mean": float(self.base[keep, 2].mean()),
+            **self_contact(self.leg_distance, self.legs_touching, self.sole_lateral),
         }
 
 
@@ -182,6 +188,8 @@ def run_batch(
     ticks = int(round(duration_s / dt))
     stand_ticks = int(round(stand_s / dt))
     t_log, ref_log, vel_log, base_log = [], [], [], []
+    clear_log: list[np.ndarray] = []  # (n, 3) per tick: distance, pairs touching, sole lateral
+    nq = r.model.nq
     alive = np.ones(n, bool)
     fall_t: list[float | None] = [None] * n
     reasons: list[list[str]] = [[] for _ in range(n)]
@@ -221,6 +229,10 @@ def run_batch(
         ref_log.append(ref_now)
         vel_log.append(np.asarray(ex["vel"]))
         base_log.append(state[:, qpos0 : qpos0 + 3].copy())
+        cl = [ev.clearance.measure(state[i, qpos0 : qpos0 + nq]) for i in range(n)]
+        clear_log.append(
+            np.array([(c.min_distance_m, c.pairs_touching, c.sole_lateral_m) for c in cl])
+        )
         fell = np.asarray(ex["fell"]) & alive
         for i in np.flatnonzero(fell):
             fall_t[i] = t + dt
@@ -229,12 +241,25 @@ def run_batch(
         if not alive.any():
             break
     T = np.asarray(t_log)
-    C, V, B = (np.stack(x, axis=1) for x in (ref_log, vel_log, base_log))
+    C, V, B, L = (np.stack(x, axis=1) for x in (ref_log, vel_log, base_log, clear_log))
     outs = []
     for i, e in enumerate(episodes):
         m = T <= (fall_t[i] if fall_t[i] is not None else np.inf)
         fell_i = fall_t[i] is not None
         outs.append(
-            Outcome(e, T[m], C[i, m], V[i, m], B[i, m], fell_i, fall_t[i], reasons[i], stand_s)
+            Outcome(
+                e,
+                T[m],
+                C[i, m],
+                V[i, m],
+                B[i, m],
+                fell_i,
+                fall_t[i],
+                reasons[i],
+                stand_s,
+                L[i, m, 0],
+                L[i, m, 1].astype(int),
+                L[i, m, 2],
+            )
         )
     return outs

@@ -194,6 +194,10 @@ def _clip(o: Outcome, duration_s: float) -> dict[str, Any]:
         fell,
         o.fall_time_s if fell else None,
         o.fall_reasons if fell else [],
+        o.walk_start_s,
+        o.leg_distance[m],
+        o.legs_touching[m],
+        o.sole_lateral[m],
     )
     return cut.summary()
 

@@ -64,4 +64,23 @@ def summarize(tr: Trace) -> dict[str, Any]:
         "base_height_mean": float(base[keep, 2].mean()),
         "drift_xy_m": float(np.linalg.norm(base[-1, :2] - base[0, :2])),
         "max_excursion_xy_m": float(np.linalg.norm(base[:, :2] - base[0, :2], axis=1).max()),
+        **self_contact(tr.leg_distance, tr.legs_touching, tr.sole_lateral),
+    }
+
+
+def self_contact(leg_distance: Any, legs_touching: Any, sole_lateral: Any) -> dict[str, Any]:
+    """Whether the legs touched each other (every period of the run, the first 2 s included):
+    periods with a left-right contact, the smallest distance between the legs, the smallest
+    signed sideways sole separation, and `touched_itself` (a contact, or the soles crossed:
+    a negative sideways separation, whatever the fore-aft offset)."""
+    if len(leg_distance) == 0:  # nothing measured
+        return {}
+    touching = np.asarray(legs_touching) > 0
+    min_sep = float(np.min(sole_lateral))
+    return {
+        "leg_contact_ticks": int(touching.sum()),
+        "min_leg_distance_m": float(np.min(leg_distance)),
+        "min_sole_lateral_m": min_sep,
+        "feet_crossed": min_sep < 0.0,
+        "touched_itself": bool(touching.any() or min_sep < 0.0),
     }

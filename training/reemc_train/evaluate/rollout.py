@@ -21,6 +21,8 @@ from reemc_train import actuation, box_draw, mdp
 from reemc_train.backend_native import draw_variant
 from reemc_train.config import env_config_from_dict
 from reemc_train.contract import Policy, load_policy
+from reemc_train.evaluate.clearance import LegClearance
+from reemc_train.export import REPO_ROOT
 from reemc_train.robot import load_robot
 from reemc_train.robot_state import StateLayout, robot_consts, robot_state_from_arrays
 
@@ -52,6 +54,11 @@ class Trace:
     fall_reasons: list[str] = field(default_factory=list)
     # the per-episode draw the robot played (DR on): latency substeps, IMU mount, noise factor
     draw: dict[str, Any] = field(default_factory=dict)
+    # how close the legs came, each period (`clearance.py`): the smallest left-right distance
+    # (m), the pairs touching, the soles' signed sideways separation (m)
+    leg_distance: list[float] = field(default_factory=list)
+    legs_touching: list[int] = field(default_factory=list)
+    sole_lateral: list[float] = field(default_factory=list)
 
 
 def dr_latency(cfg: mdp.EnvConfig, seed: int, scenario: np.ndarray) -> int:
@@ -70,12 +77,28 @@ def env_config_of(policy_dir: Path) -> mdp.EnvConfig:
     return env_config_from_dict(prov["env_config"])
 
 
+def contract_model(policy_dir: Path) -> Path:
+    """The MJCF a policy's contract names (the model it was trained on)."""
+    meta = json.loads((Path(policy_dir) / "policy.json").read_text())
+    return REPO_ROOT / meta["mjcf"]["file"]
+
+
 class Evaluator:
-    def __init__(self, policy_dir: Path) -> None:
-        self.robot = load_robot()
+    """`mjcf`: the physics' model. None: the one the contract names, its hash checked (the
+    policy evaluated as shipped); another file runs the policy on that robot instead (the hash
+    is then not checked, and `cross_model` says so)."""
+
+    def __init__(self, policy_dir: Path, mjcf: Path | None = None) -> None:
+        own = contract_model(policy_dir)
+        self.mjcf = Path(mjcf) if mjcf is not None else own
+        self.cross_model = self.mjcf.resolve() != own.resolve()
+        self.robot = load_robot(self.mjcf)
         self.policy: Policy = load_policy(
-            policy_dir, list(self.robot.joint_names), self.robot.mjcf_sha256
+            policy_dir,
+            list(self.robot.joint_names),
+            None if self.cross_model else self.robot.mjcf_sha256,
         )
+        self.clearance = LegClearance()
         # Falls are judged alike for every policy, whatever its training ended episodes on: feet
         # are crossed only while the soles overlap fore-aft (a diagonal walk's staggered feet
         # are not; `EnvConfig.feet_cross_needs_overlap`)
@@ -302,6 +325,10 @@ class Evaluator:
             tr.stance.append(np.asarray(ex["stance"]).tolist())
             tr.foot_speed.append(np.asarray(ex["foot_speed"]).tolist())
             tr.contact_slip.append(self.contact_slip(m, d))
+            cl = self.clearance.measure(d.qpos)
+            tr.leg_distance.append(cl.min_distance_m)
+            tr.legs_touching.append(cl.pairs_touching)
+            tr.sole_lateral.append(cl.sole_lateral_m)
             if renderer is not None and frame_every and k % frame_every == 0:
                 renderer.update_scene(d, camera="track")
                 frames.append(renderer.render().copy())

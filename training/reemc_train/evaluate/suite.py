@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from reemc_train.evaluate.criteria import PUSH_N, PUSH_S, grid_pass
+from reemc_train.evaluate.judged import judged
 from reemc_train.evaluate.metrics import SETTLE_S, summarize
 from reemc_train.evaluate.report import filmstrip, plot_contact_schedule, plot_tracking
 from reemc_train.evaluate.rollout import Evaluator, Push, Trace
@@ -47,13 +48,19 @@ def push_trials(ev: Evaluator, dr: bool, quick: bool) -> dict[str, Any]:
     return {"trials": trials, "survival_share": sum(not t["fell"] for t in trials) / len(trials)}
 
 
-def evaluate(policy_dir: Path, out: Path, quick: bool = False, pictures: bool = True) -> dict:
-    ev = Evaluator(policy_dir)
+def evaluate(
+    policy_dir: Path,
+    out: Path,
+    quick: bool = False,
+    pictures: bool = True,
+    ev: Evaluator | None = None,
+) -> dict:
+    ev = ev or Evaluator(policy_dir)
     out.mkdir(parents=True, exist_ok=True)
     grid = list(itertools.product(GRID_VX, GRID_VY, GRID_YAW))
     if quick:
         grid = [(1.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.5, 0.0, 0.5)]
-    report: dict[str, Any] = {"policy": str(policy_dir), "settle_s": SETTLE_S, "duration_s": 20.0}
+    report: dict[str, Any] = {**judged(policy_dir, ev), "settle_s": SETTLE_S, "duration_s": 20.0}
     traces: dict[str, Trace] = {}
     for dr in (False, True):
         key = "dr_on" if dr else "dr_off"

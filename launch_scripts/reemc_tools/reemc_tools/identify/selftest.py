@@ -164,7 +164,7 @@ def run_session(
     from sim_bridge import dds, msgs
 
     from reemc_tools.bag import BagWriter, Recorder, use_recorder_cyclone_config
-    from reemc_tools.topics import KNOWN_TOPICS, ROOT, load_contract, node_binary
+    from reemc_tools.topics import KNOWN_TOPICS, load_contract, node_binary, policy_mjcf
 
     if not netns.in_private_netns():
         raise IdentifyError("--sim must run inside a private network namespace (unshare -n)")
@@ -173,7 +173,7 @@ def run_session(
     run = SessionRun(s, d / "bag", node_log=d / "policy_node.log", bridge_log=d / "sim_bridge.log")
     dt_ns = round(load_contract(policy)["control_period_s"] * 1e9)
     ticks = round(s.duration_s * 1e9 / dt_ns)
-    mjcf = ROOT / "sim_bridge" / "sim_bridge" / "model" / "reemc.xml"
+    mjcf = policy_mjcf(policy)
     child_env = dict(os.environ, ROS_DISTRO="jazzy")
     child_env.setdefault("RUST_LOG", "info,rustdds=error,ros2_client=warn")
     node_cmd = [str(node_binary()), "--policy-dir", str(policy), "--mode", "lockstep"]

@@ -43,11 +43,11 @@ COMMANDS: dict[str, list[tuple[float, tuple[float, float, float]]]] = {
 
 #: the four combined corners: per axis (box.AXES order) which half-way point (lo / hi side)
 CORNERS: tuple[tuple[str, ...], ...] = (
-    # mass, latency, kp, kd, effort, friction, imu roll, imu pitch, noise
-    ("hi", "hi", "lo", "lo", "lo", "lo", "hi", "hi", "hi"),
-    ("lo", "hi", "hi", "hi", "lo", "lo", "lo", "lo", "hi"),
-    ("hi", "hi", "hi", "lo", "lo", "hi", "lo", "hi", "hi"),
-    ("lo", "hi", "lo", "hi", "lo", "lo", "hi", "lo", "hi"),
+    # mass, latency, kp, kd, effort, friction, imu roll, imu pitch, noise, encoder offset
+    ("hi", "hi", "lo", "lo", "lo", "lo", "hi", "hi", "hi", "hi"),
+    ("lo", "hi", "hi", "hi", "lo", "lo", "lo", "lo", "hi", "lo"),
+    ("hi", "hi", "hi", "lo", "lo", "hi", "lo", "hi", "hi", "lo"),
+    ("lo", "hi", "lo", "hi", "lo", "lo", "hi", "lo", "hi", "hi"),
 )
 
 #: which scenarios `--quick` runs: (group:row, command)
