@@ -41,7 +41,6 @@ def _processes(context, *args, **kwargs):
     profile = LaunchConfiguration("profile").perform(context)
     python = os.path.join(REPO, ".venv", "bin", "python")
     node_bin = os.path.join(REPO, "target", "release", "policy_node")
-    mjcf = os.path.join(REPO, "sim_bridge", "sim_bridge", "model", "reemc.xml")
 
     bridge_cmd = [python, "-m", "sim_bridge.cli", "--policy", policy, "--seed", seed]
     bridge_cmd += ["--profile", profile]
@@ -57,8 +56,6 @@ def _processes(context, *args, **kwargs):
         "lockstep" if lockstep else "realtime",
         "-p",
         "base_height_topic=/sim/ground_truth",
-        "-p",
-        f"mjcf_path={mjcf}",
     ]
     if profile == "pal":
         pal = os.path.join(REPO, "policy_node", "config", "reemc_pal.yaml")

@@ -18,14 +18,12 @@ from pathlib import Path
 from typing import Any
 
 from reemc_tools import proctree
-from reemc_tools.topics import policy_mjcf
 
 import _sil
 
 MODULE = "test_pal_profile"
 POLICY = _sil.TRAINED_POLICY
 PAL_PARAMS = _sil.ROOT / "policy_node" / "config" / "reemc_pal.yaml"
-MJCF = policy_mjcf(POLICY)
 TICKS = 200
 DT_NS = 20_000_000
 CMD = (0.4, 0.0, 0.2)
@@ -49,11 +47,12 @@ def _node(pal: bool) -> tuple[subprocess.Popen, Path]:
     cmd = [str(_sil.node_binary()), "--mode", "lockstep", "--policy-dir", str(POLICY)]
     ros = ["--ros-args"]
     if pal:
-        # the file's own mjcf_path (relative to the root, where the node runs): the IMU mount
-        # check runs on PAL's frame as on a REEM-C
+        # the MJCF the contract names (mjcf_path: contract): the IMU mount check runs on
+        # PAL's frame as on a REEM-C
         ros += ["--params-file", str(PAL_PARAMS)]
-    else:  # the same check on our topics, so both runs wait for it alike
-        ros += ["-p", f"mjcf_path:={MJCF}"]
+        # no e-stop relay speaks on this graph but the test's own writer, and only on a
+        # change: its heartbeat is off here (test_safety_dds checks it)
+        ros += ["-p", "estop_timeout_s:=0"]
     for p in SAME_START:
         ros += ["-p", p]
     proc = proctree.popen(

@@ -79,7 +79,7 @@ class Robot:
     """The robot's side of the PAL profile: legs at the default pose, an upright base whose IMU
     reports in `imu_link` (mounted rpy (pi, 0, 0)); the operator's and the e-stop's writers."""
 
-    def __init__(self, imu_pitch_error_deg: float = 0.0) -> None:
+    def __init__(self, imu_pitch_error_deg: float = 0.0, imu_frame: str = "imu_link") -> None:
         from cyclonedds.topic import Topic
         from sim_bridge import dds, msgs
 
@@ -104,8 +104,13 @@ class Robot:
         )  # fmt: skip
         self.states: list[dict[str, Any]] = []
         self._next = time.monotonic()
+        # the e-stop relay: its level, sent with every sensor sample while `relay_alive` (the
+        # PAL profile's `estop_timeout_s` damps without it)
+        self.estop_level = False
+        self.relay_alive = True
         # imu_link = base_link turned by pi about x, then (a mounting error) by this about y:
         # q = Rx(pi) * Ry(d) = (x cos(d/2), z sin(d/2)), w 0
+        self.imu_frame = imu_frame
         half = math.radians(imu_pitch_error_deg) / 2.0
         self.imu_q = (math.cos(half), 0.0, math.sin(half), 0.0)  # x, y, z, w
 
@@ -122,11 +127,13 @@ class Robot:
             )
         )
         # imu_link is base_link turned by pi about x: an upright base reads q = (1, 0, 0, 0)
-        imu = m.Imu(header=m.Header(stamp=stamp, frame_id="imu_link"))
+        imu = m.Imu(header=m.Header(stamp=stamp, frame_id=self.imu_frame))
         x, y, z, w = self.imu_q
         imu.orientation = m.Quaternion(x=x, y=y, z=z, w=w)
         imu.linear_acceleration = m.Vector3(x=0.0, y=0.0, z=-9.81)
         self.w_imu.write(imu)
+        if self.relay_alive:
+            self.w_estop.write(m.Bool(data=self.estop_level))
 
     def pump(self, seconds: float) -> None:
         """Publish the sensors at RATE_HZ and collect /policy/state for `seconds`."""
@@ -145,6 +152,7 @@ class Robot:
         self.w_op.write(self.msgs.String(data=req))
 
     def estop(self, engaged: bool) -> None:
+        self.estop_level = engaged
         self.w_estop.write(self.msgs.Bool(data=engaged))
 
     def wait_matched(self, timeout_s: float = 20.0) -> None:
@@ -190,9 +198,13 @@ class Robot:
         return {s["mode"] for s in self.states[since:]}
 
 
-def _start(*params: str, imu_pitch_error_deg: float = 0.0) -> tuple[Node, Robot]:
+def _start(
+    *params: str,
+    imu_pitch_error_deg: float = 0.0,
+    imu_frame: str = "imu_link",
+) -> tuple[Node, Robot]:
     _sil.assert_netns()
-    robot = Robot(imu_pitch_error_deg)
+    robot = Robot(imu_pitch_error_deg, imu_frame)
     robot.pump(0.2)
     node = Node(*params)
     robot.wait_matched()
@@ -350,6 +362,127 @@ def inner_wrong_imu_mount_refuses_walk() -> None:
     assert "IMU mount check FAILED" in log, log[-3000:]
     print(f"IMU mount 3 deg off: {check['result']}")
     print("ok wrong imu mount refuses walk")
+
+
+# ---- start-up that fails closed (issue 34); each fails on the node before it ---------------
+
+
+def inner_check_without_model_refuses_walk() -> None:
+    """`imu_mount_check: check` with no robot model (`mjcf_path ""`) cannot run: `walk` is
+    refused, by name, and STANDING never walks (it used to warn and walk)."""
+    node, robot = _start(*SHORT_RAMP, 'mjcf_path=""')
+    try:
+        n = len(robot.states)
+        robot.operator("walk")
+        robot.pump(1.0 + SETTLE_S + 1.0)
+        assert "WALKING" not in robot.modes_since(n), robot.transitions()[-3:]
+        last = robot.states[-1]
+        assert last["mode"] == "STANDING" and last["walk_refused"] == "mount_check_cannot_run", last
+        assert last["counters"]["refused_requests"] >= 1, last
+    finally:
+        log = node.stop()
+    assert "the IMU mount cannot be checked, so `walk` is refused" in log, log[-3000:]
+    assert "Walk refused: the IMU mount check cannot run" in log, log[-3000:]
+    print("ok a mount check that cannot run refuses walk")
+
+
+def inner_wrong_imu_frame_refuses_walk() -> None:
+    """The PAL profile's `imu_frame_id: imu_link`: an IMU that reports in `base_link` (PAL's
+    hardware driver, with the simulation's mount configured) refuses `walk`; gravity alone
+    cannot show it when the two frames differ by a yaw."""
+    node, robot = _start(*SHORT_RAMP, imu_frame="base_link")
+    try:
+        n = len(robot.states)
+        robot.operator("walk")
+        robot.pump(1.0 + SETTLE_S + 1.0)
+        assert "WALKING" not in robot.modes_since(n), robot.transitions()[-3:]
+        last = robot.states[-1]
+        assert last["walk_refused"] == "imu_frame", last
+        assert (last["imu_frame"], last["imu_frame_seen"]) == ("imu_link", "base_link"), last
+    finally:
+        log = node.stop()
+    assert "IMU frame check FAILED" in log, log[-3000:]
+    print("ok a wrong IMU frame refuses walk")
+
+
+def inner_auto_walk_only_on_the_first_start_up() -> None:
+    """`auto_walk: true` walks by itself on the first start-up; after a `stop` and a `reset`
+    the robot stands and waits for an operator `walk` (a reset never starts motion)."""
+    node, robot = _start(*SHORT_RAMP, "auto_walk=true")
+    try:
+        first = robot.wait_mode("WALKING", 10.0)
+        assert first["last_transition"]["reason"]["kind"] == "stand_complete", first
+        n = len(robot.states)
+        robot.operator("stop")
+        robot.wait_mode("DAMPING", 5.0, n)
+        n = len(robot.states)
+        robot.operator("reset")
+        robot.wait_mode("STANDING", 5.0, n)
+        robot.pump(1.0 + SETTLE_S + 1.5)  # the whole ramp and settle, and a margin
+        assert "WALKING" not in robot.modes_since(n), robot.transitions()[-3:]
+        n = len(robot.states)
+        robot.operator("walk")
+        walking = robot.wait_mode("WALKING", 5.0, n)
+        assert walking["last_transition"]["reason"]["kind"] == "operator_walk", walking
+    finally:
+        node.stop()
+    print("ok auto_walk acts on the first start-up only")
+
+
+def inner_silent_estop_relay_damps() -> None:
+    """The PAL profile's `estop_timeout_s` (0.5 s): no relay yet, no STANDING; with it, the
+    robot stands and walks; the relay going silent damps (reason stale_estop), latched: its
+    return needs a `reset`."""
+    _sil.assert_netns()
+    robot = Robot()
+    robot.relay_alive = False  # from before the node starts: it has never heard the relay
+    robot.pump(0.2)
+    node = Node(*SHORT_RAMP)
+    try:
+        robot.wait_matched()
+        robot.pump(1.5)
+        assert robot.states and all(s["mode"] == "WAITING" for s in robot.states), robot.states[-1:]
+        robot.relay_alive = True
+        robot.wait_mode("STANDING", 5.0)
+        n = len(robot.states)
+        robot.operator("walk")
+        robot.wait_mode("WALKING", 5.0, n)
+        n = len(robot.states)
+        robot.relay_alive = False
+        damp = robot.wait_mode("DAMPING", 3.0, n)
+        reason = damp["last_transition"]["reason"]
+        assert reason["kind"] == "stale_estop" and reason["age_s"] > 0.5, damp
+        robot.relay_alive = True
+        robot.pump(1.0)
+        assert robot.states[-1]["mode"] == "DAMPING", "latched"
+        n = len(robot.states)
+        robot.operator("reset")
+        robot.wait_mode("STANDING", 5.0, n)
+    finally:
+        log = node.stop()
+    assert "e-stop relay silent" in log, log[-3000:]
+    print(f"relay silent: {reason}")
+    print("ok a silent e-stop relay damps")
+
+
+def test_check_without_model_refuses_walk() -> None:
+    out = _sil.run_in_netns("inner_check_without_model_refuses_walk", 128, 120, MODULE)
+    assert "ok a mount check that cannot run refuses walk" in out
+
+
+def test_wrong_imu_frame_refuses_walk() -> None:
+    out = _sil.run_in_netns("inner_wrong_imu_frame_refuses_walk", 129, 120, MODULE)
+    assert "ok a wrong IMU frame refuses walk" in out
+
+
+def test_auto_walk_only_on_the_first_start_up() -> None:
+    out = _sil.run_in_netns("inner_auto_walk_only_on_the_first_start_up", 130, 120, MODULE)
+    assert "ok auto_walk acts on the first start-up only" in out
+
+
+def test_silent_estop_relay_damps() -> None:
+    out = _sil.run_in_netns("inner_silent_estop_relay_damps", 131, 120, MODULE)
+    assert "ok a silent e-stop relay damps" in out
 
 
 def test_wrong_imu_mount_refuses_walk() -> None:

@@ -36,7 +36,7 @@ policy_node:
     cmd_max_rate: [1.0, 1.0, 2.0]             # m/s², m/s², rad/s²
     # robot checks
     expected_joints: []                       # the robot's joint names; [] = not checked
-    mjcf_path: ""                             # e.g. sim_bridge/sim_bridge/model/reemc.xml; "" = not checked
+    mjcf_path: contract                       # the robot's MJCF: contract = the file the policy names; "" = none (then imu_mount_check must be off to walk)
     # real time (the control loop's thread; each logged, warned and skipped where the OS refuses)
     sched_fifo_priority: 0                    # SCHED_FIFO priority 1..99; 0 = off
     cpu_affinity: []                          # CPUs for the loop, e.g. [1]; [] = any
@@ -46,11 +46,13 @@ policy_node:
     imu_mount_check: check                    # imu_mount vs gravity from the legs (needs mjcf_path): check | apply | off
     imu_mount_check_limit_deg: 2.0            # check: walk refused beyond this
     imu_mount_check_window_s: 0.5             # gravity averaged this long once STANDING holds the default pose
+    imu_frame_id: ""                          # the IMU frame imu_mount is for; another header.frame_id refuses walk; "" = not checked
     # identification (launch_scripts/identify): `excite` on the operator topic plays it while STANDING
     excitation_enabled: false                 # off: `excite` is refused
     excitation_amplitude_rad: 0.03            # peak offset of every leg joint (<= 0.03)
     excitation_duration_s: 12.0               # including the 1 s tapers at both ends
     estop_topic: ""                           # std_msgs/Bool, true = emergency stop; "" = not subscribed
+    estop_timeout_s: 0.0                      # the relay's heartbeat: no sample this long = a fault (DAMPING); 0 = off
     target_rate_limit: false                  # limit how fast targets move (on in reemc_pal.yaml)
     target_max_rate: []                       # rad/s; [] = URDF limits (profiles/reemc_velocity_limits.yaml)
     controller_joints: {}                     # {controller: [joints]} -> JointTrajectory on /<controller>/command

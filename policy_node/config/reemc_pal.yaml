@@ -17,18 +17,25 @@
     imu_topic: /base_imu                  # sensor_msgs/Imu from imu_sensor_controller
     # The IMU's frame in base_link. PAL's URDF mounts imu_link on base_link at rpy (pi, 0, 0)
     # and PAL's simulation (and sim_bridge --profile pal) reports in imu_link: this value.
-    # PAL's hardware driver declares base_link: use [] there. Check the frame_id first:
+    # PAL's hardware driver declares base_link: use [] and imu_frame_id base_link there.
+    # Check the frame_id first:
     #   ros2 topic echo /base_imu --field header.frame_id --once
-    # A wrong mount reads as upside down (tilt ~pi): the node damps at once, it cannot walk.
+    # A roll or pitch error of the mount shows in gravity: upside down (tilt ~pi) damps at once,
+    # a few degrees refuse `walk` (imu_mount_check). A YAW error does not: gravity is the same
+    # whatever the IMU's heading, so an x axis pointing backwards passes that check. What
+    # catches a yaw mix-up is the frame: samples naming another frame than imu_frame_id refuse
+    # `walk`. A yaw error inside one frame (the IMU itself turned on its mount) is caught by
+    # neither: docs/DEPLOYING.md has the check to do by hand (turn the robot, watch the sign).
     imu_mount: [3.141592653589793, 0.0, 0.0]
+    imu_frame_id: imu_link
     # The robot's model (relative to the working directory: run the node from the repository
     # root). With it the node checks the contract's MJCF hash and, each time STANDING settles,
     # the IMU mount above against gravity from the legs (imu_mount_check: check, limit 2 deg):
     # a REEM-C whose /base_imu frame is not what this file says refuses `walk`.
-    # The file the shipped policy's contract names: reemc_walk_v2 was trained on the model
-    # without leg collisions (its kinematics are reemc.xml's, a test); a policy trained on
-    # reemc.xml names that one instead.
-    mjcf_path: sim_bridge/sim_bridge/model/reemc_feet_only.xml
+    # `contract`: the file the policy's contract names (reemc_walk_v2: the model without leg
+    # collisions, whose kinematics are reemc.xml's, a test), found from the working directory
+    # or above the policy folder.
+    mjcf_path: contract
     # The legs' position JointTrajectoryControllers (/<controller>/command), six joints each.
     # PAL's default walking_controller must be stopped first (docs/DEPLOYING.md).
     controller_joints:
@@ -39,6 +46,10 @@
     # std_msgs/Bool, true = engaged: DAMPING at once, latched; `reset` is refused while true.
     # Relay the robot's emergency_stop_state here (docs/DEPLOYING.md).
     estop_topic: /policy/estop
+    # The relay's heartbeat: it publishes its level at >= 10 Hz, and no sample for this long
+    # (none yet included) is a fault, as stale sensors are: the node does not stand up, and
+    # STANDING or WALKING damps. A dead relay must not read as "released". 0 = off.
+    estop_timeout_s: 0.5
     # Targets move at most at the URDF's joint velocity limits (leg_version v1).
     target_rate_limit: true
     target_max_rate: []

@@ -14,9 +14,12 @@ use anyhow::{anyhow, Context as _, Result};
 use clap::Parser;
 use log::{error, info, warn};
 use policy_node::core::contract::Policy;
+use policy_node::core::safety::Refusal;
 use policy_node::core::tick::Controller;
 use policy_node::io::node::{run, Logger};
-use policy_node::runtime::config::{discovery_range, domain_id, LoopMode, NodeConfig};
+use policy_node::runtime::config::{
+    discovery_range, domain_id, LoopMode, NodeConfig, MJCF_FROM_CONTRACT,
+};
 use policy_node::runtime::ros_args::{self, RosArgs};
 use policy_node::runtime::ros_names::NodeIdentity;
 use policy_node::runtime::ros_params::ParamTable;
@@ -147,17 +150,29 @@ fn real_main(logger: &'static Logger) -> Result<()> {
         c.check_joint_set(cfg.expected_joints.iter().map(String::as_str))
             .context("refusing policy: parameter expected_joints")?;
     }
-    if !cfg.mjcf_path.is_empty() {
-        let mjcf = cfg.resolve(&cfg.mjcf_path, &cwd);
-        c.check_mjcf(&mjcf)
+    let mjcf = cfg.mjcf_file(&c.mjcf_file, &cwd, &dir)?;
+    if let Some(mjcf) = &mjcf {
+        c.check_mjcf(mjcf)
             .context("refusing policy: parameter mjcf_path")?;
         // The hash says which file; the joints say whether the policy drives this robot.
-        let actuated = policy_node::core::mjcf::actuated_joints_of(&mjcf)?;
+        let actuated = policy_node::core::mjcf::actuated_joints_of(mjcf)?;
         c.check_joint_set(actuated.iter().map(String::as_str))
             .context("refusing policy: the MJCF's actuated joints (parameter mjcf_path)")?;
+        info!(
+            "robot model {} (its sha256 is the contract's)",
+            mjcf.display()
+        );
+    } else if cfg.mjcf_path == MJCF_FROM_CONTRACT {
+        warn!(
+            "mjcf_path contract: {} (the file the contract names) is neither under {} nor \
+             above {}: no robot model, the contract's MJCF hash is not checked",
+            c.mjcf_file,
+            cwd.display(),
+            dir.display()
+        );
     } else {
         info!(
-            "mjcf_path not set: the contract's MJCF hash {} is not checked",
+            "mjcf_path \"\": no robot model, the contract's MJCF hash {} is not checked",
             c.mjcf_sha256
         );
     }
@@ -180,18 +195,19 @@ fn real_main(logger: &'static Logger) -> Result<()> {
     let (safety, cmd) = (cfg.safety(c), cfg.command());
     let ctl = Controller::new(policy, safety, cmd);
     let ctl = cfg.equip(ctl)?;
-    let ctl = if cfg.mjcf_path.is_empty() {
-        if cfg.imu_mount_check != policy_node::core::imu_check::CheckMode::Off {
-            warn!(
-                "imu_mount_check {:?} needs mjcf_path (the legs' kinematics): the IMU mount is \
-                 NOT checked",
+    let ctl = match &mjcf {
+        Some(mjcf) => ctl.with_mount_check(cfg.mount_check(mjcf, &names)?),
+        None if cfg.imu_mount_check != policy_node::core::imu_check::CheckMode::Off => {
+            // a check that cannot run fails closed: it refuses `walk` (DEPLOYING.md)
+            error!(
+                "imu_mount_check {:?} needs mjcf_path (the legs' kinematics): the IMU mount \
+                 cannot be checked, so `walk` is refused; set mjcf_path, or imu_mount_check: \
+                 off to walk unchecked",
                 cfg.imu_mount_check
             );
+            ctl.with_walk_refusal(Refusal::MountCheckCannotRun)
         }
-        ctl
-    } else {
-        let check = cfg.mount_check(&cfg.resolve(&cfg.mjcf_path, &cwd), &names)?;
-        ctl.with_mount_check(check)
+        None => ctl,
     };
     if cfg.excitation_enabled && cfg.auto_walk {
         warn!(

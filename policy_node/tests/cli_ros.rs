@@ -154,7 +154,8 @@ fn mjcf_path_checks_the_joint_set() {
     for f in ["policy.json", "policy.safetensors"] {
         std::fs::copy(src.join(f), dir.path().join(f)).unwrap();
     }
-    let mjcf = repo().join("sim_bridge/sim_bridge/model/reemc.xml");
+    // the model v1 was trained on (its contract names it; reemc.xml adds leg collisions)
+    let mjcf = repo().join("sim_bridge/sim_bridge/model/reemc_feet_only.xml");
     let p_mjcf = format!("mjcf_path={}", mjcf.display());
     let d = dir.path().to_str().unwrap();
     let (rc, out, err) = run(&["--policy-dir", d, "-p", &p_mjcf, "--check"]);

@@ -354,8 +354,16 @@ fn operator_stop_and_reset() {
         vec![Mode::Waiting, Mode::Standing]
     );
     assert_eq!(r.transitions[0].reason, Reason::OperatorReset);
-    // and it walks again from k = 0
-    let t = run_until(&mut c, t + DT, Mode::Walking, 100);
+    // auto_walk acted on the first start-up only: after the stop and the reset the robot
+    // stands and waits (issue 34: a reset never starts motion by itself)
+    let mut t = t + DT;
+    for _ in 0..100 {
+        assert_eq!(step(&mut c, t).mode, Mode::Standing);
+        t += DT;
+    }
+    // an operator walk walks again, from k = 0
+    c.on_operator(Operator::Walk);
+    let t = run_until(&mut c, t, Mode::Walking, 100);
     let _ = t;
     assert_eq!(c.status(0.0).k, Some(1));
 }

@@ -98,8 +98,8 @@ fn joint_state(c: &Contract, t: f64, msg: &JointMsg) -> JointState {
     js
 }
 
-/// A base pitched by `tilt`, as an IMU mounted `mount` reports it.
-fn imu(mount: &ImuMount, t: f64, msg: &ImuMsg) -> Imu {
+/// A base pitched by `tilt`, as an IMU mounted `mount` reports it in `frame`.
+fn imu(mount: &ImuMount, frame: &str, t: f64, msg: &ImuMsg) -> Imu {
     let tilt = match *msg {
         ImuMsg::Valid { tilt, .. } => tilt,
         _ => 0.0,
@@ -115,6 +115,7 @@ fn imu(mount: &ImuMount, t: f64, msg: &ImuMsg) -> Imu {
         orientation: Quaternion { x, y, z, w },
         ..Default::default()
     };
+    m.header.frame_id = frame.to_owned();
     m.angular_velocity.x = r.gyro[0];
     m.angular_velocity.y = r.gyro[1];
     m.angular_velocity.z = r.gyro[2];
@@ -534,6 +535,8 @@ struct Setup {
     ctl: Controller,
     mount: ImuMount,
     max_rate: Option<Vec<f64>>,
+    /// The frame the IMU's samples name: the one the profile's `imu_frame_id` asks for.
+    imu_frame: String,
 }
 
 impl Setup {
@@ -556,6 +559,7 @@ impl Setup {
             ctl,
             mount,
             max_rate,
+            imu_frame: cfg.imu_frame_id.clone(),
         }
     }
 }
@@ -564,6 +568,7 @@ fn run_case(setup: &Setup, steps: &[Step], tally: &mut Tally) -> Result<(), Test
     let t0 = Instant::now();
     let mut ctl = setup.ctl.clone();
     let mount = setup.mount;
+    let frame = setup.imu_frame.as_str();
     let max_rate = setup.max_rate.clone();
     let mut o = Oracle::new(&ctl, max_rate);
     let contract = ctl.policy().contract.clone();
@@ -585,8 +590,11 @@ fn run_case(setup: &Setup, steps: &[Step], tally: &mut Tally) -> Result<(), Test
                     tilt: *tilt,
                     stale: false,
                 };
-                ctl.on_imu(&imu(&mount, t, &m), t)
+                ctl.on_imu(&imu(&mount, frame, t, &m), t)
                     .map_err(|e| fail(e.to_string()))?;
+                // the e-stop relay's heartbeat comes with the sensors (its level is unchanged:
+                // an `Estop` step changes it); sensors go stale (0.1 s) before it (0.5 s)
+                ctl.estop_heard(t);
                 tick_at = Some(t);
             }
             Step::Tick { dt } => {
@@ -612,7 +620,7 @@ fn run_case(setup: &Setup, steps: &[Step], tally: &mut Tally) -> Result<(), Test
                     ImuMsg::Valid { stale: true, .. } => t - 1.0,
                     _ => t,
                 };
-                let _ = ctl.on_imu(&imu(&mount, at, m), at);
+                let _ = ctl.on_imu(&imu(&mount, frame, at, m), at);
             }
             Step::Cmd(v) => {
                 let mode = ctl.mode();

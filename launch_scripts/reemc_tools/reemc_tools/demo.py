@@ -34,7 +34,6 @@ from reemc_tools.topics import (
     is_trained,
     load_contract,
     node_binary,
-    policy_mjcf,
 )
 
 FALL_HEIGHT_M = 0.7
@@ -358,8 +357,6 @@ def run(a: argparse.Namespace) -> int:
         mode,
         "-p",
         "base_height_topic=/sim/ground_truth",
-        "-p",
-        f"mjcf_path={policy_mjcf(policy)}",
     ]
     # Lockstep: the node answers on RELAY_TOPIC and the demo forwards each answer to the bridge
     # after publishing the /cmd_vel for the next tick, so every command change lands on the tick

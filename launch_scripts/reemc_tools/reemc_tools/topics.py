@@ -21,13 +21,6 @@ TRAINED_POLICY = WEIGHTS / "reemc_walk_v2"
 RANDOM_POLICY = WEIGHTS / "random_init"
 
 
-def policy_mjcf(policy_dir: Path | str) -> Path:
-    """The MJCF a policy's contract names: the node's `mjcf_path` for that policy (its hash is
-    the contract's; v1 and v2 name reemc_feet_only.xml, whose kinematics are reemc.xml's)."""
-    meta = json.loads((Path(policy_dir) / "policy.json").read_text())
-    return ROOT / meta["mjcf"]["file"]
-
-
 @dataclass(frozen=True)
 class TopicSpec:
     name: str

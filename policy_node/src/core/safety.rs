@@ -118,6 +118,12 @@ pub enum Refusal {
     Damping,
     /// `walk` after the IMU mount check found the configured `imu_mount` wrong (imu_check.rs).
     ImuMountCheck,
+    /// `walk` while the IMU mount check is asked for (`check`/`apply`) but cannot run: no
+    /// robot model (`mjcf_path ""`).
+    MountCheckCannotRun,
+    /// `walk` after an IMU sample named another frame than `imu_frame_id` (a wrong mount that
+    /// gravity cannot show, a yaw error among them).
+    ImuFrame,
 }
 
 impl std::fmt::Display for Refusal {
@@ -128,6 +134,14 @@ impl std::fmt::Display for Refusal {
             Refusal::ImuMountCheck => {
                 "the IMU mount check failed: the configured imu_mount disagrees with gravity \
                  from the legs (see imu_mount_check in /policy/state)"
+            }
+            Refusal::MountCheckCannotRun => {
+                "the IMU mount check cannot run without the robot's MJCF (mjcf_path): set it, or \
+                 imu_mount_check: off to walk unchecked"
+            }
+            Refusal::ImuFrame => {
+                "the IMU's frame_id is not imu_frame_id: the configured imu_mount is for another \
+                 frame (see imu_frame in /policy/state)"
             }
         })
     }

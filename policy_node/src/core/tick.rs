@@ -111,6 +111,15 @@ pub struct Controller {
     snap_window: Option<(Vec<f64>, u32)>,
     /// What the excitation and the IMU check did since the node last took them (its log).
     notes: Vec<Note>,
+    /// The e-stop relay's heartbeat (s; 0 = not watched) and when its last sample came.
+    estop_timeout_s: f64,
+    estop_heard: Option<f64>,
+    /// A start-up check that cannot pass (set when the controller is built): `walk` refused.
+    walk_refusal: Option<Refusal>,
+    /// The IMU frame the configured mount is for (`imu_frame_id`; `None` = not checked), and
+    /// the first other frame a sample named (latched: `walk` refused from then on).
+    imu_frame: Option<String>,
+    imu_frame_seen: Option<String>,
 
     stand_from: Vec<f64>,
     k: u64,
@@ -155,10 +164,42 @@ impl Controller {
             ramp_s: 0.0,
             snap_window: None,
             notes: Vec::new(),
+            estop_timeout_s: 0.0,
+            estop_heard: None,
+            walk_refusal: None,
+            imu_frame: None,
+            imu_frame_seen: None,
             k: 0,
             have_targets: false,
             counters: Counters::default(),
         }
+    }
+
+    /// Refuse every `walk` for this reason (a start-up check that cannot run fails closed).
+    pub fn with_walk_refusal(mut self, why: Refusal) -> Controller {
+        self.walk_refusal = Some(why);
+        self
+    }
+
+    /// The IMU's samples must name this frame (`header.frame_id`): the configured mount is
+    /// for it. Another frame refuses `walk` from then on; `None`/empty = not checked.
+    pub fn with_imu_frame(mut self, frame_id: Option<String>) -> Controller {
+        self.imu_frame = frame_id.filter(|f| !f.is_empty());
+        self
+    }
+
+    /// Why every `walk` is refused now, whatever the mode: a start-up check that cannot run,
+    /// or an IMU frame other than the configured one.
+    pub fn walk_gate(&self) -> Option<Refusal> {
+        self.walk_refusal
+            .or(self.imu_frame_seen.as_ref().map(|_| Refusal::ImuFrame))
+    }
+
+    /// Watch the e-stop relay: no sample for `timeout_s` (none yet included) is a fault, as
+    /// stale sensors are (a safety relay's heartbeat); 0 = not watched.
+    pub fn with_estop_timeout(mut self, timeout_s: f64) -> Controller {
+        self.estop_timeout_s = timeout_s;
+        self
     }
 
     /// The IMU's mounting in `base_link`; readings are turned into the base frame with it.
@@ -208,6 +249,15 @@ impl Controller {
     /// An `Imu` arrived at `now`.
     pub fn on_imu(&mut self, imu: &Imu, now: f64) -> Result<(), SensorError> {
         self.counters.imu_msgs += 1;
+        if let Some(want) = &self.imu_frame {
+            if self.imu_frame_seen.is_none() && imu.header.frame_id != *want {
+                self.imu_frame_seen = Some(imu.header.frame_id.clone());
+                self.notes.push(Note::ImuFrame {
+                    expected: want.clone(),
+                    got: imu.header.frame_id.clone(),
+                });
+            }
+        }
         match imu_sample_in_base(imu, &self.imu_mount) {
             Ok(s) => {
                 self.imu = Some(Stamped { value: s, at: now });
@@ -263,6 +313,12 @@ impl Controller {
     /// An operator request, judged as it arrives (`ModeMachine::request`): the mode changes
     /// on the next tick; a refusal is counted.
     pub fn on_operator(&mut self, op: Operator) -> Request {
+        if let (Operator::Walk, Some(why)) = (op, self.walk_gate()) {
+            if self.pending_mode() != Mode::Damping && !self.machine.estop() {
+                self.counters.refused_requests += 1;
+                return Request::Refused(why);
+            }
+        }
         let refused_by_check = op == Operator::Walk
             && self.pending_mode() == Mode::Standing
             && self
@@ -297,6 +353,12 @@ impl Controller {
             _ => {}
         }
         changed
+    }
+
+    /// An e-stop sample, engaged or not, arrived at controller time `now`: the relay is alive
+    /// (`with_estop_timeout`).
+    pub fn estop_heard(&mut self, now: f64) {
+        self.estop_heard = Some(self.estop_heard.map_or(now, |t| t.max(now)));
     }
 
     /// An engaged e-stop sample awaits the next tick (which damps): the real-time loop ticks
@@ -407,6 +469,9 @@ impl Controller {
             target_rate: self.rate.as_ref().map(RateLimiter::counters),
             excitation: self.excitation.status(),
             imu_mount_check: self.mount_check.as_ref().map(MountCheck::status),
+            walk_refused: self.walk_gate(),
+            imu_frame: self.imu_frame.as_deref(),
+            imu_frame_seen: self.imu_frame_seen.as_deref(),
         }
     }
 
@@ -444,6 +509,12 @@ impl Controller {
             }
             Some(i) if now - i.at > timeout => return Some(Reason::StaleImu { age_s: now - i.at }),
             _ => {}
+        }
+        if self.estop_timeout_s > 0.0 {
+            let age_s = self.estop_heard.map_or(f64::INFINITY, |at| now - at);
+            if age_s > self.estop_timeout_s {
+                return Some(Reason::StaleEstop { age_s });
+            }
         }
         None
     }
@@ -563,6 +634,7 @@ impl Controller {
         // A `walk` (or auto_walk) waits while the excitation plays and until the IMU check has
         // decided; after a verdict against the mount it never comes (on_operator refuses it).
         let walk_held = self.excitation.holds_walk()
+            || self.walk_gate().is_some()
             || self
                 .mount_check
                 .as_ref()
@@ -707,6 +779,8 @@ pub enum Note {
     ExcitationRefused(String),
     /// The IMU mount check decided.
     MountCheck(Verdict),
+    /// An IMU sample named another frame than `imu_frame_id`.
+    ImuFrame { expected: String, got: String },
 }
 
 impl std::fmt::Display for Note {
@@ -719,6 +793,11 @@ impl std::fmt::Display for Note {
             }
             Note::Excitation(ExcitePhase::Idle) => write!(f, "excitation: idle"),
             Note::ExcitationRefused(why) => write!(f, "operator request excite refused: {why}"),
+            Note::ImuFrame { expected, got } => write!(
+                f,
+                "IMU frame check FAILED: samples name frame {got:?}, imu_mount is configured \
+                 for {expected:?}: walk refused; fix imu_mount and imu_frame_id for this IMU"
+            ),
             Note::MountCheck(Verdict::Pass { error_deg }) => write!(
                 f,
                 "IMU mount check: configured imu_mount agrees with gravity from the legs \
@@ -774,4 +853,9 @@ pub struct Status<'a> {
     pub excitation: ExcitationStatus,
     /// The start-up IMU mount check; `null` when off.
     pub imu_mount_check: Option<CheckStatus>,
+    /// Why every `walk` is refused now (a check that cannot run, a wrong IMU frame), if so.
+    pub walk_refused: Option<Refusal>,
+    /// The IMU frame the mount is configured for, and the other one a sample named.
+    pub imu_frame: Option<&'a str>,
+    pub imu_frame_seen: Option<&'a str>,
 }

@@ -256,6 +256,7 @@ impl Runtime {
         for n in &notes {
             match n {
                 Note::MountCheck(v) if !v.allows_walk() => warn!("{n}"),
+                Note::ImuFrame { .. } => error!("{n}"),
                 Note::ExcitationRefused(_) | Note::Excitation(ExcitePhase::Aborted) => warn!("{n}"),
                 _ => info!("{n}"),
             }

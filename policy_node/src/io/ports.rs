@@ -450,7 +450,7 @@ impl Ports {
         }
         if let Some(s) = self.estop.as_mut() {
             s.drain(inbox, pending, |i, m| {
-                if i.ctl.on_estop(m.data) {
+                if i.estop(m.data, Instant::now()) {
                     if let Some(line) = estop_log.change(m.data, Instant::now()) {
                         warn!("{line}");
                     }

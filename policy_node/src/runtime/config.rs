@@ -35,6 +35,9 @@ pub enum LoopMode {
     Lockstep,
 }
 
+/// `mjcf_path`'s default: the MJCF the policy's contract names (`NodeConfig::mjcf_file`).
+pub const MJCF_FROM_CONTRACT: &str = "contract";
+
 /// Every node parameter (all are also declared as ROS parameters).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -81,7 +84,8 @@ pub struct NodeConfig {
 
     /// The robot's joint names; when non-empty the contract's joint set must equal it.
     pub expected_joints: Vec<String>,
-    /// The robot's MJCF; when set its sha256 must equal the contract's `mjcf.sha256` and its
+    /// The robot's MJCF (`contract`: the file the contract names; `""`: none); when set its
+    /// sha256 must equal the contract's `mjcf.sha256` and its
     /// actuated joints the contract's joint set.
     pub mjcf_path: String,
 
@@ -104,6 +108,10 @@ pub struct NodeConfig {
     pub imu_mount_check_limit_deg: f64,
     /// Gravity is averaged over this long (s) before the check decides.
     pub imu_mount_check_window_s: f64,
+    /// The frame `imu_mount` is for: an IMU sample naming another `header.frame_id` refuses
+    /// `walk` (gravity cannot show a yaw error of the mount; the frame can show a mix-up).
+    /// Empty = not checked.
+    pub imu_frame_id: String,
     /// The identification's excitation (`excite` on the operator topic) may be played.
     pub excitation_enabled: bool,
     /// Its peak offset of every leg joint (rad, at most 0.03).
@@ -113,6 +121,10 @@ pub struct NodeConfig {
     /// std_msgs/Bool; `true` = emergency stop: DAMPING at once, latched (an operator `reset`
     /// is refused while it stays true). Empty = not subscribed.
     pub estop_topic: String,
+    /// The e-stop relay's heartbeat (s): no `estop_topic` sample for this long (none yet
+    /// included) is a fault, as stale sensors are: no STANDING, and STANDING or WALKING →
+    /// DAMPING. 0 = off (the relay only speaks on a change). Needs `estop_topic`.
+    pub estop_timeout_s: f64,
     /// Limit how fast targets move (per joint, `target_max_rate`).
     pub target_rate_limit: bool,
     /// rad/s: `[]` = the URDF velocity limits (`profiles/reemc_velocity_limits.yaml`), one
@@ -162,7 +174,7 @@ impl Default for NodeConfig {
             cmd_stamp_tolerance_s: 0.1,
             cmd_max_rate: vec![1.0, 1.0, 2.0],
             expected_joints: Vec::new(),
-            mjcf_path: String::new(),
+            mjcf_path: MJCF_FROM_CONTRACT.into(),
             sched_fifo_priority: 0,
             cpu_affinity: Vec::new(),
             lock_memory: false,
@@ -170,10 +182,12 @@ impl Default for NodeConfig {
             imu_mount_check: CheckMode::Check,
             imu_mount_check_limit_deg: 2.0,
             imu_mount_check_window_s: 0.5,
+            imu_frame_id: String::new(),
             excitation_enabled: false,
             excitation_amplitude_rad: crate::core::excitation::MAX_AMPLITUDE_RAD,
             excitation_duration_s: 12.0,
             estop_topic: String::new(),
+            estop_timeout_s: 0.0,
             // off by default: training had no such limit, so on our stand-in it would only
             // make the node's targets differ from the policy's (the parity tests); a real
             // robot's profile (config/reemc_pal.yaml) turns it on
@@ -319,10 +333,17 @@ impl NodeConfig {
             ("stand_settle_s", self.stand_settle_s),
             ("stand_snap_rad", self.stand_snap_rad),
             ("cmd_stamp_tolerance_s", self.cmd_stamp_tolerance_s),
+            ("estop_timeout_s", self.estop_timeout_s),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return bad(n, format!("must be finite and ≥ 0, found {v}"));
             }
+        }
+        if self.estop_timeout_s > 0.0 && self.estop_topic.is_empty() {
+            return bad(
+                "estop_timeout_s",
+                "a heartbeat needs its topic: set estop_topic (or estop_timeout_s 0)".into(),
+            );
         }
         if self.cmd_max_rate.len() != 3
             || self
@@ -431,7 +452,9 @@ impl NodeConfig {
         Ok(ctl
             .with_imu_mount(mount)
             .with_rate_limit(rate)
-            .with_excitation(self.excitation()))
+            .with_excitation(self.excitation())
+            .with_estop_timeout(self.estop_timeout_s)
+            .with_imu_frame(Some(self.imu_frame_id.clone())))
     }
 
     /// The `excitation*` parameters.
@@ -515,6 +538,27 @@ impl NodeConfig {
     /// `use_sim_time`) rather than the realtime loop's own, counted from its start.
     pub fn clock_is_ros_time(&self) -> bool {
         self.mode == LoopMode::Lockstep || self.use_sim_time
+    }
+
+    /// The robot's MJCF the node checks the policy against and takes the legs' kinematics
+    /// from: `mjcf_path` resolved against `cwd`; `contract` (the default) is the file the
+    /// contract names (`mjcf.file`, repository-relative), looked up from `cwd` and then from
+    /// each folder above the policy's (not found: none, as `""`, and `main` says so); `""` =
+    /// none.
+    pub fn mjcf_file(
+        &self,
+        contract_file: &str,
+        cwd: &Path,
+        policy_dir: &Path,
+    ) -> Result<Option<std::path::PathBuf>, ConfigError> {
+        match self.mjcf_path.as_str() {
+            "" => Ok(None),
+            MJCF_FROM_CONTRACT => Ok(std::iter::once(cwd)
+                .chain(policy_dir.ancestors())
+                .map(|d| self.resolve(contract_file, d))
+                .find(|p| p.is_file())),
+            p => Ok(Some(self.resolve(p, cwd))),
+        }
     }
 
     /// Resolve `policy_dir` / `mjcf_path` relative to `base` when they are relative.
@@ -853,16 +897,26 @@ mod tests {
         );
         assert_eq!(a.expected_joints, names);
         assert_eq!(a.estop_topic, "/policy/estop");
+        assert!(
+            a.estop_timeout_s > 0.0,
+            "the PAL profile watches its e-stop relay"
+        );
         assert!(a.target_rate_limit && a.target_max_rate.is_empty());
         // the IMU mount check runs on the robot's profile: it needs the model, and the path
         // names the repository's own MJCF (relative to the root, where the node runs)
         assert_eq!(a.imu_mount_check, crate::core::imu_check::CheckMode::Check);
         let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-        assert!(
-            root.join(&a.mjcf_path).is_file(),
-            "mjcf_path {:?}",
-            a.mjcf_path
-        );
+        assert_eq!(a.mjcf_path, MJCF_FROM_CONTRACT);
+        let v2 = root.join("weights/reemc_walk_v2");
+        let file = a
+            .mjcf_file(
+                "sim_bridge/sim_bridge/model/reemc_feet_only.xml",
+                Path::new("/"),
+                &v2,
+            )
+            .unwrap()
+            .expect("an MJCF");
+        assert!(file.is_file(), "{}", file.display());
     }
 
     #[test]
@@ -887,7 +941,7 @@ mod tests {
         assert!(e.iter().any(|(k, _)| k == "policy_dir"));
         assert!(e.iter().any(|(k, _)| k == "cmd_max_rate"));
         assert!(e.iter().any(|(k, _)| k == "cmd_stamp_tolerance_s"));
-        assert_eq!(e.len(), 44, "controller_joints is empty: no entry");
+        assert_eq!(e.len(), 46, "controller_joints is empty: no entry");
         let mut c = NodeConfig::default();
         c.set(
             "controller_joints.left_leg_controller",

@@ -80,6 +80,14 @@ impl<'a> Inbox<'a> {
         self.ctl.on_base_height(z, now);
     }
 
+    /// An e-stop sample: the relay heard (timed by its arrival), then its level. Returns
+    /// whether the level changed.
+    pub fn estop(&mut self, engaged: bool, at: Instant) -> bool {
+        let now = self.clock.now(at);
+        self.ctl.estop_heard(now);
+        self.ctl.on_estop(engaged)
+    }
+
     pub fn operator(&mut self, op: Operator) -> Request {
         self.ctl.on_operator(op)
     }

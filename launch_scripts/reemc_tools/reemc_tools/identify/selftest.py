@@ -164,7 +164,7 @@ def run_session(
     from sim_bridge import dds, msgs
 
     from reemc_tools.bag import BagWriter, Recorder, use_recorder_cyclone_config
-    from reemc_tools.topics import KNOWN_TOPICS, load_contract, node_binary, policy_mjcf
+    from reemc_tools.topics import KNOWN_TOPICS, load_contract, node_binary
 
     if not netns.in_private_netns():
         raise IdentifyError("--sim must run inside a private network namespace (unshare -n)")
@@ -173,7 +173,6 @@ def run_session(
     run = SessionRun(s, d / "bag", node_log=d / "policy_node.log", bridge_log=d / "sim_bridge.log")
     dt_ns = round(load_contract(policy)["control_period_s"] * 1e9)
     ticks = round(s.duration_s * 1e9 / dt_ns)
-    mjcf = policy_mjcf(policy)
     child_env = dict(os.environ, ROS_DISTRO="jazzy")
     child_env.setdefault("RUST_LOG", "info,rustdds=error,ros2_client=warn")
     node_cmd = [str(node_binary()), "--policy-dir", str(policy), "--mode", "lockstep"]
@@ -181,7 +180,6 @@ def run_session(
         f"joint_commands_topic={RELAY_TOPIC}",
         "excitation_enabled=true",
         "auto_walk=false",
-        f"mjcf_path={mjcf}",
         f"estop_topic={ESTOP_TOPIC}",
         "base_height_topic=/sim/ground_truth",
         *node_params,

@@ -31,7 +31,7 @@ from typing import Any
 
 from reemc_tools import netns
 from reemc_tools.preflight.runner import die_with_parent
-from reemc_tools.topics import DEFAULT_RECORD, KNOWN_TOPICS, node_binary, policy_mjcf
+from reemc_tools.topics import DEFAULT_RECORD, KNOWN_TOPICS, node_binary
 
 #: a fallen robot is left this long (sim s) before the run is cut short
 AFTER_FALL_S = 1.0
@@ -157,8 +157,6 @@ def node_argv(a: argparse.Namespace) -> list[str]:
         "lockstep",
         "-p",
         "base_height_topic=/sim/ground_truth",
-        "-p",
-        f"mjcf_path={policy_mjcf(a.policy)}",
         "-p",
         f"joint_commands_topic={RELAY_TOPIC}",
         # the battery asks whether the policy holds with the IMU mounted up to 3 deg off;
