@@ -50,7 +50,9 @@ REPLAY_PARAMS = [
     "cmd_timeout_s=1000",
     "sensor_timeout_s=0.5",
 ]
-N_TICKS = 40
+# the IMU mount check (on by default) holds the walk for its 0.5 s window: 60 ticks leave
+# the library more than 20 of walking
+N_TICKS = 60
 
 
 def _run_inner(flag: str, domain: int) -> None:

@@ -315,7 +315,9 @@ def inner_realtime_faults() -> None:
         # in another loaded process sees, so it only catches a node that never noticed
         assert latency <= SENSOR_TIMEOUT_S + 1.5, f"DAMPING {latency:.3f} s after the kill"
         # 2. DAMPING latches; the operator resets (→ WAITING: no sensors), then sensors resume
-        #    from a restarted bridge → STANDING → WALKING. (Resuming sensors while DAMPING
+        #    from a restarted bridge → STANDING, and the operator's `walk` → WALKING (auto_walk
+        #    acts on the first start-up only: a reset never starts motion by itself, issue 34).
+        #    (Resuming sensors while DAMPING
         #    softens lets the robot sag and fall — the lockstep NaN test covers the latch with
         #    fresh sensors.)
         end = time.monotonic() + 1.0
@@ -327,6 +329,8 @@ def inner_realtime_faults() -> None:
         o.send_operator("reset")
         o.wait_mode("WAITING", 5.0, tick=tw)
         bridges.append(_sil.Bridge("--seed", "2", "--policy", str(POLICY)))
+        o.wait_mode("STANDING", 30.0, tick=tw)
+        o.send_operator("walk")
         o.wait_mode("WALKING", 30.0, tick=tw)
         after = [s["mode"] for s in o.got["state"][n:]]
         seq = [m for i, m in enumerate(after) if i == 0 or after[i - 1] != m]
@@ -384,7 +388,15 @@ def inner_nan_and_reordered_names() -> None:
         o.dp, Topic(o.dp, "rt/joint_states", msgs.JointState), qos=dds.sensor_qos(depth=10)
     )
     w_imu = DataWriter(o.dp, Topic(o.dp, "rt/imu/data", msgs.Imu), qos=dds.sensor_qos(depth=10))
-    node = _sil.NodeProc(POLICY, "lockstep", *FAST, "cmd_timeout_s=1000", "sensor_timeout_s=0.5")
+    # synthetic sensors, not a robot whose IMU mount gravity could judge: the check is off
+    node = _sil.NodeProc(
+        POLICY,
+        "lockstep",
+        *FAST,
+        "cmd_timeout_s=1000",
+        "sensor_timeout_s=0.5",
+        "imu_mount_check=off",
+    )
     rng = random.Random(5)
     answered: dict[int, list[str]] = {}
 
@@ -449,10 +461,16 @@ def inner_nan_and_reordered_names() -> None:
         o.send_operator("reset")
         time.sleep(0.2)
         n = len(o.transitions())
+        # auto_walk acted on the first start-up only (issue 34): once STANDING, the operator
+        # asks for the walk
+        walk_sent = False
         while "WALKING" not in [t["to"] for t in o.transitions()[n - 1 :]]:
             assert tick(k), f"tick {k}"
             k += 1
             assert k < 400, o.transitions()
+            if not walk_sent and o.got["state"][-1]["mode"] == "STANDING":
+                o.send_operator("walk")
+                walk_sent = True
         trs = o.transitions()[n - 1 :]
         seq = [(t["from"], t["to"]) for t in trs]
         # reset → WAITING → STANDING happen in one tick (/policy/state shows the last one)
@@ -518,7 +536,8 @@ def inner_rosbags_bag_plays_into_node() -> None:
             if k % 10 == 0:
                 w.write(cv, t + 2000, ts.serialize_cdr(tw, "geometry_msgs/msg/Twist"))
     o = _sil.Observer()
-    node = _sil.NodeProc(POLICY, "lockstep", *FAST, "cmd_timeout_s=1000")
+    # a bag of synthetic sensors (level IMU, legs near the default): the mount check is off
+    node = _sil.NodeProc(POLICY, "lockstep", *FAST, "cmd_timeout_s=1000", "imu_mount_check=off")
     try:
         p = Player(o.dp, list(read_bag(path)), answer_topic="/joint_commands")
         assert p.wait_for_readers(15.0, ["/joint_states", "/imu/data", "/cmd_vel"])

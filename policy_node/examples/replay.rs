@@ -11,8 +11,7 @@
 use msgs::builtin_interfaces::Time;
 use msgs::geometry_msgs::{Quaternion, Twist, Vector3};
 use msgs::sensor_msgs::{Imu, JointState};
-use policy_node::core::contract::Policy;
-use policy_node::core::tick::Controller;
+use policy_node::runtime::builder;
 use policy_node::runtime::clock::{ControllerClock, Source};
 use policy_node::runtime::config::NodeConfig;
 use policy_node::runtime::inbox::Inbox;
@@ -50,10 +49,9 @@ fn main() -> anyhow::Result<()> {
     for p in &inp.params {
         cfg.apply_override(p)?;
     }
-    let policy = Policy::load(std::path::Path::new(&inp.policy_dir))?;
-    let safety = cfg.safety(&policy.contract);
-    // as the node builds it (IMU mount, target rate limit)
-    let mut ctl = cfg.equip(Controller::new(policy, safety, cfg.command()))?;
+    // as the node builds it: the one builder (robot model, IMU mount and its check, rate limit)
+    let cwd = std::env::current_dir()?;
+    let mut ctl = builder::build(&cfg, &cwd)?.ctl;
     // Lockstep time is the sensor stamps': the instants passed below do not matter.
     let at = Instant::now();
     let mut clock = ControllerClock::new(Source::SensorStamps, cfg.sensor_timeout_s, at);

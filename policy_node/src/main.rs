@@ -13,13 +13,9 @@
 use anyhow::{anyhow, Context as _, Result};
 use clap::Parser;
 use log::{error, info, warn};
-use policy_node::core::contract::Policy;
-use policy_node::core::safety::Refusal;
-use policy_node::core::tick::Controller;
 use policy_node::io::node::{run, Logger};
-use policy_node::runtime::config::{
-    discovery_range, domain_id, LoopMode, NodeConfig, MJCF_FROM_CONTRACT,
-};
+use policy_node::runtime::builder::{build, Built};
+use policy_node::runtime::config::{discovery_range, domain_id, LoopMode, NodeConfig};
 use policy_node::runtime::ros_args::{self, RosArgs};
 use policy_node::runtime::ros_names::NodeIdentity;
 use policy_node::runtime::ros_params::ParamTable;
@@ -143,39 +139,8 @@ fn real_main(logger: &'static Logger) -> Result<()> {
     // Load and validate everything before any DDS entity exists.
     let cwd = std::env::current_dir()?;
     let dir = cfg.resolve(&cfg.policy_dir, &cwd);
-    let policy =
-        Policy::load(&dir).with_context(|| format!("refusing policy {}", dir.display()))?;
-    let c = &policy.contract;
-    if !cfg.expected_joints.is_empty() {
-        c.check_joint_set(cfg.expected_joints.iter().map(String::as_str))
-            .context("refusing policy: parameter expected_joints")?;
-    }
-    let mjcf = cfg.mjcf_file(&c.mjcf_file, &cwd, &dir)?;
-    if let Some(mjcf) = &mjcf {
-        c.check_mjcf(mjcf)
-            .context("refusing policy: parameter mjcf_path")?;
-        // The hash says which file; the joints say whether the policy drives this robot.
-        let actuated = policy_node::core::mjcf::actuated_joints_of(mjcf)?;
-        c.check_joint_set(actuated.iter().map(String::as_str))
-            .context("refusing policy: the MJCF's actuated joints (parameter mjcf_path)")?;
-        info!(
-            "robot model {} (its sha256 is the contract's)",
-            mjcf.display()
-        );
-    } else if cfg.mjcf_path == MJCF_FROM_CONTRACT {
-        warn!(
-            "mjcf_path contract: {} (the file the contract names) is neither under {} nor \
-             above {}: no robot model, the contract's MJCF hash is not checked",
-            c.mjcf_file,
-            cwd.display(),
-            dir.display()
-        );
-    } else {
-        info!(
-            "mjcf_path \"\": no robot model, the contract's MJCF hash {} is not checked",
-            c.mjcf_sha256
-        );
-    }
+    let Built { ctl, .. } = build(&cfg, &cwd)?;
+    let c = &ctl.policy().contract;
     info!(
         "policy {:?} from {}: {} joints {:?}, obs {}, hidden {:?}, period {} s, gait cycle {} s",
         c.name,
@@ -192,23 +157,6 @@ fn real_main(logger: &'static Logger) -> Result<()> {
     }
     let names: Vec<String> = c.joint_names().map(String::from).collect();
     let controllers = cfg.controllers(&names, c.control_period_s)?;
-    let (safety, cmd) = (cfg.safety(c), cfg.command());
-    let ctl = Controller::new(policy, safety, cmd);
-    let ctl = cfg.equip(ctl)?;
-    let ctl = match &mjcf {
-        Some(mjcf) => ctl.with_mount_check(cfg.mount_check(mjcf, &names)?),
-        None if cfg.imu_mount_check != policy_node::core::imu_check::CheckMode::Off => {
-            // a check that cannot run fails closed: it refuses `walk` (DEPLOYING.md)
-            error!(
-                "imu_mount_check {:?} needs mjcf_path (the legs' kinematics): the IMU mount \
-                 cannot be checked, so `walk` is refused; set mjcf_path, or imu_mount_check: \
-                 off to walk unchecked",
-                cfg.imu_mount_check
-            );
-            ctl.with_walk_refusal(Refusal::MountCheckCannotRun)
-        }
-        None => ctl,
-    };
     if cfg.excitation_enabled && cfg.auto_walk {
         warn!(
             "excitation_enabled with auto_walk: STANDING walks as soon as it settles, before an \

@@ -6,6 +6,7 @@ import math
 
 import mujoco
 import numpy as np
+from sim_bridge.model import FEET_ONLY_PATH, load_model
 
 from reemc_train.robot import Robot
 
@@ -127,10 +128,24 @@ def test_left_right_symmetry(robot: Robot) -> None:
         assert L[i] == L[i + 6] and R[i] == R[i + 6]
 
 
-def test_only_feet_collide(robot: Robot) -> None:
+def test_only_explicit_pairs_collide(robot: Robot) -> None:
+    """Every contact is an explicit pair (MJX's static sizes): the feet with the floor, and
+    since issue 33 the legs with each other and the body with the floor. The model v1 and v2
+    trained on has the foot-floor pairs alone."""
+
+    def pair_geoms(m: mujoco.MjModel) -> set[str]:
+        return {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) for g in m.pair_geom1} | {
+            mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) for g in m.pair_geom2
+        }
+
     m = robot.model
     assert np.all(m.geom_contype == 0) and np.all(m.geom_conaffinity == 0)
-    names = {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) for g in m.pair_geom1} | {
-        mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) for g in m.pair_geom2
+    legs = {
+        f"{side}_{part}"
+        for side in ("left", "right")
+        for part in ("foot", "shank", "knee", "thigh")
     }
-    assert names == {"left_foot", "right_foot", "floor"}
+    assert pair_geoms(m) == legs | {"floor", "base", "torso"}
+    old = load_model(FEET_ONLY_PATH)
+    assert np.all(old.geom_contype == 0) and np.all(old.geom_conaffinity == 0)
+    assert pair_geoms(old) == {"left_foot", "right_foot", "floor"}
