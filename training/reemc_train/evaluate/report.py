@@ -297,18 +297,47 @@ def _ab_summary(prov: dict[str, Any]) -> str | None:
 
 
 def _box_dr_words(env: dict[str, Any]) -> str:
-    """The robustness box's part of the DR line, for policies trained with it."""
+    """Training's own box-shaped randomisation, and the box the policy is judged on, each under
+    its own name (training draws a margin beyond the box; the two differ on purpose)."""
     dr = env["dr"]
     if dr.get("whole_mass_kg") is None:
         return ""
     change = env.get("cmd_change_s")
+    draw = dr.get("box_draw", "independent")
+    if draw in ("mixture", "adr"):
+        w = dr.get("box_mixture", (0.2, 0.4, 0.3, 0.1))
+        how = (
+            f" drawn as a `{draw}` of scenarios shaped like the box's questions (nominal, one axis"
+            f" far, half corner, inner: weights {_g(w)}; `reemc_train/box_draw.py`)"
+        )
+    else:
+        how = (
+            f" each axis drawn from its whole range with probability"
+            f" {dr.get('box_full_prob', 1.0)}, else from its inner {dr.get('box_inner', 0.5):.0%}"
+        )
+    drive = [
+        f"{label} {_g(dr[k])}"
+        for k, label in (
+            ("joint_damping_scale", "joint damping x"),
+            ("armature_scale", "armature x"),
+            ("frictionloss_nm", "friction loss (N m)"),
+        )
+        if dr.get(k) is not None
+    ]
+    enc = dr.get("encoder_offset_rad", 0.0)
     return (
-        f" The robustness box (sim_bridge/box.py): whole-robot mass {_g(dr['whole_mass_kg'])} kg,"
-        f" effort limits {_g(dr['effort_blend'])} of the way from the URDF's to the MJCF's, IMU"
-        f" mounted up to {_g(dr['imu_tilt_deg'])} deg off in roll and pitch, sensor noise"
-        f" x{_g(dr['noise_scale'])}; each axis drawn from its whole range with probability"
-        f" {dr.get('box_full_prob', 1.0)}, else from its inner {dr.get('box_inner', 0.5):.0%};"
-        + (f" commands changing every {change[0]:g}-{change[1]:g} s." if change else "")
+        f" Training's box-shaped draw (its own ranges, wider than the box): whole-robot mass"
+        f" {_g(dr['whole_mass_kg'])} kg, effort limits {_g(dr['effort_blend'])} of the way from"
+        f" the URDF's to the MJCF's, IMU mounted up to {_g(dr['imu_tilt_deg'])} deg off in roll"
+        f" and pitch, sensor noise x{_g(dr['noise_scale'])}"
+        + (f", {', '.join(drive)}" if drive else "")
+        + (f", encoder offsets up to {_g(enc)} rad per joint" if enc else "")
+        + f";{how}"
+        + (f"; commands changing every {change[0]:g}-{change[1]:g} s." if change else ".")
+        + " The robustness box as `sim_bridge/box.py` defines it now (the box section below has"
+        " the axes this policy's sweep covered): "
+        + ", ".join(f"{a.name} {_g(a.lo)}..{_g(a.hi)} {a.unit}" for a in box.AXES)
+        + "."
     )
 
 
