@@ -51,7 +51,7 @@ fn main() -> anyhow::Result<()> {
     }
     // as the node builds it: the one builder (robot model, IMU mount and its check, rate limit)
     let cwd = std::env::current_dir()?;
-    let mut ctl = builder::build(&cfg, &cwd)?.ctl;
+    let mut ctl = builder::build(&cfg, &cwd)?;
     // Lockstep time is the sensor stamps': the instants passed below do not matter.
     let at = Instant::now();
     let mut clock = ControllerClock::new(Source::SensorStamps, cfg.sensor_timeout_s, at);

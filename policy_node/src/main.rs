@@ -14,7 +14,7 @@ use anyhow::{anyhow, Context as _, Result};
 use clap::Parser;
 use log::{error, info, warn};
 use policy_node::io::node::{run, Logger};
-use policy_node::runtime::builder::{build, Built};
+use policy_node::runtime::builder::build;
 use policy_node::runtime::config::{discovery_range, domain_id, LoopMode, NodeConfig};
 use policy_node::runtime::ros_args::{self, RosArgs};
 use policy_node::runtime::ros_names::NodeIdentity;
@@ -139,7 +139,7 @@ fn real_main(logger: &'static Logger) -> Result<()> {
     // Load and validate everything before any DDS entity exists.
     let cwd = std::env::current_dir()?;
     let dir = cfg.resolve(&cfg.policy_dir, &cwd);
-    let Built { ctl, .. } = build(&cfg, &cwd)?;
+    let ctl = build(&cfg, &cwd)?;
     let c = &ctl.policy().contract;
     info!(
         "policy {:?} from {}: {} joints {:?}, obs {}, hidden {:?}, period {} s, gait cycle {} s",

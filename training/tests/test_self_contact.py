@@ -13,6 +13,7 @@ import numpy as np
 from robot_states import mstate, standing
 from sim_bridge import box
 from sim_bridge.model import FEET_ONLY_PATH, MODEL_PATH, STAND_KEY, model_sha256
+from sim_bridge.scenario import CommandRanges
 
 from reemc_train import mdp
 from reemc_train.evaluate import held_out
@@ -145,8 +146,10 @@ def test_evaluator_measures_legs_on_either_model() -> None:
 
 
 def test_held_out_points_cover_the_box_and_follow_their_seed() -> None:
-    a, b = held_out.draw_points(30, 7), held_out.draw_points(30, 7)
-    assert a == b and held_out.draw_points(30, 8) != a
+    ranges = CommandRanges.from_contract(REPO / "weights" / "reemc_walk_v2")
+    joints = [f"leg_{s}_{i}_joint" for s in ("left", "right") for i in range(1, 7)]
+    a, b = held_out.draw_points(30, 7, ranges, joints), held_out.draw_points(30, 7, ranges, joints)
+    assert a == b and held_out.draw_points(30, 8, ranges, joints) != a
     for p in a:
         for ax in box.AXES:
             assert ax.lo <= p["axes"][ax.name] <= ax.hi

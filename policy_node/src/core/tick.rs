@@ -182,9 +182,9 @@ impl Controller {
     }
 
     /// The IMU's samples must name this frame (`header.frame_id`): the configured mount is
-    /// for it. Another frame refuses `walk` from then on; `None`/empty = not checked.
-    pub fn with_imu_frame(mut self, frame_id: Option<String>) -> Controller {
-        self.imu_frame = frame_id.filter(|f| !f.is_empty());
+    /// for it. Another frame refuses `walk` from then on; empty = not checked.
+    pub fn with_imu_frame(mut self, frame_id: &str) -> Controller {
+        self.imu_frame = (!frame_id.is_empty()).then(|| frame_id.to_owned());
         self
     }
 

@@ -1,7 +1,8 @@
-//! The one builder of the controller. `main`, `examples/replay.rs` and the tests build it
-//! here, so a replay or a property test runs the controller the node runs: the policy
-//! checked against the robot's MJCF, the IMU mount and its start-up check, the target rate
-//! limit, the excitation, the e-stop heartbeat and the IMU frame.
+//! The one builder of the controller. `main` and `examples/replay.rs` build it here, so a
+//! replay runs the controller the node runs: the policy checked against the robot's MJCF,
+//! the IMU mount and its start-up check, the target rate limit, the excitation, the e-stop
+//! heartbeat and the IMU frame. (The property tests still assemble theirs with
+//! `NodeConfig::equip`: their synthetic policy has no MJCF.)
 
 use crate::core::contract::Policy;
 use crate::core::imu_check::CheckMode;
@@ -11,35 +12,20 @@ use crate::core::tick::Controller;
 use crate::runtime::config::{NodeConfig, MJCF_FROM_CONTRACT};
 use anyhow::{Context as _, Result};
 use log::{error, info, warn};
-use std::path::{Path, PathBuf};
-
-/// The controller and the robot model it was checked against (`None`: none).
-pub struct Built {
-    pub ctl: Controller,
-    pub mjcf: Option<PathBuf>,
-}
+use std::path::Path;
 
 /// Load the policy of `cfg.policy_dir` (relative to `cwd`) and build its controller.
-pub fn build(cfg: &NodeConfig, cwd: &Path) -> Result<Built> {
-    let dir = cfg.resolve(&cfg.policy_dir, cwd);
-    let policy =
-        Policy::load(&dir).with_context(|| format!("refusing policy {}", dir.display()))?;
-    build_with(cfg, policy, cwd, &dir)
-}
-
-/// Build the controller of `policy` (loaded from `policy_dir`) as the node does.
-pub fn build_with(
-    cfg: &NodeConfig,
-    policy: Policy,
-    cwd: &Path,
-    policy_dir: &Path,
-) -> Result<Built> {
+pub fn build(cfg: &NodeConfig, cwd: &Path) -> Result<Controller> {
+    let policy_dir = cfg.resolve(&cfg.policy_dir, cwd);
+    let policy = Policy::load(&policy_dir)
+        .with_context(|| format!("refusing policy {}", policy_dir.display()))?;
+    let policy_dir = policy_dir.as_path();
     let c = &policy.contract;
     if !cfg.expected_joints.is_empty() {
         c.check_joint_set(cfg.expected_joints.iter().map(String::as_str))
             .context("refusing policy: parameter expected_joints")?;
     }
-    let mjcf = cfg.mjcf_file(&c.mjcf_file, cwd, policy_dir)?;
+    let mjcf = cfg.mjcf_file(&c.mjcf_file, cwd, policy_dir);
     match &mjcf {
         Some(mjcf) => {
             c.check_mjcf(mjcf)
@@ -82,5 +68,5 @@ pub fn build_with(
         }
         None => ctl,
     };
-    Ok(Built { ctl, mjcf })
+    Ok(ctl)
 }

@@ -454,7 +454,7 @@ impl NodeConfig {
             .with_rate_limit(rate)
             .with_excitation(self.excitation())
             .with_estop_timeout(self.estop_timeout_s)
-            .with_imu_frame(Some(self.imu_frame_id.clone())))
+            .with_imu_frame(&self.imu_frame_id))
     }
 
     /// The `excitation*` parameters.
@@ -550,14 +550,14 @@ impl NodeConfig {
         contract_file: &str,
         cwd: &Path,
         policy_dir: &Path,
-    ) -> Result<Option<std::path::PathBuf>, ConfigError> {
+    ) -> Option<std::path::PathBuf> {
         match self.mjcf_path.as_str() {
-            "" => Ok(None),
-            MJCF_FROM_CONTRACT => Ok(std::iter::once(cwd)
+            "" => None,
+            MJCF_FROM_CONTRACT => std::iter::once(cwd)
                 .chain(policy_dir.ancestors())
                 .map(|d| self.resolve(contract_file, d))
-                .find(|p| p.is_file())),
-            p => Ok(Some(self.resolve(p, cwd))),
+                .find(|p| p.is_file()),
+            p => Some(self.resolve(p, cwd)),
         }
     }
 
@@ -914,7 +914,6 @@ mod tests {
                 Path::new("/"),
                 &v2,
             )
-            .unwrap()
             .expect("an MJCF");
         assert!(file.is_file(), "{}", file.display());
     }

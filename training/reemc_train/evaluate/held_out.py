@@ -14,15 +14,16 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import secrets
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 from sim_bridge import box
+from sim_bridge.scenario import CommandRanges
 from sim_bridge.variant import Variant
 
 from reemc_train.evaluate.batch import Episode, run_batch
 from reemc_train.evaluate.rollout import Evaluator
-from reemc_train.robot import load_robot
 
 HELD_OUT_S = 12.0
 CONTACT_GRID_VX = tuple(float(x) for x in np.round(np.linspace(-0.3, 1.0, 7), 4))
@@ -36,21 +37,20 @@ def fresh_seed() -> int:
     return secrets.randbelow(2**31)
 
 
-def draw_points(n: int, seed: int) -> list[dict[str, Any]]:
+def draw_points(
+    n: int, seed: int, ranges: CommandRanges, joints: Sequence[str]
+) -> list[dict[str, Any]]:
     """N points of the box: each axis uniform over [lo, hi]; the encoder offset per joint
     (uniform within the axis's range, each joint its own); a command uniform over the
-    contract's ranges (the policy's; here the paper's, which every contract has)."""
+    contract's ranges."""
     rng = np.random.default_rng(seed)
-    joints = load_robot().joint_names
     pts = []
     for _ in range(n):
         axes = {a.name: float(rng.uniform(a.lo, a.hi)) for a in box.AXES}
         enc = box.AXIS["encoder_offset_rad"]
         offsets = {j: float(rng.uniform(enc.lo, enc.hi)) for j in joints}
-        cmd = (
-            float(rng.uniform(-0.3, 1.0)),
-            float(rng.uniform(-0.3, 0.3)),
-            float(rng.uniform(-0.5, 0.5)),
+        cmd = tuple(
+            float(rng.uniform(lo, hi)) for lo, hi in zip(ranges.lower, ranges.upper, strict=True)
         )
         pts.append({"axes": axes, "encoder_offsets": offsets, "command": cmd})
     return pts
@@ -65,7 +65,8 @@ def point_variant(ev: Evaluator, i: int, pt: dict[str, Any]) -> Variant:
 def held_out(ev: Evaluator, n: int, seed: int | None = None) -> dict[str, Any]:
     """The held-out draw: rows and totals (falls, runs that touched themselves)."""
     seed = fresh_seed() if seed is None else seed
-    pts = draw_points(n, seed)
+    ranges = CommandRanges.from_contract(ev.policy.meta)
+    pts = draw_points(n, seed, ranges, ev.robot.joint_names)
     eps = [
         Episode(point_variant(ev, i, p), tuple(p["command"]), seed=i, label=f"held_out|{i}|")
         for i, p in enumerate(pts)

@@ -23,15 +23,11 @@ def repo_relative(path: Path) -> str:
         return Path(path).name
 
 
-def policy_label(policy: Path) -> str:
-    return repo_relative(policy)
-
-
 def judged(policy: Path, ev: Evaluator) -> dict[str, Any]:
     """What every report records of what it judged: the weights' sha256 and the model the
     physics ran (repository-relative, never a machine's path)."""
     return {
-        "policy": policy_label(policy),
+        "policy": repo_relative(policy),
         "policy_safetensors_sha256": file_sha256(policy / "policy.safetensors"),
         "mjcf": repo_relative(ev.mjcf),
         "mjcf_sha256": ev.robot.mjcf_sha256,
