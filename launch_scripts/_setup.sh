@@ -1,6 +1,8 @@
 # Sourced by the launch scripts: make the repository ready to run on a fresh machine.
-#   - .venv (Python 3.11) with sim_bridge, training and launch_scripts/reemc_tools installed
-#     editable with their pinned dependencies (created once; REEMC_SKIP_SETUP=1 skips)
+#   - .venv (Python 3.11) with sim_bridge, training and reemc_tools installed editable with
+#     their pinned dependencies (created once, and again when reemc_tools imports from
+#     elsewhere, e.g. a venv made before it moved out of launch_scripts/; REEMC_SKIP_SETUP=1
+#     skips)
 #   - target/release/policy_node (cargo build --release -p policy_node; a no-op when fresh;
 #     REEMC_SKIP_BUILD=1 skips)
 set -euo pipefail
@@ -25,11 +27,15 @@ if [[ "${REEMC_SKIP_SETUP:-0}" != 1 ]]; then
     "$BASE_PY" -m venv "$VENV"
     "$PY" -m pip install -q --upgrade "pip>=24"
   fi
-  if ! "$PY" -c 'import sim_bridge, reemc_train, reemc_tools, rosbags, pytest, mcap_ros2' 2>/dev/null; then
+  # reemc_tools must import from this checkout's reemc_tools/ (-P: not from the current folder,
+  # where a folder of that name would import as a namespace package)
+  if ! "$PY" -P -c 'import pathlib, sys, sim_bridge, reemc_train, reemc_tools, rosbags, pytest, mcap_ros2
+sys.exit(pathlib.Path(reemc_tools.__file__ or "").resolve() != pathlib.Path(sys.argv[1]).resolve())' \
+      "$REPO/reemc_tools/reemc_tools/__init__.py" 2>/dev/null; then
     _reemc_log "installing sim_bridge, training, reemc_tools (editable, pinned deps) into $VENV"
     PIPLOG="$VENV/pip-install.log"
     if ! "$PY" -m pip install -e "$REPO/sim_bridge[test,record]" -e "$REPO/training[dev]" \
-        -e "$REPO/launch_scripts/reemc_tools[test]" >"$PIPLOG" 2>&1; then
+        -e "$REPO/reemc_tools[test]" >"$PIPLOG" 2>&1; then
       tail -n 40 "$PIPLOG" >&2
       echo "pip install failed (full log: $PIPLOG)" >&2
       exit 1

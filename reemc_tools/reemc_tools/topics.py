@@ -14,8 +14,8 @@ from typing import Any
 from cyclonedds.idl import IdlStruct
 from sim_bridge import msgs
 
-#: repository root (launch_scripts/reemc_tools/reemc_tools/topics.py -> repo)
-ROOT = Path(__file__).resolve().parents[3]
+#: repository root (reemc_tools/reemc_tools/topics.py -> repo)
+ROOT = Path(__file__).resolve().parents[2]
 WEIGHTS = ROOT / "weights"
 TRAINED_POLICY = WEIGHTS / "reemc_walk_v2"
 RANDOM_POLICY = WEIGHTS / "random_init"

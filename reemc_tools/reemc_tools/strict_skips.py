@@ -14,7 +14,8 @@ from pathlib import Path
 
 import pytest
 
-EXPECTED_FILE = Path(__file__).resolve().parents[2] / "expected_skips.txt"
+#: repository root (reemc_tools/reemc_tools/strict_skips.py -> repo)
+EXPECTED_FILE = Path(__file__).resolve().parents[2] / "launch_scripts" / "expected_skips.txt"
 
 
 def expected_patterns(text: str, env: str = "") -> list[re.Pattern[str]]:
