@@ -15,7 +15,6 @@ import json
 import math
 import os
 import signal
-import subprocess
 import sys
 import threading
 import time
@@ -24,7 +23,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from reemc_tools import netns, proctree
+from reemc_tools import netns, stack
+from reemc_tools.policy_state import transitions
 from reemc_tools.topics import (
     DEFAULT_RECORD,
     KNOWN_TOPICS,
@@ -33,7 +33,6 @@ from reemc_tools.topics import (
     default_policy,
     is_trained,
     load_contract,
-    node_binary,
 )
 
 FALL_HEIGHT_M = 0.7
@@ -144,21 +143,6 @@ def _sorted_track(tr: Track, t_end: float | None = None, states_in_sim_time: boo
     for f in ("t", "x", "y", "z", "yaw", "vx", "vy", "wz"):
         setattr(out, f, [getattr(tr, f)[i] for i in keep])
     return out
-
-
-def transitions(states: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
-    """Distinct `last_transition`s seen on /policy/state, in order."""
-    out: list[dict[str, Any]] = []
-    seen: set[tuple[Any, ...]] = set()
-    for s in states:
-        tr = s.get("last_transition")
-        if not tr:
-            continue
-        key = (tr.get("from"), tr.get("to"), tr.get("at"))
-        if key not in seen:
-            seen.add(key)
-            out.append(tr)
-    return sorted(out, key=lambda tr: tr.get("at", 0.0))
 
 
 def summarize(
@@ -338,7 +322,8 @@ def run(a: argparse.Namespace) -> int:
         script = (Segment("teleop", total or 1e9, (0.0, 0.0, 0.0)),)
     elif a.duration:
         total = a.duration
-    child_env = dict(os.environ)  # the bridge and the node get the plain loopback config
+    # the bridge and the node get the plain loopback config: their environment is taken now
+    procs = stack.Stack(stack.child_env())
     use_recorder_cyclone_config(out)
     dds_note = dds.configure_cyclone()
     where = "private namespace (lo only)" if netns.in_private_netns() else "HOST namespace"
@@ -346,18 +331,8 @@ def run(a: argparse.Namespace) -> int:
         f"network: {where}, DDS {dds_note}, ROS_DOMAIN_ID={dds.domain_id_from_env()}",
         flush=True,
     )
-    env = dict(child_env, ROS_DISTRO="jazzy")
-    env.setdefault("RUST_LOG", "info,rustdds=error,ros2_client=warn")
     mode = "realtime" if a.realtime else "lockstep"
-    node_cmd = [
-        str(node_binary()),
-        "--policy-dir",
-        str(policy),
-        "--mode",
-        mode,
-        "-p",
-        "base_height_topic=/sim/ground_truth",
-    ]
+    node_cmd = stack.node_argv(policy, mode, ["base_height_topic=/sim/ground_truth"])
     # Lockstep: the node answers on RELAY_TOPIC and the demo forwards each answer to the bridge
     # after publishing the /cmd_vel for the next tick, so every command change lands on the tick
     # the script says (the node takes a Twist's time from its arrival) and two runs with one
@@ -367,10 +342,7 @@ def run(a: argparse.Namespace) -> int:
         node_cmd += ["-p", f"joint_commands_topic={RELAY_TOPIC}"]
     for p in a.param:
         node_cmd += ["-p", p]
-    bridge_cmd = [
-        sys.executable,
-        "-m",
-        "sim_bridge.cli",
+    bridge_cmd = stack.bridge_argv(
         "--seed",
         str(a.seed),
         "--policy",
@@ -379,7 +351,7 @@ def run(a: argparse.Namespace) -> int:
         str(out / "bridge_stats.json"),
         "--wait-for-peer",
         "30",
-    ]
+    )
     # No --duration: the demo ends the run itself once its recorder has seen the last tick. (A
     # bridge that exits on its own takes its writers with it, and Cyclone drops the best-effort
     # samples a lagging recorder has not processed yet: the bag would lose its tail.)
@@ -418,12 +390,11 @@ def run(a: argparse.Namespace) -> int:
         Topic(dp, dds.dds_topic_name("/cmd_vel"), _twist((0, 0, 0)).__class__),
         qos=dds.reliable_qos(),
     )
-    node_log = (out / "policy_node.log").open("w")
-    bridge_log = (out / "sim_bridge.log").open("w")
     # The bridge waits (lockstep) for the node's command writer before tick 0; starting the node
     # only once the recorder has matched the bridge's writers keeps tick 0 in the bag.
-    # own sessions, tied to this process, ended whole (proctree; issue 15.2)
-    bridge = proctree.popen(bridge_cmd, stdout=bridge_log, stderr=subprocess.STDOUT, env=env)
+    # own sessions, tied to this process, ended whole (stack, proctree; issue 15.2)
+    stop_kw: dict[str, Any] = {"stop_signal": signal.SIGINT, "stop_timeout_s": 5.0}
+    bridge = procs.bridge(bridge_cmd, out / "sim_bridge.log", **stop_kw)
     if not rec.wait_matched(["/sim/ground_truth"], 30.0):
         print("warning: the recorder saw no bridge writers within 30 s", flush=True)
     from sim_bridge import msgs
@@ -436,7 +407,7 @@ def run(a: argparse.Namespace) -> int:
         else None
     )
     cmd_w.write(_twist(script[0].command))
-    node = proctree.popen(node_cmd, stdout=node_log, stderr=subprocess.STDOUT, env=env)
+    node = procs.node(node_cmd, out / "policy_node.log", **stop_kw)
     relay_w = None
     relay_matched = False
     if raw is not None:
@@ -522,12 +493,9 @@ def run(a: argparse.Namespace) -> int:
             rc = 1
         time.sleep(0.3)
     finally:
-        for p in (node, bridge):
-            proctree.stop(p, timeout_s=5.0, sig=signal.SIGINT)
+        procs.stop()  # the node, then the bridge
         rec.wait_idle()
         rec.close()
-        node_log.close()
-        bridge_log.close()
     wall = time.monotonic() - t_wall
     drops = netns.udp_receive_errors() if netns.in_private_netns() else 0
     if drops:

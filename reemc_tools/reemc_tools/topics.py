@@ -6,7 +6,6 @@ The types are the Cyclone twins in `sim_bridge.msgs` (one source of truth for th
 from __future__ import annotations
 
 import json
-import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -96,14 +95,3 @@ def command_ranges(policy_dir: Path) -> tuple[list[float], list[float]]:
     """(lower, upper) of (vx, vy, yaw_rate) from the contract."""
     c = load_contract(policy_dir)["commands"]
     return [float(v) for v in c["lower"]], [float(v) for v in c["upper"]]
-
-
-def node_binary() -> Path:
-    for p in (
-        os.environ.get("POLICY_NODE_BIN", ""),
-        str(ROOT / "target" / "release" / "policy_node"),
-        str(ROOT / "target" / "debug" / "policy_node"),
-    ):
-        if p and Path(p).exists():
-            return Path(p)
-    raise FileNotFoundError("policy_node not built: cargo build --release -p policy_node")

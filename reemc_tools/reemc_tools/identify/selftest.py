@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from reemc_tools import netns, proctree
+from reemc_tools import netns, stack
 from reemc_tools.identify.recording import IdentifyError
 
 RELAY_TOPIC = "/identify/joint_commands"
@@ -164,7 +164,7 @@ def run_session(
     from sim_bridge import dds, msgs
 
     from reemc_tools.bag import BagWriter, Recorder, use_recorder_cyclone_config
-    from reemc_tools.topics import KNOWN_TOPICS, load_contract, node_binary
+    from reemc_tools.topics import KNOWN_TOPICS, load_contract
 
     if not netns.in_private_netns():
         raise IdentifyError("--sim must run inside a private network namespace (unshare -n)")
@@ -173,23 +173,21 @@ def run_session(
     run = SessionRun(s, d / "bag", node_log=d / "policy_node.log", bridge_log=d / "sim_bridge.log")
     dt_ns = round(load_contract(policy)["control_period_s"] * 1e9)
     ticks = round(s.duration_s * 1e9 / dt_ns)
-    child_env = dict(os.environ, ROS_DISTRO="jazzy")
-    child_env.setdefault("RUST_LOG", "info,rustdds=error,ros2_client=warn")
-    node_cmd = [str(node_binary()), "--policy-dir", str(policy), "--mode", "lockstep"]
-    for p in (
-        f"joint_commands_topic={RELAY_TOPIC}",
-        "excitation_enabled=true",
-        "auto_walk=false",
-        f"estop_topic={ESTOP_TOPIC}",
-        "base_height_topic=/sim/ground_truth",
-        *node_params,
-        *s.node_params,
-    ):
-        node_cmd += ["-p", p]
-    bridge_cmd = [
-        sys.executable,
-        "-m",
-        "sim_bridge.cli",
+    procs = stack.Stack(stack.child_env())  # before the recorder's DDS configuration
+    node_cmd = stack.node_argv(
+        policy,
+        "lockstep",
+        [
+            f"joint_commands_topic={RELAY_TOPIC}",
+            "excitation_enabled=true",
+            "auto_walk=false",
+            f"estop_topic={ESTOP_TOPIC}",
+            "base_height_topic=/sim/ground_truth",
+            *node_params,
+            *s.node_params,
+        ],
+    )
+    bridge_cmd = stack.bridge_argv(
         "--lockstep",
         "--seed",
         str(seed),
@@ -205,7 +203,7 @@ def run_session(
         str(d / "bridge_stats.json"),
         "--init-yaw-deg",
         str(s.yaw_deg),
-    ]
+    )
     if variant is not None:
         bridge_cmd += ["--variant", str(variant)]
     if s.harness_m is not None:
@@ -243,15 +241,13 @@ def run_session(
     raw = dds.Reader(
         dp, Topic(dp, dds.dds_topic_name(RELAY_TOPIC), msgs.JointState), dds.reliable_qos(1000)
     )
-    node_log = run.node_log.open("w")
-    bridge_log = run.bridge_log.open("w")
+    stop_kw: dict[str, Any] = {"stop_signal": signal.SIGINT, "stop_timeout_s": 5.0}
     t_wall = time.monotonic()
-    bridge = proctree.popen(bridge_cmd, stdout=bridge_log, stderr=subprocess.STDOUT, env=child_env)
-    node = None
+    bridge = procs.bridge(bridge_cmd, run.bridge_log, **stop_kw)
     try:
         if not rec.wait_matched(["/joint_states"], 60.0):
             raise IdentifyError(f"{s.name}: the bridge published nothing in 60 s ({d})")
-        node = proctree.popen(node_cmd, stdout=node_log, stderr=subprocess.STDOUT, env=child_env)
+        node = procs.node(node_cmd, run.node_log, **stop_kw)
         end = time.monotonic() + 60.0
         while raw.matched_writers() == 0:
             if node.poll() is not None:
@@ -304,13 +300,9 @@ def run_session(
         if brc != 0:
             raise IdentifyError(f"{s.name}: sim_bridge exited {brc}; see {run.bridge_log}")
     finally:
-        for p in (node, bridge):
-            if p is not None:
-                proctree.stop(p, timeout_s=5.0, sig=signal.SIGINT)
+        procs.stop()  # the node (if it started), then the bridge
         rec.wait_idle(idle_s=0.3, max_s=5.0)
         rec.close()
-        node_log.close()
-        bridge_log.close()
     run.wall_s = time.monotonic() - t_wall
     return run
 

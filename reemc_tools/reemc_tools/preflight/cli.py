@@ -31,7 +31,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen filmstrip; before anythin
 from reemc_tools.preflight import report as rp
 from reemc_tools.preflight.battery import DEFAULT_BATTERY
 from reemc_tools.preflight.runner import Job, Outcome, Runner, inner_argv, netns_available
-from reemc_tools.topics import ROOT, default_policy, node_binary
+from reemc_tools.stack import node_binary
+from reemc_tools.topics import ROOT, default_policy
 
 EXIT_GO, EXIT_NO_GO, EXIT_BROKEN = 0, 1, 2
 

@@ -27,6 +27,8 @@ import numpy as np
 import numpy.typing as npt
 from sim_bridge.scenario import node_rate_limited
 
+from reemc_tools.policy_state import transitions
+
 FloatArray = npt.NDArray[np.float64]
 
 FALL_HEIGHT_M = 0.7
@@ -141,21 +143,6 @@ def heading_velocity(run: RunData) -> FloatArray:
 
 # ---------------------------------------------------------------------------------------------
 # safety states
-
-
-def transitions(states: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
-    """Distinct `last_transition`s seen on /policy/state, in time order."""
-    out: list[dict[str, Any]] = []
-    seen: set[tuple[Any, ...]] = set()
-    for s in states:
-        tr = s.get("last_transition")
-        if not tr:
-            continue
-        key = (tr.get("from"), tr.get("to"), tr.get("at"))
-        if key not in seen:
-            seen.add(key)
-            out.append(dict(tr))
-    return sorted(out, key=lambda tr: float(tr.get("at") or 0.0))
 
 
 def reason_kind(tr: Mapping[str, Any]) -> str:

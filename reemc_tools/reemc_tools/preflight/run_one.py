@@ -21,7 +21,6 @@ import contextlib
 import json
 import os
 import signal
-import subprocess
 import sys
 import threading
 import time
@@ -29,9 +28,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from reemc_tools import netns
-from reemc_tools.preflight.runner import die_with_parent
-from reemc_tools.topics import DEFAULT_RECORD, KNOWN_TOPICS, node_binary
+from reemc_tools import netns, stack
+from reemc_tools.topics import DEFAULT_RECORD, KNOWN_TOPICS
 
 #: a fallen robot is left this long (sim s) before the run is cut short
 AFTER_FALL_S = 1.0
@@ -103,27 +101,13 @@ def save_track(tr: Track, path: Path) -> None:
     )
 
 
-def _stop(p: subprocess.Popen[bytes], timeout: float = 5.0) -> int:
-    if p.poll() is None:
-        p.send_signal(signal.SIGINT)
-        try:
-            p.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait()
-    return int(p.returncode)
-
-
 #: the bridge program (a test may put a stand-in here: `python -m <module>`)
 BRIDGE_MODULE_ENV = "REEMC_PREFLIGHT_BRIDGE"
 
 
 def bridge_argv(a: argparse.Namespace, out: Path) -> list[str]:
-    module = os.environ.get(BRIDGE_MODULE_ENV) or "sim_bridge.cli"
-    return [
-        sys.executable,
-        "-m",
-        module,
+    module = os.environ.get(BRIDGE_MODULE_ENV) or stack.BRIDGE_MODULE
+    return stack.bridge_argv(
         "--lockstep",
         "--scenario",
         str(a.battery),
@@ -138,7 +122,8 @@ def bridge_argv(a: argparse.Namespace, out: Path) -> list[str]:
         "--lockstep-timeout",
         str(a.lockstep_timeout),
         *a.bridge_arg,
-    ]
+        module=module,
+    )
 
 
 #: the node answers here; this process relays each answer to the bridge's /joint_commands once
@@ -149,24 +134,15 @@ RELAY_TOPIC = "/preflight/joint_commands"
 
 
 def node_argv(a: argparse.Namespace) -> list[str]:
-    argv = [
-        str(node_binary()),
-        "--policy-dir",
-        str(a.policy),
-        "--mode",
-        "lockstep",
-        "-p",
+    params = [
         "base_height_topic=/sim/ground_truth",
-        "-p",
         f"joint_commands_topic={RELAY_TOPIC}",
         # the battery asks whether the policy holds with the IMU mounted up to 3 deg off;
         # the node's start-up check (imu_check.rs) would refuse those walks by design
-        "-p",
         "imu_mount_check=off",
+        *a.param,
     ]
-    for p in a.param:
-        argv += ["-p", p]
-    return argv
+    return stack.node_argv(a.policy, "lockstep", params)
 
 
 def run(a: argparse.Namespace) -> int:
@@ -181,8 +157,10 @@ def run(a: argparse.Namespace) -> int:
 
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    child_env = dict(os.environ, ROS_DISTRO="jazzy")
-    child_env.setdefault("RUST_LOG", "info,rustdds=error,ros2_client=warn")
+    # the environment is taken before the recorder's DDS configuration changes this process's;
+    # each is asked to stop with SIGINT, and given 5 s (the bridge 30 s when the run ends)
+    procs = stack.Stack(stack.child_env())
+    stop_kw: dict[str, Any] = {"stop_signal": signal.SIGINT, "stop_timeout_s": 5.0}
     use_recorder_cyclone_config(out)
     dds.configure_cyclone()
     dp = dds.make_participant(dds.domain_id_from_env())
@@ -196,20 +174,12 @@ def run(a: argparse.Namespace) -> int:
     answers = dds.Reader(
         dp, Topic(dp, dds.dds_topic_name(RELAY_TOPIC), msgs.JointState), dds.reliable_qos(1000)
     )
-    bridge_log = (out / "sim_bridge.log").open("w")
-    node_log = (out / "policy_node.log").open("w")
     info: dict[str, Any] = {"scenario": a.scenario, "cut_short_after_fall": False}
     rc = 0
     relay_waits = 0
     wall0 = time.monotonic()
-    bridge = subprocess.Popen(
-        bridge_argv(a, out),
-        stdout=bridge_log,
-        stderr=subprocess.STDOUT,
-        env=child_env,
-        preexec_fn=die_with_parent,
-    )
-    node: subprocess.Popen[bytes] | None = None
+    bridge = procs.bridge(bridge_argv(a, out), out / "sim_bridge.log", **stop_kw)
+    node: stack.Proc | None = None
     try:
         # the bridge's writers matched before the node exists: tick 0 reaches the listener
         matched = False
@@ -219,13 +189,7 @@ def run(a: argparse.Namespace) -> int:
         if bridge.poll() is not None or not matched:
             info["error"] = f"sim_bridge did not start (exit {bridge.poll()})"
             return 2
-        node = subprocess.Popen(
-            node_argv(a),
-            stdout=node_log,
-            stderr=subprocess.STDOUT,
-            env=child_env,
-            preexec_fn=die_with_parent,
-        )
+        node = procs.node(node_argv(a), out / "policy_node.log", **stop_kw)
         end = time.monotonic() + 30.0
         while answers.matched_writers() == 0 and time.monotonic() < end and node.poll() is None:
             time.sleep(0.01)
@@ -264,21 +228,18 @@ def run(a: argparse.Namespace) -> int:
             if fell_at is not None and now - fell_at >= AFTER_FALL_S and a.cut_after_fall:
                 info["cut_short_after_fall"] = True
                 break
-        info["bridge_rc"] = _stop(bridge, 30.0)
+        info["bridge_rc"] = bridge.stop(timeout_s=30.0)
         if info["bridge_rc"] not in (0, -signal.SIGINT) and rc == 0:
             info["error"] = f"sim_bridge exited {info['bridge_rc']}"
             rc = 2 if not tr.gt else 1
     finally:
+        rcs = procs.stop()  # the node, then the bridge
         if node is not None:
-            info["node_rc"] = _stop(node)
-        if bridge.poll() is None:
-            _stop(bridge)
+            info["node_rc"] = rcs[stack.NODE]
         for r in recorders:
             r.wait_idle(idle_s=0.2, max_s=5.0)
         for r in recorders:
             r.close()
-        bridge_log.close()
-        node_log.close()
         info["wall_s"] = time.monotonic() - wall0
         info["relay_waits"] = relay_waits
         info["udp_receive_errors"] = netns.udp_receive_errors()

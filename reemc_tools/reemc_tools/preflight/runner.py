@@ -10,10 +10,8 @@ left in its group), and nothing is left behind. The tree is started with `PR_SET
 
 from __future__ import annotations
 
-import ctypes
 import shlex
 import shutil
-import signal
 import subprocess
 import sys
 import threading
@@ -44,19 +42,6 @@ class Outcome:
     timed_out: bool = False
     cancelled: bool = False
     log_tail: str = ""
-
-
-def die_with_parent() -> None:
-    """preexec_fn: the kernel SIGKILLs this child when the thread that started it exits, so a
-    preflight killed outright (SIGKILL: no cleanup runs) takes its scenarios with it."""
-    try:
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
-    except (OSError, AttributeError):  # not Linux: the process groups still apply
-        pass
-
-
-_PR_SET_PDEATHSIG = 1
 
 
 def netns_available() -> bool:
