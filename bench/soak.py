@@ -35,7 +35,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from reemc_tools import proctree
+from reemc_tools import proctree, stack
 from reemc_tools.topics import TRAINED_POLICY
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -171,7 +171,7 @@ def inner(a: argparse.Namespace) -> None:
     reset_w = wr("/sim/reset", msgs.String, 4)
     op_w = wr("/policy/operator", msgs.String, 4)
 
-    bridge_argv = [sys.executable, "-m", "sim_bridge.cli", "--policy", str(a.policy)]
+    bridge_argv = stack.bridge_argv("--policy", str(a.policy))
     bridge_argv += ["--seed", str(a.seed), "--duration", str(duration + 10.0)]
     bridge_argv += ["--stats-json", str(out / "bridge_stats.json"), "--no-rosout"]
     for t, d, fx, fy in plan.pushes:
@@ -180,14 +180,15 @@ def inner(a: argparse.Namespace) -> None:
         bridge_argv += ["--sensor-dropout", f"{t}:{d}"]
     if a.knockdown_s is not None:  # sim time, so again after every reset: recovery, over and over
         bridge_argv += ["--push", f"{a.knockdown_s}:0.3:900,0,0"]
-    node_argv = [str(NODE_BIN), "--policy-dir", str(a.policy), "--mode", "realtime"]
-    for kv in a.node_param:
-        node_argv += ["-p", kv]
-    env = dict(os.environ, RUST_LOG="info,rustdds=error,ros2_client=warn", ROS_DISTRO="jazzy")
-    blog = (out / "sim_bridge.log").open("w")
-    nlog = (out / "policy_node.log").open("w")
-    bridge = proctree.popen(bridge_argv, stdout=blog, stderr=subprocess.STDOUT, env=env, cwd=REPO)
-    node = proctree.popen(node_argv, stdout=nlog, stderr=subprocess.STDOUT, env=env, cwd=REPO)
+    node_argv = stack.node_argv(a.policy, "realtime", a.node_param, binary=NODE_BIN)
+    # bridge, node and witness: stopped in reverse (witness 2 s; node 5 s and bridge 15 s after
+    # SIGINT), each then with its whole tree
+    procs = stack.Stack(stack.child_env(rust_log="force"), cwd=REPO)
+    sigint = signal.SIGINT
+    bridge = procs.bridge(
+        bridge_argv, out / "sim_bridge.log", stop_signal=sigint, stop_timeout_s=15.0
+    )
+    node = procs.node(node_argv, out / "policy_node.log", stop_signal=sigint, stop_timeout_s=5.0)
     # A witness of the machine itself: a bare absolute-deadline sleep loop at the node's period
     # and nice, beside it for the whole soak. Its overruns are stalls no program could avoid,
     # so the node's own overruns can be told from the host's.
@@ -196,7 +197,7 @@ def inner(a: argparse.Namespace) -> None:
         witness_argv = [str(FLOOR_BIN), "--period-s", str(period), "--duration-s", str(duration)]
         witness_argv += ["--out", str(out / "rt_floor.json")]
         (out / "rt_floor.json").unlink(missing_ok=True)
-        witness = proctree.popen(witness_argv, stdout=subprocess.DEVNULL, cwd=REPO)
+        witness = procs.start("rt_floor", witness_argv, env=os.environ, stop_timeout_s=2.0)
     witness_t0 = time.monotonic()
 
     # /cmd_vel is reliable and volatile: what is written before the node matches is not for it
@@ -322,12 +323,7 @@ def inner(a: argparse.Namespace) -> None:
             with contextlib.suppress(subprocess.TimeoutExpired):
                 witness.wait(timeout=30.0)  # it ran for `duration` from about when the node did
     finally:
-        if witness is not None:
-            proctree.stop(witness, timeout_s=2.0)
-        proctree.stop(node, timeout_s=5.0, sig=signal.SIGINT)
-        proctree.stop(bridge, timeout_s=15.0, sig=signal.SIGINT)
-        blog.close()
-        nlog.close()
+        procs.stop()  # the witness, the node, the bridge
         dds.delete_entities(dds.shutdown_order(dp, [gt_r, state_r, jc_r], [cmd_w, reset_w, op_w]))
     bstats = (
         json.loads((out / "bridge_stats.json").read_text())

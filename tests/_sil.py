@@ -13,10 +13,11 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from reemc_tools import proctree
+from reemc_tools import stack
 
 # the one default policy, in reemc_tools (re-exported for the tests)
 from reemc_tools.topics import RANDOM_POLICY as RANDOM_POLICY
@@ -77,43 +78,75 @@ def run_file_in_netns(file: str, flag: str, domain: int, timeout_s: float = 120.
 
 
 def node_binary() -> Path:
-    for p in (
-        ROOT / "target" / "release" / "policy_node",
-        ROOT / "target" / "debug" / "policy_node",
-    ):
-        if p.exists():
-            return p
-    subprocess.run(["cargo", "build", "-p", "policy_node", "--bins"], cwd=ROOT, check=True)
-    return ROOT / "target" / "debug" / "policy_node"
+    """The node the tests run (`stack.node_binary`), built (debug) when there is none."""
+    return stack.node_binary(build=True)
 
 
 class NodeProc:
-    """policy_node as a subprocess with its log in a temp file."""
+    """policy_node as a subprocess (`stack.Stack`) with its log in a temp file.
 
-    def __init__(self, policy: Path, mode: str, *params: str) -> None:
-        self.dir = Path(tempfile.mkdtemp(prefix="policy_node_test_"))
-        self.log_path = self.dir / "node.log"
-        self._log = self.log_path.open("w")
-        cmd = [str(node_binary()), "--policy-dir", str(policy), "--mode", mode]
-        for p in params:
-            cmd += ["-p", p]
-        self.proc = proctree.popen(
-            cmd,
-            stdout=self._log,
-            stderr=subprocess.STDOUT,
-            env=dict(
-                os.environ, ROS_DISTRO="jazzy", RUST_LOG="info,rustdds=error,ros2_client=warn"
-            ),
+    `policy` or `mode` None leaves that flag out; `flags` and `ros_args` go to
+    `stack.node_argv`; `binary` (default `node_binary()`), `log_path` (default a temp file),
+    `cwd`, `env` (default: ROS_DISTRO and RUST_LOG set, `stack.child_env`) and how long `stop`
+    waits after SIGTERM before it ends the tree, for the tests that need their own."""
+
+    def __init__(
+        self,
+        policy: Path | None,
+        mode: str | None,
+        *params: str,
+        flags: Sequence[str] = (),
+        ros_args: Sequence[str] = (),
+        binary: Path | None = None,
+        log_path: Path | None = None,
+        cwd: Path | None = None,
+        env: Mapping[str, str] | None = None,
+        stop_timeout_s: float = 10.0,
+    ) -> None:
+        if log_path is None:
+            log_path = Path(tempfile.mkdtemp(prefix="policy_node_test_")) / "node.log"
+        self.dir = log_path.parent
+        self.log_path = log_path
+        cmd = stack.node_argv(
+            policy,
+            mode,
+            params,
+            flags=flags,
+            ros_args=ros_args,
+            binary=node_binary() if binary is None else binary,
         )
+        self.stack = stack.Stack(stack.child_env(rust_log="force") if env is None else env, cwd)
+        self.node = self.stack.node(cmd, log_path, stop_timeout_s=stop_timeout_s)
+        self.proc = self.node.popen
+
+    def poll(self) -> int | None:
+        return self.node.poll()
 
     def stop(self) -> str:
-        proctree.stop(self.proc, timeout_s=10.0)  # TERM, then the whole group
-        self._log.close()
+        self.stack.stop()  # TERM, then the whole group
         return self.log_path.read_text()
 
     def log(self) -> str:
-        self._log.flush()
-        return self.log_path.read_text()
+        return self.node.log()
+
+
+def debug_node(
+    log_path: Path, policy: Path, mode: str | None, *params: str, flags: Sequence[str] = ()
+) -> NodeProc:
+    """The debug node (`build_debug_node`) as the node-level DDS tests start it: from the
+    repository root, its log at `log_path`, RUST_LOG set and nothing else added to the
+    environment; `stop` sends SIGTERM and ends its tree after 5 s."""
+    return NodeProc(
+        policy,
+        mode,
+        *params,
+        flags=flags,
+        binary=DEBUG_TARGET / "policy_node",
+        log_path=log_path,
+        cwd=ROOT,
+        env=stack.child_env(ros_distro=False, rust_log="force"),
+        stop_timeout_s=5.0,
+    )
 
 
 class Observer:

@@ -13,7 +13,6 @@ Needs the node binary (built with cargo if missing) and weights/random_init.
 from __future__ import annotations
 
 import json
-import os
 import shutil
 import subprocess
 import tempfile
@@ -21,7 +20,9 @@ import time
 from pathlib import Path
 
 import pytest
+from reemc_tools import stack
 
+import _sil
 import test_bridge_dds as h
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -59,22 +60,14 @@ def inner_bridge_with_rust_node() -> None:
         dds.reliable_qos(2000),
     )
     log_path = Path(tempfile.mkdtemp()) / "node.log"
-    log = log_path.open("w")
-    rust = subprocess.Popen(
-        [
-            str(NODE_BIN),
-            "--policy-dir",
-            str(POLICY),
-            "--mode",
-            "lockstep",
-            "-p",
-            "base_height_topic=/sim/ground_truth",
-            "-p",
-            "stand_ramp_s=0.5",
-        ],
-        stdout=log,
-        stderr=subprocess.STDOUT,
-        env={**os.environ, "ROS_DISTRO": "jazzy"},
+    rust = _sil.NodeProc(  # ROS_DISTRO set, RUST_LOG as the caller's
+        POLICY,
+        "lockstep",
+        "base_height_topic=/sim/ground_truth",
+        "stand_ramp_s=0.5",
+        binary=NODE_BIN,
+        log_path=log_path,
+        env=stack.child_env(rust_log=None),
     )
     try:
         bridge = h.Bridge("--lockstep", "--ticks", str(TICKS), "--wait-for-peer", "30")
@@ -94,9 +87,7 @@ def inner_bridge_with_rust_node() -> None:
         cmds += cmd_r.take(0.0)
         stats, blog = bridge.wait()
     finally:
-        rust.terminate()
-        rust.wait(timeout=10)
-        log.close()
+        rust.stop()  # SIGTERM, 10 s, then its tree
     node_log = log_path.read_text()
     assert stats["ticks"] == TICKS, stats
     assert stats["lockstep_timeouts"] == 0, (stats, node_log[-3000:])

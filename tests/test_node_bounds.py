@@ -14,7 +14,6 @@ bytes are not UTF-8.
 
 import json
 import os
-import subprocess
 import sys
 import time
 from dataclasses import dataclass, field
@@ -24,7 +23,6 @@ import _sil
 
 ROOT = Path(__file__).resolve().parent.parent
 POLICY = ROOT / "weights" / "random_init"
-TARGET = ROOT / "target" / "debug"
 BIG = 1 << 20
 
 
@@ -72,13 +70,11 @@ def inner() -> int:
 
     domain = int(os.environ["ROS_DOMAIN_ID"])
     log_path = Path("/tmp/policy_node_bounds_test.log")
-    node_log = log_path.open("w")
-    node = subprocess.Popen(
-        [str(TARGET / "policy_node"), "--policy-dir", str(POLICY), "-p", "state_rate_hz=20"],
-        cwd=ROOT,
-        stdout=node_log,
-        stderr=subprocess.STDOUT,
-        env=dict(os.environ, RUST_LOG="info,rustdds=error,ros2_client=warn"),
+    node = _sil.debug_node(  # the node's default mode: real time
+        log_path,
+        POLICY,
+        None,
+        "state_rate_hz=20",
     )
     try:
         dp = dds.make_participant(domain)
@@ -173,12 +169,7 @@ def inner() -> int:
         print("INNER OK")
         return 0
     finally:
-        node.terminate()
-        try:
-            node.wait(timeout=5)
-        except subprocess.TimeoutExpired:
-            node.kill()
-        node_log.close()
+        node.stop()  # SIGTERM, 5 s, then its tree
         print("---- node log (tail) ----")
         print(log_path.read_text()[-3000:])
 

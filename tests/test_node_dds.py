@@ -27,29 +27,15 @@ import _sil
 ROOT = Path(__file__).resolve().parent.parent
 POLICY = ROOT / "weights" / "random_init"
 TARGET = ROOT / "target" / "debug"
-NODE_ARGS = [
-    "--policy-dir",
-    str(POLICY),
-    "--mode",
-    "lockstep",
-    "-p",
-    "stand_ramp_s=0.1",
-    "-p",
-    "stand_settle_s=0.04",
-    "-p",
-    "cmd_timeout_s=1000",
-    "-p",
-    "sensor_timeout_s=0.5",
-    "-p",
-    "publish_forward_commands=true",
-]
-# the same overrides for the offline replay (the policy_dir is passed separately)
+# the node's overrides (lockstep, POLICY); the offline replay takes the same but the last (the
+# policy_dir is passed separately)
 REPLAY_PARAMS = [
     "stand_ramp_s=0.1",
     "stand_settle_s=0.04",
     "cmd_timeout_s=1000",
     "sensor_timeout_s=0.5",
 ]
+NODE_PARAMS = [*REPLAY_PARAMS, "publish_forward_commands=true"]
 # the IMU mount check (on by default) holds the walk for its 0.5 s window: 60 ticks leave
 # the library more than 20 of walking
 N_TICKS = 60
@@ -88,14 +74,7 @@ def inner() -> int:
     names = [j["name"] for j in contract["joints"]]
     domain = int(os.environ["ROS_DOMAIN_ID"])
 
-    node_log = open("/tmp/policy_node_dds_test.log", "w")  # noqa: SIM115 (closed in finally)
-    node = subprocess.Popen(
-        [str(TARGET / "policy_node"), *NODE_ARGS],
-        cwd=ROOT,
-        stdout=node_log,
-        stderr=subprocess.STDOUT,
-        env=dict(os.environ, RUST_LOG="info,rustdds=error,ros2_client=warn"),
-    )
+    node = _sil.debug_node(Path("/tmp/policy_node_dds_test.log"), POLICY, "lockstep", *NODE_PARAMS)
     try:
         dp = dds.make_participant(domain)
 
@@ -323,12 +302,7 @@ def inner() -> int:
         print("INNER OK")
         return 0
     finally:
-        node.terminate()
-        try:
-            node.wait(timeout=5)
-        except subprocess.TimeoutExpired:
-            node.kill()
-        node_log.close()
+        node.stop()
         print("---- node log (tail) ----")
         print(Path("/tmp/policy_node_dds_test.log").read_text()[-3000:])
 
@@ -347,32 +321,18 @@ def inner_realtime() -> int:
     defaults = [j["default"] for j in contract["joints"]]
     domain = int(os.environ["ROS_DOMAIN_ID"])
     log_path = Path("/tmp/policy_node_dds_rt.log")
-    node_log = open(log_path, "w")  # noqa: SIM115 (closed in finally)
-    node = subprocess.Popen(
-        [
-            str(TARGET / "policy_node"),
-            "--policy-dir",
-            str(POLICY),
-            "--mode",
-            "realtime",
-            "--use-sim-time",
-            "-p",
-            "stand_ramp_s=0.2",
-            "-p",
-            "stand_settle_s=0.0",
-            "-p",
-            "auto_walk=false",
-            "-p",
-            # a Python feeder can pause > 0.2 s on a loaded machine (staleness under sim
-            # time has its own test: test_sim_in_loop's inner_stale_with_sim_time)
-            "sensor_timeout_s=0.5",
-            "-p",
-            "state_rate_hz=20",
-        ],
-        cwd=ROOT,
-        stdout=node_log,
-        stderr=subprocess.STDOUT,
-        env=dict(os.environ, RUST_LOG="info,rustdds=error,ros2_client=warn"),
+    node = _sil.debug_node(
+        log_path,
+        POLICY,
+        "realtime",
+        "stand_ramp_s=0.2",
+        "stand_settle_s=0.0",
+        "auto_walk=false",
+        # a Python feeder can pause > 0.2 s on a loaded machine (staleness under sim
+        # time has its own test: test_sim_in_loop's inner_stale_with_sim_time)
+        "sensor_timeout_s=0.5",
+        "state_rate_hz=20",
+        flags=["--use-sim-time"],
     )
     try:
         dp = dds.make_participant(domain)
@@ -475,12 +435,7 @@ def inner_realtime() -> int:
         print("INNER OK")
         return 0
     finally:
-        node.terminate()
-        try:
-            node.wait(timeout=5)
-        except subprocess.TimeoutExpired:
-            node.kill()
-        node_log.close()
+        node.stop()
         print("---- node log (tail) ----")
         print(log_path.read_text()[-3000:])
 

@@ -7,7 +7,6 @@ which hold (`realtime`). A CPU this machine does not have is refused without sto
 
 import json
 import os
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -16,7 +15,6 @@ import _sil
 
 ROOT = Path(__file__).resolve().parent.parent
 POLICY = ROOT / "weights" / "random_init"
-TARGET = ROOT / "target" / "debug"
 
 
 def test_node_applies_or_explains_its_realtime_settings() -> None:
@@ -30,35 +28,27 @@ def _state_and_log(params: list[str], log_path: Path) -> tuple[dict, str]:
     from cyclonedds.topic import Topic
     from sim_bridge import dds, msgs
 
-    args = [str(TARGET / "policy_node"), "--policy-dir", str(POLICY), "-p", "state_rate_hz=20"]
-    for p in params:
-        args += ["-p", p]
-    with log_path.open("w") as log:
-        node = subprocess.Popen(
-            args,
-            cwd=ROOT,
-            stdout=log,
-            stderr=subprocess.STDOUT,
-            env=dict(os.environ, RUST_LOG="info,rustdds=error,ros2_client=warn"),
+    node = _sil.debug_node(  # the node's default mode: real time
+        log_path,
+        POLICY,
+        None,
+        "state_rate_hz=20",
+        *params,
+    )
+    try:
+        dp = dds.make_participant(int(os.environ["ROS_DOMAIN_ID"]))
+        r_state = dds.Reader(
+            dp, Topic(dp, "rt/policy/state", msgs.String), dds.reliable_qos(depth=10)
         )
-        try:
-            dp = dds.make_participant(int(os.environ["ROS_DOMAIN_ID"]))
-            r_state = dds.Reader(
-                dp, Topic(dp, "rt/policy/state", msgs.String), dds.reliable_qos(depth=10)
-            )
-            t0 = time.monotonic()
-            while True:
-                assert time.monotonic() - t0 < 30, "no /policy/state"
-                assert node.poll() is None, f"node exited:\n{log_path.read_text()[-2000:]}"
-                got = r_state.take(0.1)
-                if got:
-                    return json.loads(got[-1].data), log_path.read_text()
-        finally:
-            node.terminate()
-            try:
-                node.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                node.kill()
+        t0 = time.monotonic()
+        while True:
+            assert time.monotonic() - t0 < 30, "no /policy/state"
+            assert node.poll() is None, f"node exited:\n{log_path.read_text()[-2000:]}"
+            got = r_state.take(0.1)
+            if got:
+                return json.loads(got[-1].data), log_path.read_text()
+    finally:
+        node.stop()  # SIGTERM, 5 s, then its tree
 
 
 def inner() -> int:

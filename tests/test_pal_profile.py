@@ -10,8 +10,6 @@ at every tick: the IMU mount transform, the remapping and the trajectory output 
 
 from __future__ import annotations
 
-import os
-import subprocess
 import tempfile
 import time
 from pathlib import Path
@@ -42,9 +40,8 @@ SAME_START = [
 ]
 
 
-def _node(pal: bool) -> tuple[subprocess.Popen, Path]:
+def _node(pal: bool) -> tuple[_sil.NodeProc, Path]:
     log_path = Path(tempfile.mkdtemp(prefix="policy_node_pal_")) / "node.log"
-    cmd = [str(_sil.node_binary()), "--mode", "lockstep", "--policy-dir", str(POLICY)]
     ros = ["--ros-args"]
     if pal:
         # the MJCF the contract names (mjcf_path: contract): the IMU mount check runs on
@@ -55,14 +52,9 @@ def _node(pal: bool) -> tuple[subprocess.Popen, Path]:
         ros += ["-p", "estop_timeout_s:=0"]
     for p in SAME_START:
         ros += ["-p", p]
-    proc = proctree.popen(
-        [*cmd, *ros],
-        stdout=log_path.open("w"),
-        stderr=subprocess.STDOUT,
-        cwd=_sil.ROOT,
-        env=dict(os.environ, ROS_DISTRO="jazzy", RUST_LOG="info,rustdds=error,ros2_client=warn"),
-    )
-    return proc, log_path
+    # ROS_DISTRO and RUST_LOG set; SIGTERM, 10 s, then its tree
+    node = _sil.NodeProc(POLICY, "lockstep", ros_args=ros, log_path=log_path, cwd=_sil.ROOT)
+    return node, log_path
 
 
 def _run(pal: bool) -> tuple[dict[int, dict[str, float]], dict[str, dict[int, Any]], str]:
@@ -100,7 +92,7 @@ def _run(pal: bool) -> tuple[dict[int, dict[str, float]], dict[str, dict[int, An
         obs.drain(0.5)
         take()
     finally:
-        proctree.stop(node, timeout_s=10.0)
+        node.stop()
     log = log_path.read_text()
     assert stats["ticks"] == TICKS, stats
     assert stats["lockstep_timeouts"] == 0, (stats, log[-2000:])
@@ -224,7 +216,7 @@ def inner_estop_over_dds() -> None:
         else:
             raise AssertionError(f"reset after release not accepted: {obs.transitions()[-4:]}")
     finally:
-        proctree.stop(node, timeout_s=10.0)
+        node.stop()
         proctree.stop(bridge.proc, timeout_s=10.0)
     rec.wait_idle(idle_s=0.2, max_s=3.0)
     rec.close()

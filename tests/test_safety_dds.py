@@ -26,13 +26,10 @@ import json
 import math
 import os
 import re
-import subprocess
 import tempfile
 import time
 from pathlib import Path
 from typing import Any
-
-from reemc_tools import proctree
 
 import _sil
 
@@ -50,29 +47,19 @@ def _binary() -> Path:
     return Path(own) if own else _sil.node_binary()
 
 
-class Node:
-    """policy_node on the PAL profile, its log in a temp file."""
+class Node(_sil.NodeProc):
+    """policy_node on the PAL profile (its mode is the file's), its log in a temp file."""
 
     def __init__(self, *params: str) -> None:
-        self.log_path = Path(tempfile.mkdtemp(prefix="policy_node_safety_")) / "node.log"
-        cmd = [str(_binary()), "--params-file", str(PAL_PARAMS), "--policy-dir", str(POLICY)]
-        for p in params:
-            cmd += ["-p", p]
-        self._log = self.log_path.open("w")
-        self.proc = proctree.popen(
-            cmd,
-            stdout=self._log,
-            stderr=subprocess.STDOUT,
+        super().__init__(
+            POLICY,
+            None,
+            *params,
+            flags=["--params-file", str(PAL_PARAMS)],
+            binary=_binary(),
+            log_path=Path(tempfile.mkdtemp(prefix="policy_node_safety_")) / "node.log",
             cwd=_sil.ROOT,
-            env=dict(
-                os.environ, ROS_DISTRO="jazzy", RUST_LOG="info,rustdds=error,ros2_client=warn"
-            ),
         )
-
-    def stop(self) -> str:
-        proctree.stop(self.proc, timeout_s=10.0)
-        self._log.close()
-        return self.log_path.read_text()
 
 
 class Robot:

@@ -16,13 +16,11 @@ announces from the builtin publication and subscription topics:
 
 from __future__ import annotations
 
-import os
-import subprocess
 import tempfile
 import time
 from pathlib import Path
 
-from reemc_tools import proctree
+from reemc_tools import proctree, stack
 
 import _sil
 
@@ -81,11 +79,8 @@ def inner_type_hashes_in_user_data() -> None:
 
     # The node.
     log = Path(tempfile.mkdtemp(prefix="policy_node_hash_")) / "node.log"
-    node = proctree.popen(
-        [str(_sil.node_binary()), "--policy-dir", str(_sil.RANDOM_POLICY), "--mode", "lockstep"],
-        stdout=log.open("w"),
-        stderr=subprocess.STDOUT,
-        env=dict(os.environ, ROS_DISTRO="jazzy"),
+    node = _sil.NodeProc(  # ROS_DISTRO set, RUST_LOG as the caller's
+        _sil.RANDOM_POLICY, "lockstep", log_path=log, env=stack.child_env(rust_log=None)
     )
     try:
         seen: dict[str, object] = {}
@@ -95,7 +90,7 @@ def inner_type_hashes_in_user_data() -> None:
                 if str(s.participant_key) not in (str(obs.guid), str(other.guid)):
                     seen.setdefault(s.topic_name, s)
     finally:
-        proctree.stop(node, timeout_s=10.0)
+        node.stop()
     node_keys = {str(s.participant_key) for s in seen.values()}
     ros = {t: s for t, s in seen.items() if t.startswith("rt/")}
     assert "rt/joint_commands" in ros and "rt/joint_states" in ros, (sorted(seen), log.read_text())
