@@ -11,6 +11,7 @@
 //!   kinematics, and the start-up check of the IMU mount against gravity;
 //! * [`safety`]: the WAITING → STANDING → WALKING → DAMPING state machine and target guards;
 //!   [`safety_table`]: every input × mode, the table the tests and the README read;
+//! * [`stand`]: STANDING's ramp, snap and settle, and what it gates (the IMU check, `walk`);
 //! * [`target_rate`]: the joints' velocity limits on the targets;
 //! * [`trajectory`]: targets as `JointTrajectory` messages, one per controller;
 //! * [`payload`], [`estop_log`]: untrusted text and e-stop changes, bounded for the log;
@@ -31,6 +32,7 @@ pub mod observation;
 pub mod payload;
 pub mod safety;
 pub mod safety_table;
+pub mod stand;
 pub mod target_rate;
 pub mod tick;
 pub mod trajectory;

@@ -20,17 +20,16 @@ use crate::core::observation::{
     SensorError,
 };
 use crate::core::safety::{
-    action_to_targets_into, clamp_targets, interpolate, ramp_fraction, DampingBehavior, Mode,
-    ModeMachine, Operator, Reason, Refusal, Request, SafetyParams, Transition,
+    action_to_targets_into, clamp_targets, DampingBehavior, Mode, ModeMachine, Operator, Reason,
+    Refusal, Request, SafetyParams, Transition,
 };
+use crate::core::stand::Stand;
 use crate::core::target_rate::{RateCounters, RateLimiter};
 use msgs::builtin_interfaces::Time;
 use msgs::sensor_msgs::{Imu, JointState};
 use serde::Serialize;
 
-/// STANDING's snap (`stand_snap_rad`) is decided again on the mean of up to this many first
-/// samples (0.1 s at 50 Hz) when the first alone did not snap: noise averages down by √5.
-pub const SNAP_SAMPLES: u32 = 5;
+pub use crate::core::stand::SNAP_SAMPLES;
 
 /// Counters for the status topic.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
@@ -86,7 +85,8 @@ pub struct Controller {
     obs_builder: ObservationBuilder,
     mapper: JointMapper,
     cmd: CommandFilter,
-    defaults: Vec<f64>,
+    /// STANDING's ramp, snap and start-up check (`stand.rs`).
+    stand: Stand,
 
     machine: ModeMachine,
     joints: Option<Stamped<JointSample>>,
@@ -101,14 +101,6 @@ pub struct Controller {
     rate: Option<RateLimiter>,
     /// The identification's excitation (operator `excite`), played during STANDING.
     excitation: Excitation,
-    /// The IMU mount checked against the legs' gravity once STANDING holds the default pose;
-    /// `None` = not checked (no MJCF, or `imu_mount_check` off).
-    mount_check: Option<MountCheck>,
-    /// This STANDING's ramp (s): 0 when it snapped to the default pose.
-    ramp_s: f64,
-    /// While STANDING may still snap to the default pose (its first [`SNAP_SAMPLES`] ticks):
-    /// the mean pose of its samples so far, and how many.
-    snap_window: Option<(Vec<f64>, u32)>,
     /// What the excitation and the IMU check did since the node last took them (its log).
     notes: Vec<Note>,
     /// The e-stop relay's heartbeat (s; 0 = not watched) and when its last sample came.
@@ -121,7 +113,6 @@ pub struct Controller {
     imu_frame: Option<String>,
     imu_frame_seen: Option<String>,
 
-    stand_from: Vec<f64>,
     k: u64,
     last_action: Vec<f32>,
     obs: Vec<f32>,
@@ -142,13 +133,12 @@ impl Controller {
             obs_builder: ObservationBuilder::new(c),
             mapper: JointMapper::new(c),
             cmd: CommandFilter::new(c.commands, cmd_params),
-            defaults: c.joints.iter().map(|j| j.default).collect(),
+            stand: Stand::new(c.joints.iter().map(|j| j.default).collect()),
             obs: vec![0.0; c.observation_size],
             action: vec![0.0; n],
             last_action: vec![0.0; n],
             targets: vec![0.0; n],
             scratch: vec![0.0; n],
-            stand_from: vec![0.0; n],
             params,
             policy,
             machine: ModeMachine::new(),
@@ -160,9 +150,6 @@ impl Controller {
             imu_mount: ImuMount::IDENTITY,
             rate: None,
             excitation: Excitation::new(ExcitationParams::default()),
-            mount_check: None,
-            ramp_s: 0.0,
-            snap_window: None,
             notes: Vec::new(),
             estop_timeout_s: 0.0,
             estop_heard: None,
@@ -216,7 +203,7 @@ impl Controller {
 
     /// Check the IMU mount against the legs' gravity once STANDING holds the default pose.
     pub fn with_mount_check(mut self, check: Option<MountCheck>) -> Controller {
-        self.mount_check = check;
+        self.stand.set_mount_check(check);
         self
     }
 
@@ -321,10 +308,7 @@ impl Controller {
         }
         let refused_by_check = op == Operator::Walk
             && self.pending_mode() == Mode::Standing
-            && self
-                .mount_check
-                .as_ref()
-                .is_some_and(MountCheck::refuses_walk);
+            && self.stand.refuses_walk();
         let r = if refused_by_check {
             Request::Refused(Refusal::ImuMountCheck)
         } else {
@@ -468,7 +452,7 @@ impl Controller {
             estop: self.machine.estop(),
             target_rate: self.rate.as_ref().map(RateLimiter::counters),
             excitation: self.excitation.status(),
-            imu_mount_check: self.mount_check.as_ref().map(MountCheck::status),
+            imu_mount_check: self.stand.mount_check().map(MountCheck::status),
             walk_refused: self.walk_gate(),
             imu_frame: self.imu_frame.as_deref(),
             imu_frame_seen: self.imu_frame_seen.as_deref(),
@@ -546,7 +530,9 @@ impl Controller {
         self.cmd.reset();
     }
 
-    /// Run one control step at controller time `now` (s).
+    /// Run one control step at controller time `now` (s): the facts of this tick, the mode
+    /// they lead to, the targets of that mode, then the excitation, the rate limit and the
+    /// guard on what leaves.
     pub fn tick(&mut self, now: f64) -> TickReport {
         self.counters.ticks += 1;
         let mut transitions = Vec::new();
@@ -559,114 +545,94 @@ impl Controller {
         let sensors_ok = fault.is_none() && fall.is_none();
         if self.machine.sensors(fault, fall, now, &mut transitions) {
             let pos = &self.joints.as_ref().expect("no fault ⇒ joints").value;
-            self.stand_from.copy_from_slice(&pos.position);
-            self.ramp_s = self.params.stand_ramp_s;
-            // `stand_snap_rad` 0: always the ramp
-            self.snap_window = self
-                .params
-                .snaps(0.0)
-                .then(|| (vec![0.0; self.defaults.len()], 0));
-            if let Some(c) = self.mount_check.as_mut() {
-                c.restart();
-            }
+            self.stand.begin(&pos.position, &self.params);
         }
-        // Already standing at the default pose: no ramp, since a ramp from one noisy sample
-        // would move a robot that balances on a few millimetres of sole (0.016 rad at the
-        // ankles tips REEM-C). Decided on the first sample, and while that did not snap, again
-        // on the mean of the first `SNAP_SAMPLES`: one sample's noise can put a joint past
-        // `stand_snap_rad` (the box's noise x2 does on ~15 % of starts), and a weak servo
-        // cannot hold the default pose through a 2 s ramp and the settle. The ramp has moved
-        // < 5 % of the way by then, so a pose truly off stays off.
-        if self.machine.mode() != Mode::Standing {
-            self.snap_window = None;
-        } else if let (true, Some((mean, n))) = (sensors_ok, self.snap_window.as_mut()) {
-            let q = &self.joints.as_ref().expect("no fault ⇒ joints").value;
-            *n += 1;
-            let k = f64::from(*n);
-            for (m, x) in mean.iter_mut().zip(&q.position) {
-                *m += (x - *m) / k;
-            }
-            let off = mean
-                .iter()
-                .zip(&self.defaults)
-                .map(|(m, d)| (m - d).abs())
-                .fold(0.0, f64::max);
-            let last = *n >= SNAP_SAMPLES;
-            if self.params.snaps(off) {
-                self.snap_window = None;
-                self.stand_from.copy_from_slice(&self.defaults);
-                self.machine.skip_ramp();
-                self.ramp_s = 0.0;
-            } else if last {
-                self.snap_window = None;
-            }
-        }
-        // STANDING holding the default pose: how long since its ramp ended (s).
-        let held = (self.machine.mode() == Mode::Standing)
-            .then(|| now - self.machine.since() - self.ramp_s + 1e-9)
-            .filter(|h| *h >= 0.0);
-        if let (Some(_), true, Some(c)) = (held, sensors_ok, self.mount_check.as_mut()) {
-            if !self.excitation.holds_walk() {
-                let g = self
-                    .imu
-                    .as_ref()
-                    .expect("no fault ⇒ imu")
-                    .value
-                    .projected_gravity();
-                let q = &self
-                    .joints
-                    .as_ref()
-                    .expect("no fault ⇒ joints")
-                    .value
-                    .position;
-                if let Some((v, corrected)) = c.sample(now, g, q, &self.imu_mount) {
-                    if let Some(m) = corrected {
-                        // this tick's sample too, so a walk starting now sees the corrected base
-                        if let Some(imu) = self.imu.as_mut() {
-                            imu.value = m.to_base(self.imu_mount.from_base(imu.value));
-                        }
-                        self.imu_mount = m;
-                    }
-                    self.notes.push(Note::MountCheck(v));
-                }
-            }
-        }
-        // A `walk` (or auto_walk) waits while the excitation plays and until the IMU check has
-        // decided; after a verdict against the mount it never comes (on_operator refuses it).
-        let walk_held = self.excitation.holds_walk()
-            || self.walk_gate().is_some()
-            || self
-                .mount_check
-                .as_ref()
-                .is_some_and(MountCheck::holds_walk);
-        if !walk_held && self.machine.stand(&self.params, now, &mut transitions) {
-            self.start_walking();
-        }
+        let held = self.standing(now, sensors_ok, &mut transitions);
 
         // Targets of the mode.
-        let mut policy_ran = false;
-        let mut k = None;
-        let mode_since = self.machine.since();
-        let proposed = match self.machine.mode() {
-            Mode::Waiting => false,
+        let (proposed, k) = match self.machine.mode() {
+            Mode::Waiting => (false, None),
             Mode::Standing => {
-                let s = ramp_fraction(now - mode_since, self.params.stand_ramp_s);
-                interpolate(&self.stand_from, &self.defaults, s, &mut self.scratch);
-                true
+                let elapsed = now - self.machine.since();
+                self.stand.targets(elapsed, &self.params, &mut self.scratch);
+                (true, None)
             }
-            Mode::Walking => {
-                k = Some(self.policy_step(now, dt));
-                policy_ran = true;
-                true
-            }
-            Mode::Damping => self.damping_targets(now),
+            Mode::Walking => (true, Some(self.policy_step(now, dt))),
+            Mode::Damping => (self.damping_targets(now), None),
         };
+        self.excite(now, held, sensors_ok, proposed);
 
-        // The excitation about the default pose while STANDING holds it (ended by anything
-        // that leaves STANDING: DAMPING's targets are left alone).
+        // STANDING and WALKING targets move at most at the joints' rates; DAMPING's follow the
+        // measured pose as they are (lagging behind a fall would push against it).
+        if let Some(r) = self.rate.as_mut() {
+            match self.machine.mode() {
+                Mode::Standing | Mode::Walking if proposed => {
+                    r.limit(&mut self.scratch, dt);
+                }
+                Mode::Waiting => r.reset(),
+                _ => {}
+            }
+        }
+        let policy_ran = self.guard(now, proposed, &mut transitions) && k.is_some();
+        if self.mode() == Mode::Waiting {
+            self.have_targets = false;
+        }
+
+        TickReport {
+            mode: self.mode(),
+            transitions,
+            has_targets: self.have_targets,
+            policy_ran,
+            k,
+            sensor_stamp: self.joints.as_ref().map(|j| j.value.stamp),
+        }
+    }
+
+    /// STANDING's part of a tick (`stand.rs`): the snap, the IMU mount check while the
+    /// default pose is held, and STANDING → WALKING unless something holds the walk. Returns
+    /// how long the default pose has been held.
+    fn standing(&mut self, now: f64, sensors_ok: bool, out: &mut Vec<Transition>) -> Option<f64> {
+        let standing = self.machine.mode() == Mode::Standing;
+        let q = sensors_ok
+            .then(|| self.joints.as_ref().map(|j| j.value.position.as_slice()))
+            .flatten();
+        if self.stand.snap(standing, q, &self.params) {
+            self.machine.skip_ramp();
+        }
+        let held = self.stand.held(standing, now, self.machine.since());
+        let measured = sensors_ok
+            .then(|| match (&self.imu, &self.joints) {
+                (Some(i), Some(j)) => Some((i.value.projected_gravity(), &j.value.position[..])),
+                _ => None,
+            })
+            .flatten();
+        let plays = self.excitation.holds_walk();
+        if let Some((v, corrected)) =
+            self.stand
+                .check_mount(held, plays, now, measured, &self.imu_mount)
+        {
+            if let Some(m) = corrected {
+                // this tick's sample too, so a walk starting now sees the corrected base
+                if let Some(imu) = self.imu.as_mut() {
+                    imu.value = m.to_base(self.imu_mount.from_base(imu.value));
+                }
+                self.imu_mount = m;
+            }
+            self.notes.push(Note::MountCheck(v));
+        }
+        let gated = self.walk_gate().is_some();
+        if !self.stand.holds_walk(plays, gated) && self.machine.stand(&self.params, now, out) {
+            self.start_walking();
+        }
+        held
+    }
+
+    /// The excitation about the default pose while STANDING holds it (ended by anything that
+    /// leaves STANDING: DAMPING's targets are left alone).
+    fn excite(&mut self, now: f64, held: Option<f64>, sensors_ok: bool, proposed: bool) {
         let situation = Situation {
             standing: self.machine.mode() == Mode::Standing,
-            settled: held.is_some_and(|h| h >= self.params.stand_settle_s),
+            settled: Stand::settled(held, &self.params),
             sensors_ok,
         };
         let offsets = if situation.standing && proposed {
@@ -683,44 +649,24 @@ impl Controller {
         if after != before {
             self.notes.push(Note::Excitation(after));
         }
+    }
 
-        // STANDING and WALKING targets move at most at the joints' rates; DAMPING's follow the
-        // measured pose as they are (lagging behind a fall would push against it).
-        if let Some(r) = self.rate.as_mut() {
-            match self.machine.mode() {
-                Mode::Standing | Mode::Walking if proposed => {
-                    r.limit(&mut self.scratch, dt);
-                }
-                Mode::Waiting => r.reset(),
-                _ => {}
+    /// Only finite, clamped targets leave: the `proposed` ones become the targets, or a
+    /// non-finite one damps and the previous (finite) targets stay. False when that happened.
+    fn guard(&mut self, now: f64, proposed: bool, out: &mut Vec<Transition>) -> bool {
+        if !proposed {
+            return true;
+        }
+        if clamp_targets(&self.policy.contract, &mut self.scratch) {
+            std::mem::swap(&mut self.targets, &mut self.scratch);
+            self.have_targets = true;
+            if let Some(r) = self.rate.as_mut() {
+                r.follow(&self.targets);
             }
-        }
-
-        // Guard: only finite, clamped targets leave.
-        if proposed {
-            if clamp_targets(&self.policy.contract, &mut self.scratch) {
-                std::mem::swap(&mut self.targets, &mut self.scratch);
-                self.have_targets = true;
-                if let Some(r) = self.rate.as_mut() {
-                    r.follow(&self.targets);
-                }
-            } else {
-                self.machine.non_finite_target(now, &mut transitions);
-                // keep the previous (finite) targets if there are any
-                policy_ran = false;
-            }
-        }
-        if self.mode() == Mode::Waiting {
-            self.have_targets = false;
-        }
-
-        TickReport {
-            mode: self.mode(),
-            transitions,
-            has_targets: self.have_targets,
-            policy_ran,
-            k,
-            sensor_stamp: self.joints.as_ref().map(|j| j.value.stamp),
+            true
+        } else {
+            self.machine.non_finite_target(now, out);
+            false
         }
     }
 
