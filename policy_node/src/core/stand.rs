@@ -105,7 +105,7 @@ impl Stand {
     /// While `standing` (since `since`) holds the default pose: how long since its ramp ended.
     pub fn held(&self, standing: bool, now: f64, since: f64) -> Option<f64> {
         standing
-            .then(|| now - since - self.ramp_s + 1e-9)
+            .then_some(now - since - self.ramp_s + 1e-9)
             .filter(|h| *h >= 0.0)
     }
 
