@@ -185,5 +185,5 @@ fn real_main(logger: &'static Logger) -> Result<()> {
         return Ok(());
     }
     let stop = Arc::new(AtomicBool::new(false));
-    run(cfg, ctl, range, domain, stop, logger)
+    run(cfg, ctl, controllers, range, domain, stop, logger)
 }

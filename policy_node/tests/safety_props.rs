@@ -16,12 +16,14 @@ use msgs::geometry_msgs::Quaternion;
 use msgs::sensor_msgs::{Imu, JointState};
 use policy_node::core::contract::{Contract, Policy};
 use policy_node::core::imu::ImuSample;
+use policy_node::core::imu_check::CheckMode;
 use policy_node::core::imu_mount::ImuMount;
 use policy_node::core::safety::{
     Mode, ModeMachine, Operator, Reason, Request, SafetyParams, Transition,
 };
 use policy_node::core::safety_table::{self, Input, Outcome};
 use policy_node::core::tick::{Controller, TickReport, SNAP_SAMPLES};
+use policy_node::runtime::builder;
 use policy_node::runtime::config::NodeConfig;
 use policy_node::test_support::{contract_json, synthetic_weights};
 use proptest::prelude::any;
@@ -59,13 +61,14 @@ fn config(profile: Profile) -> NodeConfig {
     cfg
 }
 
-/// The controller exactly as `main` builds it from the parameters, and its IMU mount.
+/// The controller as `main` builds it from the parameters (`runtime::builder`, the one
+/// builder), and its IMU mount. The synthetic policy has no robot model, so the IMU mount
+/// check is off here (with it on and no model the builder refuses every `walk`); the check
+/// has its own tests (`core/imu_check.rs`, `tests/controller.rs`, the DDS suite).
 fn controller(cfg: &NodeConfig) -> (Controller, ImuMount) {
-    let policy = small_policy();
-    let (safety, cmd) = (cfg.safety(&policy.contract), cfg.command());
-    let ctl = cfg
-        .equip(Controller::new(policy, safety, cmd))
-        .expect("equip");
+    let mut cfg = cfg.clone();
+    cfg.imu_mount_check = CheckMode::Off;
+    let ctl = builder::assemble(&cfg, small_policy(), None).expect("the builder");
     let mount = ImuMount::from_param(&cfg.imu_mount).expect("imu_mount");
     (ctl, mount)
 }

@@ -1,6 +1,7 @@
-//! The node's DDS side: its topics with their QoS, the subscriptions drained into the
-//! controller (through [`Inbox`]) and the publishers of its output. It moves messages only;
-//! what they mean is decided in the library.
+//! The node's ports, whatever carries them: each topic it reads and writes is written once here
+//! ([`inputs`], [`outputs`]); what an arriving message does to the controller ([`Router`],
+//! through [`Inbox`]); and the messages a tick sends. A transport ([`Transport`]: `dds.rs`)
+//! only moves these messages, so a second transport is one new file beside it.
 
 use crate::core::command::{CommandError, RefusalLog};
 use crate::core::estop_log::EstopLog;
@@ -13,7 +14,7 @@ use crate::runtime::config::{LoopMode, NodeConfig};
 use crate::runtime::inbox::Inbox;
 use crate::runtime::realtime::InForce;
 use crate::runtime::schedule::LoopStats;
-use anyhow::{anyhow, Result};
+use anyhow::Result;
 use log::{debug, error, info, warn};
 use msgs::builtin_interfaces::Time;
 use msgs::geometry_msgs::{Twist, TwistStamped};
@@ -22,109 +23,208 @@ use msgs::rosgraph_msgs::Clock;
 use msgs::sensor_msgs::{Imu, JointState};
 use msgs::std_msgs::{Bool, Float32MultiArray, Float64MultiArray, Header, MultiArrayLayout};
 use msgs::trajectory_msgs::JointTrajectory;
-use ros2_client::dds::rustdds::mio1::{Interest, Registry, Token};
-use ros2_client::dds::rustdds::Topic;
-use ros2_client::qos::{History, WhenFull};
-use ros2_client::{MessageTypeName, Name, Node, Publisher, QosProfile, ReadError, Subscription};
-use serde::de::DeserializeOwned;
 use serde::Serialize;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
-const SENSOR_QOS: QosProfile = QosProfile::subscription_default()
-    .reliability_best_effort()
-    .history(History::KeepLast { depth: 10 });
-const RELIABLE_IN_QOS: QosProfile = QosProfile::subscription_default()
-    .reliability_reliable(WhenFull::Wait(Duration::from_millis(1)))
-    .history(History::KeepLast { depth: 10 });
-// The e-stop keeps every sample until the loop reads it: with KEEP_LAST 10, a flood of more
-// than 10 changes between two reads could drop an engaged sample before the node saw it (an
-// edge lost). 1000 Bools are a few kilobytes; the loop reads on every message.
-const ESTOP_IN_QOS: QosProfile = QosProfile::subscription_default()
-    .reliability_reliable(WhenFull::Wait(Duration::from_millis(1)))
-    .history(History::KeepLast { depth: 1000 });
-const COMMAND_OUT_QOS: QosProfile = QosProfile::publisher_default()
-    .reliability_reliable(WhenFull::Wait(Duration::from_millis(1)))
-    .history(History::KeepLast { depth: 1 });
-const DEBUG_OUT_QOS: QosProfile = QosProfile::publisher_default()
-    .reliability_reliable(WhenFull::Wait(Duration::from_millis(1)))
-    .history(History::KeepLast { depth: 10 });
-
-/// ROS message type names, `(package, type)`.
-mod ty {
-    type Name = (&'static str, &'static str);
-    pub const JOINT_STATE: Name = ("sensor_msgs", "JointState");
-    pub const IMU: Name = ("sensor_msgs", "Imu");
-    pub const TWIST: Name = ("geometry_msgs", "Twist");
-    pub const TWIST_STAMPED: Name = ("geometry_msgs", "TwistStamped");
-    pub const STRING: Name = ("std_msgs", "String");
-    pub const ODOMETRY: Name = ("nav_msgs", "Odometry");
-    pub const CLOCK: Name = ("rosgraph_msgs", "Clock");
-    pub const BOOL: Name = ("std_msgs", "Bool");
-    pub const JOINT_TRAJECTORY: Name = ("trajectory_msgs", "JointTrajectory");
-    pub const FLOAT64_ARRAY: Name = ("std_msgs", "Float64MultiArray");
-    pub const FLOAT32_ARRAY: Name = ("std_msgs", "Float32MultiArray");
+/// How a port's messages are delivered (each transport maps it to its own QoS).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Delivery {
+    /// Sensors and velocity commands: the newest counts, a lost sample is replaced.
+    Sensor,
+    /// Operator requests: every one, in order.
+    Reliable,
+    /// The emergency stop: every sample kept until the loop reads it (no edge lost).
+    Estop,
+    /// Targets out: reliable, only the newest matters.
+    Command,
+    /// State and debug topics out.
+    Debug,
 }
 
-/// Most samples taken from one subscription per drain (bounds the work per wake-up).
-const MAX_DRAIN: usize = 1000;
+/// What a subscription carries. The order of the variants is the order a drain takes them
+/// ([`Router::drain`] says why).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum InKind {
+    Clock,
+    Operator,
+    Estop,
+    Cmd,
+    CmdStamped,
+    JointStates,
+    Imu,
+    BaseHeight,
+}
 
-/// A set of the node's subscriptions, by their poll tokens: the ones with news to take.
-/// `mio` reports a subscription readable when a sample has arrived since its last `take()`
-/// (RustDDS writes a notification after the sample is in the reader's cache, and `take()`
-/// reads the notifications first), so a drain may skip every subscription not in the set.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub struct Pending(u32);
-
-impl Pending {
-    /// Every subscription: a full drain.
-    pub const ALL: Pending = Pending(u32::MAX);
-
-    /// `token`'s bit; none for a token beyond the set (no subscription has one).
-    fn bit(token: Token) -> u32 {
-        u32::try_from(token.0)
-            .ok()
-            .and_then(|t| 1u32.checked_shl(t))
-            .unwrap_or(0)
+impl InKind {
+    /// The ROS message type, `(package, type)`.
+    pub fn ty(self) -> (&'static str, &'static str) {
+        match self {
+            InKind::Clock => ("rosgraph_msgs", "Clock"),
+            InKind::Operator => ("std_msgs", "String"),
+            InKind::Estop => ("std_msgs", "Bool"),
+            InKind::Cmd => ("geometry_msgs", "Twist"),
+            InKind::CmdStamped => ("geometry_msgs", "TwistStamped"),
+            InKind::JointStates => ("sensor_msgs", "JointState"),
+            InKind::Imu => ("sensor_msgs", "Imu"),
+            InKind::BaseHeight => ("nav_msgs", "Odometry"),
+        }
     }
 
-    pub fn mark(&mut self, token: Token) {
-        self.0 |= Self::bit(token);
-    }
-
-    /// Whether `token` was in the set; it is not any more.
-    fn take(&mut self, token: Token) -> bool {
-        let bit = Self::bit(token);
-        let had = self.0 & bit != 0;
-        self.0 &= !bit;
-        had
+    pub fn delivery(self) -> Delivery {
+        match self {
+            InKind::Operator => Delivery::Reliable,
+            // Reliable and deep: an emergency stop must not be a best-effort sample, nor one
+            // dropped from a full history.
+            InKind::Estop => Delivery::Estop,
+            _ => Delivery::Sensor,
+        }
     }
 }
 
-/// The poll token of each subscription (also its bit in [`Pending`]).
-mod token {
-    use super::Token;
-    pub const JOINT_STATES: Token = Token(0);
-    pub const IMU: Token = Token(1);
-    pub const CMD_VEL: Token = Token(2);
-    pub const CMD_VEL_STAMPED: Token = Token(3);
-    pub const OPERATOR: Token = Token(4);
-    pub const BASE_HEIGHT: Token = Token(5);
-    pub const CLOCK: Token = Token(6);
-    pub const ESTOP: Token = Token(7);
+/// One subscription: what it carries and its topic (resolved: remaps and namespace applied).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct InPort {
+    pub kind: InKind,
+    pub topic: String,
 }
 
-/// Split an absolute topic name into a ros2-client `Name`; relative names go under `namespace`.
-pub fn topic_name(topic: &str, namespace: &str) -> Result<Name> {
-    let full = if topic.starts_with('/') {
-        topic.to_owned()
-    } else {
-        format!("{}/{}", namespace.trim_end_matches('/'), topic)
-    };
-    let (ns, base) = full
-        .rsplit_once('/')
-        .ok_or_else(|| anyhow!("bad topic name {topic:?}"))?;
-    let ns = if ns.is_empty() { "/" } else { ns };
-    Name::new(ns, base).map_err(|e| anyhow!("bad topic name {topic:?}: {e:?}"))
+/// Every subscription `cfg` asks for, in drain order. An empty topic name (or a switch off)
+/// means none.
+pub fn inputs(cfg: &NodeConfig) -> Vec<InPort> {
+    let all = [
+        // Our own /clock reader with the right type (ros2-client's built-in one declares
+        // builtin_interfaces/Time, which a strict peer such as Cyclone does not match).
+        (InKind::Clock, if cfg.use_sim_time { "/clock" } else { "" }),
+        (InKind::Operator, cfg.operator_topic.as_str()),
+        (InKind::Estop, cfg.estop_topic.as_str()),
+        (InKind::Cmd, cfg.cmd_vel_topic.as_str()),
+        (InKind::CmdStamped, cfg.cmd_vel_stamped_topic.as_str()),
+        (InKind::JointStates, cfg.joint_states_topic.as_str()),
+        (InKind::Imu, cfg.imu_topic.as_str()),
+        (InKind::BaseHeight, cfg.base_height_topic.as_str()),
+    ];
+    all.into_iter()
+        .filter(|(_, topic)| !topic.is_empty())
+        .map(|(kind, topic)| InPort {
+            kind,
+            topic: topic.to_owned(),
+        })
+        .collect()
+}
+
+/// A message that arrived, decoded into the node's message types.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Incoming {
+    Clock(Clock),
+    Operator(msgs::std_msgs::String),
+    Estop(Bool),
+    Cmd(Twist),
+    CmdStamped(TwistStamped),
+    JointStates(JointState),
+    Imu(Imu),
+    /// Boxed: an Odometry is twice the size of any other message here.
+    BaseHeight(Box<Odometry>),
+}
+
+/// What a publisher sends.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum OutKind {
+    JointCommands,
+    /// A JointTrajectoryController's `command` (its index in the controller map).
+    Trajectory(usize),
+    Forward,
+    State,
+    Observation,
+    Action,
+}
+
+impl OutKind {
+    pub fn ty(self) -> (&'static str, &'static str) {
+        match self {
+            OutKind::JointCommands => ("sensor_msgs", "JointState"),
+            OutKind::Trajectory(_) => ("trajectory_msgs", "JointTrajectory"),
+            OutKind::Forward => ("std_msgs", "Float64MultiArray"),
+            OutKind::State => ("std_msgs", "String"),
+            OutKind::Observation | OutKind::Action => ("std_msgs", "Float32MultiArray"),
+        }
+    }
+
+    pub fn delivery(self) -> Delivery {
+        match self {
+            OutKind::JointCommands | OutKind::Trajectory(_) | OutKind::Forward => Delivery::Command,
+            OutKind::State | OutKind::Observation | OutKind::Action => Delivery::Debug,
+        }
+    }
+}
+
+/// One publisher: what it sends and its topic (resolved).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct OutPort {
+    pub kind: OutKind,
+    pub topic: String,
+}
+
+/// Every publisher of `cfg`: one JointTrajectory publisher per controller of `controllers`,
+/// then `/joint_commands`, the forward commands (when on), the state, observation and action
+/// (the parameters' check refuses an empty name for these).
+pub fn outputs(cfg: &NodeConfig, controllers: &ControllerMap) -> Result<Vec<OutPort>> {
+    let mut out = Vec::new();
+    for (i, topic) in controllers.topics().into_iter().enumerate() {
+        let topic = cfg.resolve_topic(&topic)?;
+        info!("publishing trajectory_msgs/JointTrajectory on {topic}");
+        out.push(OutPort {
+            kind: OutKind::Trajectory(i),
+            topic,
+        });
+    }
+    let fixed = [
+        (OutKind::JointCommands, cfg.joint_commands_topic.as_str()),
+        (OutKind::Forward, cfg.forward_commands_topic.as_str()),
+        (OutKind::State, cfg.state_topic.as_str()),
+        (OutKind::Observation, cfg.observation_topic.as_str()),
+        (OutKind::Action, cfg.action_topic.as_str()),
+    ];
+    for (kind, topic) in fixed {
+        if kind != OutKind::Forward || cfg.publish_forward_commands {
+            out.push(OutPort {
+                kind,
+                topic: topic.to_owned(),
+            });
+        }
+    }
+    Ok(out)
+}
+
+/// A message to send.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Outgoing {
+    JointState(JointState),
+    Trajectory(JointTrajectory),
+    Float64Array(Float64MultiArray),
+    Float32Array(Float32MultiArray),
+    String(msgs::std_msgs::String),
+}
+
+/// Which subscriptions a drain takes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Drain {
+    /// Every one (robust to a lost readiness event).
+    All,
+    /// Those the transport reported readable since they were last emptied.
+    Pending,
+}
+
+/// A message taken from input port `port` (its index in [`inputs`]): decoded, or why not.
+pub type Received = std::result::Result<Incoming, String>;
+
+/// What moves the messages: DDS (`dds.rs`) today.
+pub trait Transport {
+    /// Wait up to `timeout` for messages (a signal only ends the wait early).
+    fn wait(&mut self, timeout: Duration) -> Result<()>;
+    /// Take what has arrived, port by port in [`inputs`]' order, each message to `feed`.
+    fn drain(&mut self, how: Drain, feed: &mut dyn FnMut(usize, Received));
+    /// Send `msg` on output port `port` (its index in [`outputs`]); false if it failed.
+    fn send(&mut self, port: usize, msg: Outgoing) -> bool;
 }
 
 /// ROS time on the wall clock, as publishers stamp headers.
@@ -135,133 +235,28 @@ pub fn wall_time() -> Time {
     Time::from_nanos(i64::try_from(d.as_nanos()).unwrap_or(i64::MAX))
 }
 
-/// One subscription, with its topic for the log and whether its next undecodable message is
-/// warned about (once per subscription until a message decodes again; all are counted).
-struct In<M> {
-    sub: Subscription<M>,
-    topic: String,
-    token: Token,
-    warn_undecodable: bool,
+/// Output port indexes by role (every port but the forward commands is always there).
+#[derive(Debug, Clone, Default)]
+struct Outs {
+    joint_commands: usize,
+    trajectories: Vec<usize>,
+    forward: Option<usize>,
+    state: usize,
+    observation: usize,
+    action: usize,
 }
 
-impl<M: 'static + DeserializeOwned> In<M> {
-    fn new(
-        node: &mut Node,
-        cfg: &NodeConfig,
-        topic: &str,
-        ty: (&str, &str),
-        qos: QosProfile,
-        token: Token,
-    ) -> Result<In<M>> {
-        let t = dds_topic(node, cfg, topic, ty, &qos)?;
-        let sub = node
-            .create_subscription(&t, Some(qos))
-            .map_err(|e| anyhow!("subscribing to {topic}: {e:?}"))?;
-        Ok(In {
-            sub,
-            topic: topic.to_owned(),
-            token,
-            warn_undecodable: true,
-        })
-    }
-
-    /// If this subscription is `pending`, take all that has arrived (the poll is
-    /// edge-triggered), feeding each message with `feed`; it stays pending if the bound on one
-    /// drain left samples behind.
-    fn drain(
-        &mut self,
-        inbox: &mut Inbox<'_>,
-        pending: &mut Pending,
-        mut feed: impl FnMut(&mut Inbox<'_>, M),
-    ) {
-        if !pending.take(self.token) {
-            return;
-        }
-        for _ in 0..MAX_DRAIN {
-            match self.sub.take() {
-                Ok(Some((m, _))) => {
-                    self.warn_undecodable = true;
-                    feed(inbox, m);
-                }
-                Ok(None) => return,
-                Err(e) => self.undecodable(inbox, &e),
-            }
-        }
-        pending.mark(self.token);
-    }
-
-    fn undecodable(&mut self, inbox: &mut Inbox<'_>, e: &ReadError) {
-        inbox.undecodable();
-        let detail = e.to_string();
-        let detail = payload::cut(&detail, 4 * payload::PREFIX_BYTES);
-        if std::mem::replace(&mut self.warn_undecodable, false) {
-            warn!(
-                "undecodable message on {}: {detail} (more like it are counted in /policy/state, not logged)",
-                self.topic
-            );
-        } else {
-            debug!("undecodable message on {}: {detail}", self.topic);
-        }
-    }
-
-    fn register(&mut self, registry: &Registry) -> std::io::Result<()> {
-        registry.register(&mut self.sub, self.token, Interest::READABLE)
-    }
-}
-
-/// The DDS topic for a ROS topic name (in the node's namespace) and message type.
-fn dds_topic(
-    node: &mut Node,
-    cfg: &NodeConfig,
-    topic: &str,
-    ty: (&str, &str),
-    qos: &QosProfile,
-) -> Result<Topic> {
-    node.create_topic(
-        &topic_name(topic, &cfg.namespace)?,
-        MessageTypeName::new(ty.0, ty.1),
-        qos,
-    )
-    .map_err(|e| anyhow!("topic {topic}: {e:?}"))
-}
-
-fn publisher<M: Serialize>(
-    node: &mut Node,
-    cfg: &NodeConfig,
-    topic: &str,
-    ty: (&str, &str),
-    qos: QosProfile,
-) -> Result<Publisher<M>> {
-    let t = dds_topic(node, cfg, topic, ty, &qos)?;
-    node.create_publisher(&t, Some(qos))
-        .map_err(|e| anyhow!("publishing {topic}: {e:?}"))
-}
-
-/// An optional topic: empty name (or a switch off) means none.
-fn optional<T>(on: bool, make: impl FnOnce() -> Result<T>) -> Result<Option<T>> {
-    on.then(make).transpose()
-}
-
-/// Every subscription and publisher of the node.
-pub struct Ports {
-    joint_states: In<JointState>,
-    imu: In<Imu>,
-    cmd: In<Twist>,
-    cmd_stamped: Option<In<TwistStamped>>,
-    operator: In<msgs::std_msgs::String>,
-    height: Option<In<Odometry>>,
-    clock: Option<In<Clock>>,
-    estop: Option<In<Bool>>,
-    joint_commands: Publisher<JointState>,
-    /// One per JointTrajectoryController, in the map's order.
-    trajectories: Vec<Publisher<JointTrajectory>>,
+/// What arriving messages do to the controller, and what a tick sends: the transport-neutral
+/// half of the node's I/O.
+pub struct Router {
+    inputs: Vec<InPort>,
+    /// Per input port: whether its next undecodable message is warned about (once per port
+    /// until a message decodes again; all are counted).
+    warn_undecodable: Vec<bool>,
+    outs: Outs,
     controllers: ControllerMap,
     /// Trajectories stamped zero ("start now", real time) or with the sensor stamp (lockstep).
     trajectory_stamp_zero: bool,
-    forward: Option<Publisher<Float64MultiArray>>,
-    state: Publisher<msgs::std_msgs::String>,
-    observation: Publisher<Float32MultiArray>,
-    action: Publisher<Float32MultiArray>,
     /// Joint names of `/joint_commands`, in policy order.
     names: Vec<String>,
     refusals: RefusalLog,
@@ -269,218 +264,112 @@ pub struct Ports {
     estop_log: EstopLog,
 }
 
-impl Ports {
-    /// Create the topics of `cfg` on `node`; `controllers` get a JointTrajectory publisher each.
-    pub fn create(
-        node: &mut Node,
+impl Router {
+    /// The router of `cfg`'s ports (`inputs`, `outputs`); `controllers` get a trajectory each.
+    pub fn new(
         cfg: &NodeConfig,
+        inputs: Vec<InPort>,
+        outputs: &[OutPort],
         joint_names: Vec<String>,
         controllers: ControllerMap,
-    ) -> Result<Ports> {
-        let c = cfg;
-        let mut trajectories = Vec::new();
-        for topic in controllers.topics() {
-            let topic = c.resolve_topic(&topic)?;
-            info!("publishing trajectory_msgs/JointTrajectory on {topic}");
-            trajectories.push(publisher(
-                node,
-                c,
-                &topic,
-                ty::JOINT_TRAJECTORY,
-                COMMAND_OUT_QOS,
-            )?);
+    ) -> Router {
+        let mut outs = Outs::default();
+        for (i, p) in outputs.iter().enumerate() {
+            match p.kind {
+                OutKind::JointCommands => outs.joint_commands = i,
+                OutKind::Trajectory(_) => outs.trajectories.push(i),
+                OutKind::Forward => outs.forward = Some(i),
+                OutKind::State => outs.state = i,
+                OutKind::Observation => outs.observation = i,
+                OutKind::Action => outs.action = i,
+            }
         }
-        Ok(Ports {
-            joint_states: In::new(
-                node,
-                c,
-                &c.joint_states_topic,
-                ty::JOINT_STATE,
-                SENSOR_QOS,
-                token::JOINT_STATES,
-            )?,
-            imu: In::new(node, c, &c.imu_topic, ty::IMU, SENSOR_QOS, token::IMU)?,
-            cmd: In::new(
-                node,
-                c,
-                &c.cmd_vel_topic,
-                ty::TWIST,
-                SENSOR_QOS,
-                token::CMD_VEL,
-            )?,
-            cmd_stamped: optional(!c.cmd_vel_stamped_topic.is_empty(), || {
-                In::new(
-                    node,
-                    c,
-                    &c.cmd_vel_stamped_topic,
-                    ty::TWIST_STAMPED,
-                    SENSOR_QOS,
-                    token::CMD_VEL_STAMPED,
-                )
-            })?,
-            operator: In::new(
-                node,
-                c,
-                &c.operator_topic,
-                ty::STRING,
-                RELIABLE_IN_QOS,
-                token::OPERATOR,
-            )?,
-            height: optional(!c.base_height_topic.is_empty(), || {
-                In::new(
-                    node,
-                    c,
-                    &c.base_height_topic,
-                    ty::ODOMETRY,
-                    SENSOR_QOS,
-                    token::BASE_HEIGHT,
-                )
-            })?,
-            // Our own /clock reader with the right type (ros2-client's built-in one declares
-            // builtin_interfaces/Time, which a strict peer such as Cyclone does not match).
-            clock: optional(c.use_sim_time, || {
-                In::new(node, c, "/clock", ty::CLOCK, SENSOR_QOS, token::CLOCK)
-            })?,
-            // Reliable and deep: an emergency stop must not be a best-effort sample, nor one
-            // dropped from a full history.
-            estop: optional(!c.estop_topic.is_empty(), || {
-                In::new(
-                    node,
-                    c,
-                    &c.estop_topic,
-                    ty::BOOL,
-                    ESTOP_IN_QOS,
-                    token::ESTOP,
-                )
-            })?,
-            trajectories,
+        Router {
+            warn_undecodable: vec![true; inputs.len()],
+            inputs,
+            outs,
             controllers,
-            trajectory_stamp_zero: c.mode == LoopMode::Realtime,
-            joint_commands: publisher(
-                node,
-                c,
-                &c.joint_commands_topic,
-                ty::JOINT_STATE,
-                COMMAND_OUT_QOS,
-            )?,
-            forward: optional(c.publish_forward_commands, || {
-                publisher(
-                    node,
-                    c,
-                    &c.forward_commands_topic,
-                    ty::FLOAT64_ARRAY,
-                    COMMAND_OUT_QOS,
-                )
-            })?,
-            state: publisher(node, c, &c.state_topic, ty::STRING, DEBUG_OUT_QOS)?,
-            observation: publisher(
-                node,
-                c,
-                &c.observation_topic,
-                ty::FLOAT32_ARRAY,
-                DEBUG_OUT_QOS,
-            )?,
-            action: publisher(node, c, &c.action_topic, ty::FLOAT32_ARRAY, DEBUG_OUT_QOS)?,
+            trajectory_stamp_zero: cfg.mode == LoopMode::Realtime,
             names: joint_names,
             refusals: RefusalLog::default(),
             estop_log: EstopLog::default(),
-        })
+        }
     }
 
-    /// Wake the poll on every subscription, each with its own token.
-    pub fn register(&mut self, registry: &Registry) -> std::io::Result<()> {
-        self.joint_states.register(registry)?;
-        self.imu.register(registry)?;
-        self.cmd.register(registry)?;
-        if let Some(s) = self.cmd_stamped.as_mut() {
-            s.register(registry)?;
-        }
-        self.operator.register(registry)?;
-        if let Some(s) = self.height.as_mut() {
-            s.register(registry)?;
-        }
-        if let Some(s) = self.clock.as_mut() {
-            s.register(registry)?;
-        }
-        if let Some(s) = self.estop.as_mut() {
-            s.register(registry)?;
-        }
-        Ok(())
-    }
-
-    /// Feed everything that has arrived into the controller: `/clock` first (it times the
-    /// rest), operator requests, the emergency stop, then velocity commands, sensors, base
-    /// height. Operator requests come before the e-stop: samples of two topics taken in one
-    /// drain have lost their order, and a request judged before an e-stop change that may
-    /// have come first is judged conservatively (a `reset` or `walk` sent after a release is
-    /// refused as if still engaged; one sent before an engage is forgotten by it). Commands
-    /// come before sensors because in lockstep the sensors' stamps move the clock: a Twist
-    /// sent after tick k's answer is timed at tick k whether the node wakes for it alone or
-    /// only together with tick k+1's sensors (how busy the host is must not decide when a
-    /// command goes stale). Only the `pending` subscriptions are taken from; each leaves the
-    /// set (unless the bound on one drain left samples behind).
-    pub fn drain(&mut self, inbox: &mut Inbox<'_>, pending: &mut Pending) {
-        if let Some(s) = self.clock.as_mut() {
-            s.drain(inbox, pending, |i, m| i.clock(m.clock, Instant::now()));
-        }
-        self.operator.drain(inbox, pending, |i, m| {
-            if excitation::is_request(&m.data) {
-                // judged on the next tick (excitation.rs); a refusal is logged then
-                info!("operator request: excite");
-                i.ctl.on_excite();
-                return;
-            }
-            match m.data.parse::<Operator>() {
-                Ok(op) => match i.operator(op) {
-                    Request::Accepted => info!("operator request: {op:?}"),
-                    Request::NoEffect => {
-                        info!(
-                            "operator request: {op:?} (nothing to do in {})",
-                            i.ctl.pending_mode()
-                        )
-                    }
-                    Request::Refused(why) => warn!("operator request: {op:?} refused: {why}"),
-                },
-                Err(err) => warn!("{err} (or excite)"),
-            }
-        });
-        let estop_log = &mut self.estop_log;
-        if let Some(line) = estop_log.flush(Instant::now()) {
+    /// Feed everything that has arrived into the controller, in [`inputs`]' order: `/clock`
+    /// first (it times the rest), operator requests, the emergency stop, then velocity
+    /// commands, sensors, base height. Operator requests come before the e-stop: samples of two
+    /// topics taken in one drain have lost their order, and a request judged before an e-stop
+    /// change that may have come first is judged conservatively (a `reset` or `walk` sent
+    /// after a release is refused as if still engaged; one sent before an engage is forgotten
+    /// by it). Commands come before sensors because in lockstep the sensors' stamps move the
+    /// clock: a Twist sent after tick k's answer is timed at tick k whether the node wakes for
+    /// it alone or only together with tick k+1's sensors (how busy the host is must not
+    /// decide when a command goes stale).
+    pub fn drain(&mut self, transport: &mut dyn Transport, inbox: &mut Inbox<'_>, how: Drain) {
+        if let Some(line) = self.estop_log.flush(Instant::now()) {
             warn!("{line}");
         }
-        if let Some(s) = self.estop.as_mut() {
-            s.drain(inbox, pending, |i, m| {
+        transport.drain(how, &mut |port, msg| self.feed(inbox, port, msg));
+    }
+
+    fn feed(&mut self, i: &mut Inbox<'_>, port: usize, msg: Received) {
+        let m = match msg {
+            Ok(m) => {
+                if let Some(w) = self.warn_undecodable.get_mut(port) {
+                    *w = true;
+                }
+                m
+            }
+            Err(detail) => return self.undecodable(i, port, &detail),
+        };
+        match m {
+            Incoming::Clock(m) => i.clock(m.clock, Instant::now()),
+            Incoming::Operator(m) => operator(i, &m.data),
+            Incoming::Estop(m) => {
                 if i.estop(m.data, Instant::now()) {
-                    if let Some(line) = estop_log.change(m.data, Instant::now()) {
+                    if let Some(line) = self.estop_log.change(m.data, Instant::now()) {
                         warn!("{line}");
                     }
                 }
-            });
-        }
-        let refusals = &mut self.refusals;
-        self.cmd.drain(inbox, pending, |i, m| {
-            log_refusal(refusals, &i.command(&m, Instant::now()));
-        });
-        if let Some(s) = self.cmd_stamped.as_mut() {
-            s.drain(inbox, pending, |i, m| {
+            }
+            Incoming::Cmd(m) => {
+                let outcome = i.command(&m, Instant::now());
+                log_refusal(&mut self.refusals, &outcome);
+            }
+            Incoming::CmdStamped(m) => {
                 let wall_s = wall_time().as_secs_f64();
-                log_refusal(refusals, &i.command_stamped(&m, Instant::now(), wall_s));
-            });
+                let outcome = i.command_stamped(&m, Instant::now(), wall_s);
+                log_refusal(&mut self.refusals, &outcome);
+            }
+            Incoming::JointStates(m) => {
+                if let Err(err) = i.joint_state(&m, Instant::now()) {
+                    debug!("rejected JointState: {err}");
+                }
+            }
+            Incoming::Imu(m) => {
+                if let Err(err) = i.imu(&m, Instant::now()) {
+                    debug!("rejected Imu: {err}");
+                }
+            }
+            Incoming::BaseHeight(m) => i.base_height(m.pose.pose.position.z, Instant::now()),
         }
-        self.joint_states.drain(inbox, pending, |i, m| {
-            if let Err(err) = i.joint_state(&m, Instant::now()) {
-                debug!("rejected JointState: {err}");
-            }
-        });
-        self.imu.drain(inbox, pending, |i, m| {
-            if let Err(err) = i.imu(&m, Instant::now()) {
-                debug!("rejected Imu: {err}");
-            }
-        });
-        if let Some(s) = self.height.as_mut() {
-            s.drain(inbox, pending, |i, m| {
-                i.base_height(m.pose.pose.position.z, Instant::now())
-            });
+    }
+
+    fn undecodable(&mut self, inbox: &mut Inbox<'_>, port: usize, detail: &str) {
+        inbox.undecodable();
+        let detail = payload::cut(detail, 4 * payload::PREFIX_BYTES);
+        let topic = self.inputs.get(port).map_or("?", |p| p.topic.as_str());
+        let warn_now = self
+            .warn_undecodable
+            .get_mut(port)
+            .is_some_and(|w| std::mem::replace(w, false));
+        if warn_now {
+            warn!(
+                "undecodable message on {topic}: {detail} (more like it are counted in /policy/state, not logged)"
+            );
+        } else {
+            debug!("undecodable message on {topic}: {detail}");
         }
     }
 
@@ -488,18 +377,19 @@ impl Ports {
     /// observation and action when the policy ran.
     pub fn publish_tick(
         &self,
+        t: &mut dyn Transport,
         ctl: &Controller,
         r: &TickReport,
         stamp: Time,
         stats: &mut LoopStats,
     ) {
-        self.publish_joint_commands(ctl, stamp, stats);
-        if let (Some(fw), Some(targets)) = (&self.forward, ctl.targets()) {
+        self.publish_joint_commands(t, ctl, stamp, stats);
+        if let (Some(fw), Some(targets)) = (self.outs.forward, ctl.targets()) {
             let m = Float64MultiArray {
                 layout: MultiArrayLayout::vector("joints", targets.len()),
                 data: targets.to_vec(),
             };
-            if fw.publish(m).is_err() {
+            if !t.send(fw, Outgoing::Float64Array(m)) {
                 stats.publish_errors += 1;
             }
         }
@@ -512,7 +402,8 @@ impl Ports {
                 layout: MultiArrayLayout::vector("action", ctl.action().len()),
                 data: ctl.action().to_vec(),
             };
-            if self.observation.publish(obs).is_err() || self.action.publish(act).is_err() {
+            let (o, a) = (self.outs.observation, self.outs.action);
+            if !t.send(o, Outgoing::Float32Array(obs)) || !t.send(a, Outgoing::Float32Array(act)) {
                 stats.publish_errors += 1;
             }
         }
@@ -522,6 +413,7 @@ impl Ports {
     /// they answer. False when there are no targets yet.
     pub fn publish_joint_commands(
         &self,
+        t: &mut dyn Transport,
         ctl: &Controller,
         stamp: Time,
         stats: &mut LoopStats,
@@ -539,10 +431,10 @@ impl Ports {
             velocity: vec![],
             effort: vec![],
         };
-        if self.joint_commands.publish(js).is_err() {
+        if !t.send(self.outs.joint_commands, Outgoing::JointState(js)) {
             stats.publish_errors += 1;
         }
-        if !self.trajectories.is_empty() {
+        if !self.outs.trajectories.is_empty() {
             let t_stamp = if self.trajectory_stamp_zero {
                 Time::ZERO
             } else {
@@ -551,8 +443,8 @@ impl Ports {
             // `targets()` are finite by the controller's guard; the builder checks again.
             match self.controllers.build(targets, t_stamp) {
                 Ok(msgs) => {
-                    for (p, m) in self.trajectories.iter().zip(msgs) {
-                        if p.publish(m).is_err() {
+                    for (p, m) in self.outs.trajectories.iter().zip(msgs) {
+                        if !t.send(*p, Outgoing::Trajectory(m)) {
                             stats.publish_errors += 1;
                         }
                     }
@@ -565,7 +457,14 @@ impl Ports {
 
     /// `/policy/state`: the controller's status at `now`, the loop's counters and the
     /// real-time settings in force.
-    pub fn publish_state(&self, ctl: &Controller, now: f64, stats: &LoopStats, realtime: &InForce) {
+    pub fn publish_state(
+        &self,
+        t: &mut dyn Transport,
+        ctl: &Controller,
+        now: f64,
+        stats: &LoopStats,
+        realtime: &InForce,
+    ) {
         let msg = StateMsg {
             status: ctl.status(now),
             loop_stats: stats,
@@ -573,10 +472,36 @@ impl Ports {
         };
         match serde_json::to_string(&msg) {
             Ok(data) => {
-                let _ = self.state.publish(msgs::std_msgs::String { data });
+                let _ = t.send(
+                    self.outs.state,
+                    Outgoing::String(msgs::std_msgs::String { data }),
+                );
             }
             Err(e) => error!("state JSON: {e}"),
         }
+    }
+}
+
+/// An operator request (`walk`, `stop`, `reset`, `excite`), judged and logged.
+fn operator(i: &mut Inbox<'_>, data: &str) {
+    if excitation::is_request(data) {
+        // judged on the next tick (excitation.rs); a refusal is logged then
+        info!("operator request: excite");
+        i.ctl.on_excite();
+        return;
+    }
+    match data.parse::<Operator>() {
+        Ok(op) => match i.operator(op) {
+            Request::Accepted => info!("operator request: {op:?}"),
+            Request::NoEffect => {
+                info!(
+                    "operator request: {op:?} (nothing to do in {})",
+                    i.ctl.pending_mode()
+                )
+            }
+            Request::Refused(why) => warn!("operator request: {op:?} refused: {why}"),
+        },
+        Err(err) => warn!("{err} (or excite)"),
     }
 }
 
@@ -603,46 +528,58 @@ fn log_refusal(refusals: &mut RefusalLog, outcome: &Result<(), CommandError>) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use ros2_client::NodeName;
 
     #[test]
-    fn pending_subscriptions_leave_the_set_when_taken() {
-        let mut p = Pending::default();
-        assert!(!p.take(token::IMU));
-        p.mark(token::IMU);
-        p.mark(token::CLOCK);
-        assert!(p.take(token::IMU));
-        assert!(!p.take(token::IMU), "taken once");
-        assert!(p.take(token::CLOCK));
-        assert_eq!(p, Pending::default());
-        // a token no subscription has is ignored, not a panic
-        p.mark(Token(40));
-        assert!(!p.take(Token(40)));
-        assert_eq!(p, Pending::default());
-        p.mark(token::JOINT_STATES);
+    fn inputs_follow_the_configuration_in_drain_order() {
+        let mut cfg = NodeConfig::default();
+        let kinds = |cfg: &NodeConfig| inputs(cfg).iter().map(|p| p.kind).collect::<Vec<_>>();
+        let all = kinds(&cfg);
+        let mut sorted = all.clone();
+        sorted.sort();
+        assert_eq!(all, sorted, "drain order is InKind's order");
         assert!(
-            !p.take(Token(1 << 32)),
-            "not joint_states' bit 0 by truncation"
+            !all.contains(&InKind::Clock),
+            "no /clock without use_sim_time"
         );
-        assert!(p.take(token::JOINT_STATES));
-        let mut all = Pending::ALL;
-        for t in 0..8 {
-            assert!(all.take(Token(t)), "{t}");
-        }
+        cfg.use_sim_time = true;
+        cfg.estop_topic = String::new();
+        cfg.base_height_topic = "/odom".into();
+        let k = kinds(&cfg);
+        assert_eq!(
+            k.first(),
+            Some(&InKind::Clock),
+            "/clock first: it times the rest"
+        );
+        assert!(
+            !k.contains(&InKind::Estop),
+            "an empty topic is no subscription"
+        );
+        assert_eq!(k.last(), Some(&InKind::BaseHeight));
+        assert!(k.contains(&InKind::JointStates) && k.contains(&InKind::Imu));
     }
 
     #[test]
-    fn topic_names_map_to_dds_names() {
-        let node = NodeName::new("/", "policy_node").unwrap();
-        let dds = |t: &str, ns: &str| topic_name(t, ns).unwrap().to_dds_name("rt", &node, "");
-        assert_eq!(dds("/joint_states", "/"), "rt/joint_states");
-        assert_eq!(dds("/imu/data", "/"), "rt/imu/data");
+    fn outputs_name_each_publisher_once() {
+        let mut cfg = NodeConfig {
+            publish_forward_commands: true,
+            ..NodeConfig::default()
+        };
+        let map = ControllerMap::new(&[], &[], 0.02).unwrap();
+        let outs = outputs(&cfg, &map).unwrap();
+        let kinds: Vec<OutKind> = outs.iter().map(|p| p.kind).collect();
         assert_eq!(
-            dds("/leg_position_controller/commands", "/"),
-            "rt/leg_position_controller/commands"
+            kinds,
+            [
+                OutKind::JointCommands,
+                OutKind::Forward,
+                OutKind::State,
+                OutKind::Observation,
+                OutKind::Action
+            ]
         );
-        assert_eq!(dds("cmd_vel", "/robot"), "rt/robot/cmd_vel");
-        assert!(topic_name("/bad name", "/").is_err());
+        cfg.publish_forward_commands = false;
+        let outs = outputs(&cfg, &map).unwrap();
+        assert!(!outs.iter().any(|p| p.kind == OutKind::Forward));
     }
 
     #[test]

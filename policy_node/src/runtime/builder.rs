@@ -1,15 +1,17 @@
-//! The one builder of the controller. `main` and `examples/replay.rs` build it here, so a
-//! replay runs the controller the node runs: the policy checked against the robot's MJCF,
-//! the IMU mount and its start-up check, the target rate limit, the excitation, the e-stop
-//! heartbeat and the IMU frame. (The property tests still assemble theirs with
-//! `NodeConfig::equip`: their synthetic policy has no MJCF.)
+//! The one builder of the controller. `main`, `examples/replay.rs` and the property tests build
+//! it here, so a replay and the tests run the controller the node runs: the policy checked
+//! against the robot's MJCF, the IMU mount and its start-up check, the target rate limit, the
+//! excitation, the e-stop heartbeat and the IMU frame. Nothing else constructs a
+//! [`Controller`] (`tests/layers.rs` checks it; core's own unit tests aside).
 
 use crate::core::contract::Policy;
 use crate::core::imu_check::CheckMode;
+use crate::core::imu_mount::ImuMount;
 use crate::core::mjcf::actuated_joints_of;
 use crate::core::safety::Refusal;
+use crate::core::target_rate::{limits_for, profile_limits, RateLimiter, DEFAULT_PROFILE};
 use crate::core::tick::Controller;
-use crate::runtime::config::{NodeConfig, MJCF_FROM_CONTRACT};
+use crate::runtime::config::{ConfigError, NodeConfig, MJCF_FROM_CONTRACT};
 use anyhow::{Context as _, Result};
 use log::{error, info, warn};
 use std::path::Path;
@@ -51,10 +53,16 @@ pub fn build(cfg: &NodeConfig, cwd: &Path) -> Result<Controller> {
             c.mjcf_sha256
         ),
     }
-    let names: Vec<String> = c.joint_names().map(String::from).collect();
-    let (safety, cmd) = (cfg.safety(c), cfg.command());
-    let ctl = cfg.equip(Controller::new(policy, safety, cmd))?;
-    let ctl = match &mjcf {
+    assemble(cfg, policy, mjcf.as_deref())
+}
+
+/// The controller of a loaded `policy` under `cfg`, on the robot model `mjcf` (checked against
+/// the contract by [`build`]) or with none: a check that needs the model then fails closed.
+pub fn assemble(cfg: &NodeConfig, policy: Policy, mjcf: Option<&Path>) -> Result<Controller> {
+    let names: Vec<String> = policy.contract.joint_names().map(String::from).collect();
+    let (safety, cmd) = (cfg.safety(&policy.contract), cfg.command());
+    let ctl = equip(cfg, Controller::new(policy, safety, cmd), &names)?;
+    let ctl = match mjcf {
         Some(mjcf) => ctl.with_mount_check(cfg.mount_check(mjcf, &names)?),
         None if cfg.imu_mount_check != CheckMode::Off => {
             // a check that cannot run fails closed: it refuses `walk` (DEPLOYING.md)
@@ -69,4 +77,29 @@ pub fn build(cfg: &NodeConfig, cwd: &Path) -> Result<Controller> {
         None => ctl,
     };
     Ok(ctl)
+}
+
+/// The configuration's IMU mount, target rate limit, excitation, e-stop heartbeat and IMU frame.
+fn equip(cfg: &NodeConfig, ctl: Controller, names: &[String]) -> Result<Controller, ConfigError> {
+    let invalid = |name: &str, detail: String| ConfigError::Invalid {
+        name: name.into(),
+        detail,
+    };
+    let mount =
+        ImuMount::from_param(&cfg.imu_mount).map_err(|e| invalid("imu_mount", e.to_string()))?;
+    let rate = if cfg.target_rate_limit {
+        let profile = profile_limits(DEFAULT_PROFILE)
+            .map_err(|e| invalid("target_max_rate", e.to_string()))?;
+        let limits = limits_for(names, &cfg.target_max_rate, &profile)
+            .map_err(|e| invalid("target_max_rate", e.to_string()))?;
+        Some(RateLimiter::new(limits))
+    } else {
+        None
+    };
+    Ok(ctl
+        .with_imu_mount(mount)
+        .with_rate_limit(rate)
+        .with_excitation(cfg.excitation())
+        .with_estop_timeout(cfg.estop_timeout_s)
+        .with_imu_frame(&cfg.imu_frame_id))
 }

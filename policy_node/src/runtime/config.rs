@@ -14,8 +14,6 @@ use crate::core::excitation::ExcitationParams;
 use crate::core::imu_check::{CheckMode, CheckParams, MountCheck, Soles};
 use crate::core::imu_mount::ImuMount;
 use crate::core::safety::{DampingBehavior, SafetyParams};
-use crate::core::target_rate::{limits_for, profile_limits, RateLimiter, DEFAULT_PROFILE};
-use crate::core::tick::Controller;
 use crate::core::trajectory::{ControllerMap, TrajectoryError};
 use crate::runtime::realtime::RealtimeSettings;
 use crate::runtime::ros_args::Remap;
@@ -424,37 +422,6 @@ impl NodeConfig {
             },
             damping: self.damping,
         }
-    }
-
-    /// The controller with this configuration's IMU mount and target rate limit.
-    pub fn equip(&self, ctl: Controller) -> Result<Controller, ConfigError> {
-        let invalid = |name: &str, detail: String| ConfigError::Invalid {
-            name: name.into(),
-            detail,
-        };
-        let mount = ImuMount::from_param(&self.imu_mount)
-            .map_err(|e| invalid("imu_mount", e.to_string()))?;
-        let rate = if self.target_rate_limit {
-            let names: Vec<String> = ctl
-                .policy()
-                .contract
-                .joint_names()
-                .map(String::from)
-                .collect();
-            let profile = profile_limits(DEFAULT_PROFILE)
-                .map_err(|e| invalid("target_max_rate", e.to_string()))?;
-            let limits = limits_for(&names, &self.target_max_rate, &profile)
-                .map_err(|e| invalid("target_max_rate", e.to_string()))?;
-            Some(RateLimiter::new(limits))
-        } else {
-            None
-        };
-        Ok(ctl
-            .with_imu_mount(mount)
-            .with_rate_limit(rate)
-            .with_excitation(self.excitation())
-            .with_estop_timeout(self.estop_timeout_s)
-            .with_imu_frame(&self.imu_frame_id))
     }
 
     /// The `excitation*` parameters.
