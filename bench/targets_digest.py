@@ -1,5 +1,6 @@
 """Digest of the targets a node sent: sha256 over the serialised bytes of every `/joint_commands`
-and trajectory-controller message of each bag under a folder, in bag order.
+and trajectory-controller message of each bag under a folder, in bag order (a message equal
+to the one before it on its topic, a lockstep repeat, is counted as `_repeats`, not digested).
 
 Used to show a refactor changed no behaviour: run the demo and `preflight --quick --bags all`
 in lockstep before and after, and compare the digests (`--compare A.json B.json`).
@@ -25,12 +26,19 @@ def digest(bag: Path) -> dict[str, object]:
         t for t in bag_topics(bag) if t in TARGET_TOPICS or t.endswith(COMMAND_SUFFIXES)
     )
     h = hashlib.sha256()
-    n = 0
+    n = repeats = 0
+    last: dict[str, bytes] = {}
     for m in read_bag(bag, topics):
+        # A lockstep peer that asks again gets the same answer again (a repeat): how many
+        # repeats a run has depends on timing, not on the targets, so they are counted apart.
+        if last.get(m.topic) == m.cdr:
+            repeats += 1
+            continue
+        last[m.topic] = m.cdr
         # the serialised message: its stamp, joint names and float64 positions, byte for byte
         h.update(m.topic.encode() + b"\0" + m.cdr)
         n += 1
-    return {"topics": topics, "messages": n, "sha256": h.hexdigest()}
+    return {"topics": topics, "messages": n, "sha256": h.hexdigest(), "_repeats": repeats}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -41,7 +49,12 @@ def main(argv: list[str] | None = None) -> int:
     a = p.parse_args(argv)
     if a.compare:
         da, db = (json.loads(Path(f).read_text()) for f in a.compare)
-        bad = sorted(k for k in set(da) | set(db) if da.get(k) != db.get(k))
+
+        def same(x: object, y: object) -> bool:
+            strip = lambda d: {k: v for k, v in d.items() if not k.startswith("_")}  # noqa: E731
+            return isinstance(x, dict) and isinstance(y, dict) and strip(x) == strip(y)
+
+        bad = sorted(k for k in set(da) | set(db) if not same(da.get(k), db.get(k)))
         for k in bad:
             print(f"DIFFERS {k}: {da.get(k)} vs {db.get(k)}")
         print(f"{len(set(da) | set(db)) - len(bad)} equal, {len(bad)} differ")

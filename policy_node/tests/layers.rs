@@ -188,3 +188,158 @@ fn the_check_finds_a_circle_and_ignores_tests_and_comments() {
     let want = ["core::a", "core::b", "runtime::clock"].map(String::from);
     assert_eq!(uses(grouped, "core", "c"), BTreeSet::from(want));
 }
+
+/// Every `.rs` file under `dirs` of the crate, with its text.
+fn sources(dirs: &[&str]) -> Vec<(PathBuf, String)> {
+    fn walk(dir: &Path, out: &mut Vec<PathBuf>) {
+        for e in std::fs::read_dir(dir).into_iter().flatten() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                walk(&p, out);
+            } else if p.extension().is_some_and(|x| x == "rs") {
+                out.push(p);
+            }
+        }
+    }
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut files = Vec::new();
+    for d in dirs {
+        walk(&root.join(d), &mut files);
+    }
+    files.sort();
+    files
+        .into_iter()
+        .map(|f| {
+            let text = std::fs::read_to_string(&f).unwrap();
+            (f.strip_prefix(root).unwrap().to_path_buf(), text)
+        })
+        .collect()
+}
+
+/// Non-test code: before `#[cfg(test)]`, comments left out.
+fn code_of(text: &str) -> Vec<&str> {
+    let code = text.split("#[cfg(test)]").next().unwrap_or("");
+    code.lines()
+        .filter(|l| !l.trim_start().starts_with("//"))
+        .collect()
+}
+
+/// `(name, first line, length in lines)` of each `fn` with a body: from its `fn` line to the
+/// closing brace at the same indentation (rustfmt's layout).
+fn functions(lines: &[&str]) -> Vec<(String, usize, usize)> {
+    let mut out = Vec::new();
+    for (i, l) in lines.iter().enumerate() {
+        let t = l.trim_start();
+        let at = [
+            "fn ",
+            "pub fn ",
+            "pub(crate) fn ",
+            "async fn ",
+            "pub async fn ",
+            "const fn ",
+        ]
+        .iter()
+        .find(|p| t.starts_with(**p));
+        let Some(p) = at else { continue };
+        let indent = l.len() - t.len();
+        let close = format!("{}}}", " ".repeat(indent));
+        // a declaration without a body (a trait's) ends in `;` before any `{`
+        let body = lines[i..]
+            .iter()
+            .position(|x| x.contains('{') || x.trim_end().ends_with(';'))
+            .is_some_and(|k| lines[i + k].contains('{'));
+        if !body {
+            continue;
+        }
+        if let Some(len) = lines[i..].iter().position(|x| x.trim_end() == close) {
+            out.push((ident(&t[p.len()..]), i + 1, len + 1));
+        }
+    }
+    out
+}
+
+/// The layers' rule on size: no function outside tests is over 100 lines (a reader holds one
+/// on a screen or two; `Controller::tick` reached 175 before it was split).
+#[test]
+fn no_function_outside_tests_is_over_100_lines() {
+    let mut long = Vec::new();
+    let mut seen = 0;
+    for (file, text) in sources(&["src", "examples"]) {
+        if file.ends_with("test_support.rs") {
+            continue;
+        }
+        for (name, line, len) in functions(&code_of(&text)) {
+            seen += 1;
+            if len > 100 {
+                long.push(format!("{}:{line} {name} ({len} lines)", file.display()));
+            }
+        }
+    }
+    assert!(
+        seen > 300,
+        "found only {seen} functions: the scan is broken"
+    );
+    assert!(long.is_empty(), "functions over 100 lines: {long:#?}");
+}
+
+/// One builder: outside core's own unit tests and the test fixtures, only
+/// `runtime/builder.rs` constructs a `Controller` (main, the replay and the property tests
+/// call it), so none of them can run a controller the node does not.
+#[test]
+fn only_the_builder_constructs_a_controller() {
+    let mut makers = Vec::new();
+    for (file, text) in sources(&["src", "examples", "tests", "benches"]) {
+        let f = file.to_string_lossy().into_owned();
+        // core's unit and integration tests of the controller itself, and their fixtures
+        let exempt = f.ends_with("core/tick.rs")
+            || f.ends_with("test_support.rs")
+            || f.ends_with("tests/layers.rs")
+            || [
+                "tests/controller.rs",
+                "tests/pal_inputs.rs",
+                "tests/lockstep.rs",
+            ]
+            .iter()
+            .chain(&["tests/identification.rs"])
+            .any(|t| f.ends_with(t));
+        if exempt {
+            continue;
+        }
+        let code = if f.starts_with("tests") {
+            text.lines().collect()
+        } else {
+            code_of(&text)
+        };
+        if code.iter().any(|l| l.contains("Controller::new(")) {
+            makers.push(f);
+        }
+    }
+    assert_eq!(
+        makers,
+        ["src/runtime/builder.rs"],
+        "constructors of a Controller"
+    );
+    // the callers that must build as the node builds
+    for (file, must) in [
+        ("src/main.rs", "build(&cfg"),
+        ("examples/replay.rs", "build("),
+        ("tests/safety_props.rs", "builder::assemble("),
+    ] {
+        let text =
+            std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join(file)).unwrap();
+        assert!(
+            text.contains(must),
+            "{file} does not call the builder ({must})"
+        );
+    }
+}
+
+#[test]
+fn the_length_check_measures_functions() {
+    let text = "fn a() {\n    x();\n}\n\nimpl T {\n    pub fn b(\n        y: u8,\n    ) -> u8 {\n        y\n    }\n    fn decl(&self);\n}\n";
+    let lines: Vec<&str> = text.lines().collect();
+    assert_eq!(
+        functions(&lines),
+        [("a".to_string(), 1, 3), ("b".to_string(), 6, 5)]
+    );
+}

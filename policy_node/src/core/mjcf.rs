@@ -291,17 +291,18 @@ pub fn body_tree_of(path: &Path) -> Result<BodyTree, MjcfError> {
     body_tree(&xml, &name)
 }
 
-fn body_tree_inner(xml: &str) -> Result<BodyTree, String> {
-    let tags = tags(xml)?;
+/// `<compiler>`'s angle unit and Euler sequence, and the joint attributes of each default
+/// class (inherited from the enclosing class).
+fn compiler_and_defaults(tags: &[Tag<'_>]) -> Result<(Compiler, JointDefaults), String> {
     let mut compiler = Compiler {
         degrees: true, // MuJoCo's default
         eulerseq: "xyz".into(),
     };
     // default classes: class -> joint attributes (inherited from the enclosing class)
-    let mut joint_defaults: HashMap<String, HashMap<String, String>> = HashMap::new();
+    let mut joint_defaults: JointDefaults = HashMap::new();
     let mut class_stack: Vec<String> = Vec::new();
     let mut in_default = 0usize;
-    for t in &tags {
+    for t in tags {
         match t.name {
             "compiler" if t.kind != TagKind::End => {
                 if let Some(a) = t.attrs.get("angle") {
@@ -339,6 +340,54 @@ fn body_tree_inner(xml: &str) -> Result<BodyTree, String> {
             _ => {}
         }
     }
+    Ok((compiler, joint_defaults))
+}
+
+/// A `<joint>` (or `<freejoint>`) tag, its attributes completed from its class's defaults.
+fn joint(
+    t: &Tag<'_>,
+    class_here: &str,
+    joint_defaults: &JointDefaults,
+) -> Result<MjcfJoint, String> {
+    let class = t
+        .attrs
+        .get("class")
+        .map_or(class_here.to_owned(), |c| (*c).to_owned());
+    let d = joint_defaults.get(&class).cloned().unwrap_or_default();
+    let get = |k: &str| {
+        t.attrs
+            .get(k)
+            .map(|v| (*v).to_owned())
+            .or_else(|| d.get(k).cloned())
+    };
+    let jname = get("name").unwrap_or_default();
+    let kind = if t.name == "freejoint" {
+        "free".to_owned()
+    } else {
+        get("type").unwrap_or_else(|| "hinge".into())
+    };
+    let axis = get("axis")
+        .map(|v| numbers::<3>(&v, "axis"))
+        .transpose()?
+        .unwrap_or([0.0, 0.0, 1.0]);
+    let axis = Vector3::from(axis);
+    let n = axis.norm();
+    if n < 1e-12 {
+        return Err(format!("joint {jname:?}: zero axis"));
+    }
+    Ok(MjcfJoint {
+        name: jname,
+        kind,
+        axis: axis / n,
+    })
+}
+
+/// Default class → joint attributes.
+type JointDefaults = HashMap<String, HashMap<String, String>>;
+
+fn body_tree_inner(xml: &str) -> Result<BodyTree, String> {
+    let tags = tags(xml)?;
+    let (compiler, joint_defaults) = compiler_and_defaults(&tags)?;
     let start = tags
         .iter()
         .position(|t| t.name == "worldbody" && t.kind == TagKind::Start)
@@ -385,37 +434,9 @@ fn body_tree_inner(xml: &str) -> Result<BodyTree, String> {
                 let Some((bi, _)) = stack.last() else {
                     return Err("a joint outside any body".into());
                 };
-                let class = t
-                    .attrs
-                    .get("class")
-                    .map_or(class_here.clone(), |c| (*c).to_owned());
-                let d = joint_defaults.get(&class).cloned().unwrap_or_default();
-                let get = |k: &str| {
-                    t.attrs
-                        .get(k)
-                        .map(|v| (*v).to_owned())
-                        .or_else(|| d.get(k).cloned())
-                };
-                let jname = get("name").unwrap_or_default();
-                let kind = if t.name == "freejoint" {
-                    "free".to_owned()
-                } else {
-                    get("type").unwrap_or_else(|| "hinge".into())
-                };
-                let axis = get("axis")
-                    .map(|v| numbers::<3>(&v, "axis"))
-                    .transpose()?
-                    .unwrap_or([0.0, 0.0, 1.0]);
-                let axis = Vector3::from(axis);
-                let n = axis.norm();
-                if n < 1e-12 {
-                    return Err(format!("joint {jname:?}: zero axis"));
-                }
-                bodies[*bi].joints.push(MjcfJoint {
-                    name: jname,
-                    kind,
-                    axis: axis / n,
-                });
+                bodies[*bi]
+                    .joints
+                    .push(joint(t, &class_here, &joint_defaults)?);
             }
             ("site", TagKind::Start | TagKind::Empty) => {
                 let Some((bi, _)) = stack.last() else {
