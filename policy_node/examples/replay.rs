@@ -54,8 +54,8 @@ fn main() -> anyhow::Result<()> {
     let mut ctl = builder::build(&cfg, &cwd)?;
     // Lockstep time is the sensor stamps': the instants passed below do not matter.
     let at = Instant::now();
-    let mut clock = ControllerClock::new(Source::SensorStamps, cfg.sensor_timeout_s, at);
-    let mut lockstep = Lockstep::new(cfg.sensor_timeout_s);
+    let mut clock = ControllerClock::new(Source::SensorStamps, cfg.safety.sensor_timeout_s, at);
+    let mut lockstep = Lockstep::new(cfg.safety.sensor_timeout_s);
     for s in &inp.steps {
         let stamp = Time {
             sec: s.stamp.0,

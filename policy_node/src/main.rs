@@ -156,8 +156,8 @@ fn real_main(logger: &'static Logger) -> Result<()> {
         info!("lockstep mode: ticks follow sensor stamps (use_sim_time is off)");
     }
     let names: Vec<String> = c.joint_names().map(String::from).collect();
-    let controllers = cfg.controllers(&names, c.control_period_s)?;
-    if cfg.excitation_enabled && cfg.auto_walk {
+    let controllers = cfg.targets.controllers(&names, c.control_period_s)?;
+    if cfg.excitation.excitation_enabled && cfg.safety.auto_walk {
         warn!(
             "excitation_enabled with auto_walk: STANDING walks as soon as it settles, before an \
              `excite` can start; set auto_walk false to identify"

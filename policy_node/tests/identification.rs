@@ -353,8 +353,8 @@ fn imu_mount_check_apply_corrects_the_mount_and_walks() {
 #[test]
 fn node_config_builds_the_check_and_excitation() {
     let mut cfg = NodeConfig::default();
-    assert_eq!(cfg.imu_mount_check, CheckMode::Check, "on by default");
-    assert!(!cfg.excitation_enabled, "off by default");
+    assert_eq!(cfg.imu.imu_mount_check, CheckMode::Check, "on by default");
+    assert!(!cfg.excitation.excitation_enabled, "off by default");
     let names = leg_joint_names();
     assert!(cfg.mount_check(Path::new(MJCF), &names).unwrap().is_some());
     let e = cfg

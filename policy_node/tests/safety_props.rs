@@ -67,9 +67,9 @@ fn config(profile: Profile) -> NodeConfig {
 /// has its own tests (`core/imu_check.rs`, `tests/controller.rs`, the DDS suite).
 fn controller(cfg: &NodeConfig) -> (Controller, ImuMount) {
     let mut cfg = cfg.clone();
-    cfg.imu_mount_check = CheckMode::Off;
+    cfg.imu.imu_mount_check = CheckMode::Off;
     let ctl = builder::assemble(&cfg, small_policy(), None).expect("the builder");
-    let mount = ImuMount::from_param(&cfg.imu_mount).expect("imu_mount");
+    let mount = ImuMount::from_param(&cfg.imu.imu_mount).expect("imu_mount");
     (ctl, mount)
 }
 
@@ -547,7 +547,7 @@ impl Setup {
         let cfg = config(profile);
         let (ctl, mount) = controller(&cfg);
         // the limits `equip` gives the controller, for the oracle
-        let max_rate = cfg.target_rate_limit.then(|| {
+        let max_rate = cfg.targets.target_rate_limit.then(|| {
             use policy_node::core::target_rate::{limits_for, profile_limits, DEFAULT_PROFILE};
             let names: Vec<String> = ctl
                 .policy()
@@ -556,13 +556,13 @@ impl Setup {
                 .map(String::from)
                 .collect();
             let limits = profile_limits(DEFAULT_PROFILE).expect("profile");
-            limits_for(&names, &cfg.target_max_rate, &limits).expect("limits")
+            limits_for(&names, &cfg.targets.target_max_rate, &limits).expect("limits")
         });
         Setup {
             ctl,
             mount,
             max_rate,
-            imu_frame: cfg.imu_frame_id.clone(),
+            imu_frame: cfg.imu.imu_frame_id.clone(),
         }
     }
 }

@@ -490,8 +490,8 @@ impl ModeMachine {
     }
 }
 
-/// Tunables (node parameters).
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// Tunables (node parameters, named as the parameters are).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SafetyParams {
     /// Joint or IMU data older than this (s) is stale.
     pub sensor_timeout_s: f64,
@@ -520,18 +520,27 @@ impl SafetyParams {
         self.stand_snap_rad > 0.0 && max_off_rad <= self.stand_snap_rad
     }
 
-    /// Defaults, with the fall thresholds taken from the contract's `safety_hints` when present.
+    /// The node's defaults; the fall thresholds negative: "take the contract's hints"
+    /// ([`SafetyParams::from_contract`]).
+    pub const NODE_DEFAULTS: SafetyParams = SafetyParams {
+        sensor_timeout_s: 0.1,
+        stand_ramp_s: 2.0,
+        stand_settle_s: 0.5,
+        stand_snap_rad: 0.05,
+        auto_walk: true,
+        max_tilt_rad: -1.0,
+        min_base_height_m: -1.0,
+        damping: DampingBehavior::Soften,
+    };
+
+    /// The defaults, with the fall thresholds from the contract's `safety_hints` (0.8 rad and
+    /// 0.7 m without).
     pub fn from_contract(c: &Contract) -> SafetyParams {
         let hints = c.safety_hints;
         SafetyParams {
-            sensor_timeout_s: 0.1,
-            stand_ramp_s: 2.0,
-            stand_settle_s: 0.5,
-            stand_snap_rad: 0.05,
-            auto_walk: true,
             max_tilt_rad: hints.map_or(0.8, |h| h.max_tilt_rad),
             min_base_height_m: hints.map_or(0.7, |h| h.min_base_height_m),
-            damping: DampingBehavior::Soften,
+            ..SafetyParams::NODE_DEFAULTS
         }
     }
 }

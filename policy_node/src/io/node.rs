@@ -49,17 +49,17 @@ pub fn run(
         period.as_secs_f64() * 1e3,
         cfg.mode,
         cfg.use_sim_time,
-        cfg.joint_states_topic,
-        cfg.imu_topic,
-        cfg.cmd_vel_topic,
-        cfg.cmd_vel_stamped_topic,
-        cfg.joint_commands_topic
+        cfg.topics.joint_states_topic,
+        cfg.topics.imu_topic,
+        cfg.topics.cmd_vel_topic,
+        cfg.topics.cmd_vel_stamped_topic,
+        cfg.topics.joint_commands_topic
     );
     let (inputs, outputs) = (ports::inputs(&cfg), ports::outputs(&cfg, &controllers)?);
     let transport = Dds::start(&cfg, range, domain, logger, &inputs, &outputs)?;
     let router = Router::new(&cfg, inputs, &outputs, names, controllers);
     // On the loop's own thread, now that the DDS threads exist (they keep the defaults).
-    let realtime = realtime::apply(&cfg.realtime()?, &mut realtime::Linux);
+    let realtime = realtime::apply(&cfg.realtime.settings()?, &mut realtime::Linux);
 
     let start = Instant::now();
     let state_every = Duration::from_secs_f64(1.0 / cfg.state_rate_hz);
@@ -76,9 +76,11 @@ pub fn run(
     let mut clock = ControllerClock::for_config(&cfg, start);
     let result = match cfg.mode {
         LoopMode::Realtime => realtime_loop(&mut rt, &mut clock, Deadlines::new(period, start)),
-        LoopMode::Lockstep => {
-            lockstep_loop(&mut rt, &mut clock, Lockstep::new(cfg.sensor_timeout_s))
-        }
+        LoopMode::Lockstep => lockstep_loop(
+            &mut rt,
+            &mut clock,
+            Lockstep::new(cfg.safety.sensor_timeout_s),
+        ),
     };
     info!(
         "stopping: {} ticks, {} policy ticks, overruns {}",

@@ -95,13 +95,16 @@ pub fn inputs(cfg: &NodeConfig) -> Vec<InPort> {
         // Our own /clock reader with the right type (ros2-client's built-in one declares
         // builtin_interfaces/Time, which a strict peer such as Cyclone does not match).
         (InKind::Clock, if cfg.use_sim_time { "/clock" } else { "" }),
-        (InKind::Operator, cfg.operator_topic.as_str()),
-        (InKind::Estop, cfg.estop_topic.as_str()),
-        (InKind::Cmd, cfg.cmd_vel_topic.as_str()),
-        (InKind::CmdStamped, cfg.cmd_vel_stamped_topic.as_str()),
-        (InKind::JointStates, cfg.joint_states_topic.as_str()),
-        (InKind::Imu, cfg.imu_topic.as_str()),
-        (InKind::BaseHeight, cfg.base_height_topic.as_str()),
+        (InKind::Operator, cfg.topics.operator_topic.as_str()),
+        (InKind::Estop, cfg.estop.estop_topic.as_str()),
+        (InKind::Cmd, cfg.topics.cmd_vel_topic.as_str()),
+        (
+            InKind::CmdStamped,
+            cfg.topics.cmd_vel_stamped_topic.as_str(),
+        ),
+        (InKind::JointStates, cfg.topics.joint_states_topic.as_str()),
+        (InKind::Imu, cfg.topics.imu_topic.as_str()),
+        (InKind::BaseHeight, cfg.topics.base_height_topic.as_str()),
     ];
     all.into_iter()
         .filter(|(_, topic)| !topic.is_empty())
@@ -178,14 +181,17 @@ pub fn outputs(cfg: &NodeConfig, controllers: &ControllerMap) -> Result<Vec<OutP
         });
     }
     let fixed = [
-        (OutKind::JointCommands, cfg.joint_commands_topic.as_str()),
-        (OutKind::Forward, cfg.forward_commands_topic.as_str()),
-        (OutKind::State, cfg.state_topic.as_str()),
-        (OutKind::Observation, cfg.observation_topic.as_str()),
-        (OutKind::Action, cfg.action_topic.as_str()),
+        (
+            OutKind::JointCommands,
+            cfg.topics.joint_commands_topic.as_str(),
+        ),
+        (OutKind::Forward, cfg.topics.forward_commands_topic.as_str()),
+        (OutKind::State, cfg.topics.state_topic.as_str()),
+        (OutKind::Observation, cfg.topics.observation_topic.as_str()),
+        (OutKind::Action, cfg.topics.action_topic.as_str()),
     ];
     for (kind, topic) in fixed {
-        if kind != OutKind::Forward || cfg.publish_forward_commands {
+        if kind != OutKind::Forward || cfg.topics.publish_forward_commands {
             out.push(OutPort {
                 kind,
                 topic: topic.to_owned(),
@@ -542,8 +548,8 @@ mod tests {
             "no /clock without use_sim_time"
         );
         cfg.use_sim_time = true;
-        cfg.estop_topic = String::new();
-        cfg.base_height_topic = "/odom".into();
+        cfg.estop.estop_topic = String::new();
+        cfg.topics.base_height_topic = "/odom".into();
         let k = kinds(&cfg);
         assert_eq!(
             k.first(),
@@ -560,10 +566,8 @@ mod tests {
 
     #[test]
     fn outputs_name_each_publisher_once() {
-        let mut cfg = NodeConfig {
-            publish_forward_commands: true,
-            ..NodeConfig::default()
-        };
+        let mut cfg = NodeConfig::default();
+        cfg.topics.publish_forward_commands = true;
         let map = ControllerMap::new(&[], &[], 0.02).unwrap();
         let outs = outputs(&cfg, &map).unwrap();
         let kinds: Vec<OutKind> = outs.iter().map(|p| p.kind).collect();
@@ -577,7 +581,7 @@ mod tests {
                 OutKind::Action
             ]
         );
-        cfg.publish_forward_commands = false;
+        cfg.topics.publish_forward_commands = false;
         let outs = outputs(&cfg, &map).unwrap();
         assert!(!outs.iter().any(|p| p.kind == OutKind::Forward));
     }

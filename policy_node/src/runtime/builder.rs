@@ -60,17 +60,17 @@ pub fn build(cfg: &NodeConfig, cwd: &Path) -> Result<Controller> {
 /// the contract by [`build`]) or with none: a check that needs the model then fails closed.
 pub fn assemble(cfg: &NodeConfig, policy: Policy, mjcf: Option<&Path>) -> Result<Controller> {
     let names: Vec<String> = policy.contract.joint_names().map(String::from).collect();
-    let (safety, cmd) = (cfg.safety(&policy.contract), cfg.command());
+    let (safety, cmd) = (cfg.safety_for(&policy.contract), cfg.command.params());
     let ctl = equip(cfg, Controller::new(policy, safety, cmd), &names)?;
     let ctl = match mjcf {
         Some(mjcf) => ctl.with_mount_check(cfg.mount_check(mjcf, &names)?),
-        None if cfg.imu_mount_check != CheckMode::Off => {
+        None if cfg.imu.imu_mount_check != CheckMode::Off => {
             // a check that cannot run fails closed: it refuses `walk` (DEPLOYING.md)
             error!(
                 "imu_mount_check {:?} needs mjcf_path (the legs' kinematics): the IMU mount \
                  cannot be checked, so `walk` is refused; set mjcf_path, or imu_mount_check: \
                  off to walk unchecked",
-                cfg.imu_mount_check
+                cfg.imu.imu_mount_check
             );
             ctl.with_walk_refusal(Refusal::MountCheckCannotRun)
         }
@@ -85,12 +85,12 @@ fn equip(cfg: &NodeConfig, ctl: Controller, names: &[String]) -> Result<Controll
         name: name.into(),
         detail,
     };
-    let mount =
-        ImuMount::from_param(&cfg.imu_mount).map_err(|e| invalid("imu_mount", e.to_string()))?;
-    let rate = if cfg.target_rate_limit {
+    let mount = ImuMount::from_param(&cfg.imu.imu_mount)
+        .map_err(|e| invalid("imu_mount", e.to_string()))?;
+    let rate = if cfg.targets.target_rate_limit {
         let profile = profile_limits(DEFAULT_PROFILE)
             .map_err(|e| invalid("target_max_rate", e.to_string()))?;
-        let limits = limits_for(names, &cfg.target_max_rate, &profile)
+        let limits = limits_for(names, &cfg.targets.target_max_rate, &profile)
             .map_err(|e| invalid("target_max_rate", e.to_string()))?;
         Some(RateLimiter::new(limits))
     } else {
@@ -99,7 +99,7 @@ fn equip(cfg: &NodeConfig, ctl: Controller, names: &[String]) -> Result<Controll
     Ok(ctl
         .with_imu_mount(mount)
         .with_rate_limit(rate)
-        .with_excitation(cfg.excitation())
-        .with_estop_timeout(cfg.estop_timeout_s)
-        .with_imu_frame(&cfg.imu_frame_id))
+        .with_excitation(cfg.excitation.params())
+        .with_estop_timeout(cfg.estop.estop_timeout_s)
+        .with_imu_frame(&cfg.imu.imu_frame_id))
 }

@@ -53,7 +53,7 @@ impl ControllerClock {
             (LoopMode::Realtime, true) => Source::SimTime,
             (LoopMode::Realtime, false) => Source::Monotonic,
         };
-        ControllerClock::new(source, cfg.sensor_timeout_s, start)
+        ControllerClock::new(source, cfg.safety.sensor_timeout_s, start)
     }
 
     pub fn source(&self) -> Source {

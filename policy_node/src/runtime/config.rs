@@ -13,7 +13,7 @@ use crate::core::contract::Contract;
 use crate::core::excitation::ExcitationParams;
 use crate::core::imu_check::{CheckMode, CheckParams, MountCheck, Soles};
 use crate::core::imu_mount::ImuMount;
-use crate::core::safety::{DampingBehavior, SafetyParams};
+use crate::core::safety::SafetyParams;
 use crate::core::trajectory::{ControllerMap, TrajectoryError};
 use crate::runtime::realtime::RealtimeSettings;
 use crate::runtime::ros_args::Remap;
@@ -36,16 +36,55 @@ pub enum LoopMode {
 /// `mjcf_path`'s default: the MJCF the policy's contract names (`NodeConfig::mjcf_file`).
 pub const MJCF_FROM_CONTRACT: &str = "contract";
 
-/// Every node parameter (all are also declared as ROS parameters).
+/// Every node parameter (all are also declared as ROS parameters), in groups. A group is
+/// flattened: the parameters keep their flat names (`imu_topic`, `stand_ramp_s`), each field
+/// is named as its parameter, and the order of the groups is the order parameters are listed.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
+#[serde(default)]
 pub struct NodeConfig {
     pub policy_dir: String,
     pub mode: LoopMode,
     pub use_sim_time: bool,
     pub node_name: String,
     pub namespace: String,
+    #[serde(flatten)]
+    pub topics: Topics,
+    /// /policy/state rate (Hz); transitions are always published at once.
+    pub state_rate_hz: f64,
+    /// `sensor_timeout_s`, `stand_*`, `auto_walk`, the fall thresholds and `damping`: the
+    /// core's own parameters, defined once there. `max_tilt_rad` and `min_base_height_m`
+    /// negative = from the contract's `safety_hints` ([`NodeConfig::safety_for`]).
+    #[serde(flatten)]
+    pub safety: SafetyParams,
+    #[serde(flatten)]
+    pub command: CommandGroup,
+    /// The robot's joint names; when non-empty the contract's joint set must equal it.
+    pub expected_joints: Vec<String>,
+    /// The robot's MJCF (`contract`: the file the contract names; `""`: none); when set its
+    /// sha256 must equal the contract's `mjcf.sha256` and its
+    /// actuated joints the contract's joint set.
+    pub mjcf_path: String,
+    #[serde(flatten)]
+    pub realtime: RealtimeGroup,
+    #[serde(flatten)]
+    pub imu: ImuGroup,
+    #[serde(flatten)]
+    pub excitation: ExcitationGroup,
+    #[serde(flatten)]
+    pub estop: EstopGroup,
+    #[serde(flatten)]
+    pub targets: TargetGroup,
 
+    /// `--ros-args -r` rules and the node they resolve names for; not parameters. Set by
+    /// [`NodeConfig::resolve_topics`], kept by [`NodeConfig::set`].
+    #[serde(skip)]
+    pub names: Option<(NodeIdentity, Vec<Remap>)>,
+}
+
+/// The topics of the default profile (the e-stop's is in [`EstopGroup`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct Topics {
     pub joint_states_topic: String,
     pub imu_topic: String,
     pub cmd_vel_topic: String,
@@ -61,40 +100,114 @@ pub struct NodeConfig {
     pub operator_topic: String,
     /// nav_msgs/Odometry whose pose z is the base height (fall check); empty = off.
     pub base_height_topic: String,
-    /// /policy/state rate (Hz); transitions are always published at once.
-    pub state_rate_hz: f64,
+}
 
-    pub sensor_timeout_s: f64,
-    pub stand_ramp_s: f64,
-    pub stand_settle_s: f64,
-    /// Every joint this close to the default pose at STANDING's start (rad): no ramp.
-    pub stand_snap_rad: f64,
-    pub auto_walk: bool,
-    /// Negative = from the contract's `safety_hints`.
-    pub max_tilt_rad: f64,
-    /// Negative = from the contract's `safety_hints`.
-    pub min_base_height_m: f64,
-    pub damping: DampingBehavior,
+impl Default for Topics {
+    fn default() -> Self {
+        Topics {
+            joint_states_topic: "/joint_states".into(),
+            imu_topic: "/imu/data".into(),
+            cmd_vel_topic: "/cmd_vel".into(),
+            cmd_vel_stamped_topic: "/cmd_vel_stamped".into(),
+            joint_commands_topic: "/joint_commands".into(),
+            publish_forward_commands: false,
+            forward_commands_topic: "/leg_position_controller/commands".into(),
+            state_topic: "/policy/state".into(),
+            observation_topic: "/policy/observation".into(),
+            action_topic: "/policy/action".into(),
+            operator_topic: "/policy/operator".into(),
+            base_height_topic: String::new(),
+        }
+    }
+}
+
+impl Topics {
+    /// The topics that must be there have a name.
+    pub fn check(&self) -> Result<(), ConfigError> {
+        for (n, t) in [
+            ("joint_states_topic", &self.joint_states_topic),
+            ("imu_topic", &self.imu_topic),
+            ("cmd_vel_topic", &self.cmd_vel_topic),
+            ("joint_commands_topic", &self.joint_commands_topic),
+            ("state_topic", &self.state_topic),
+            ("observation_topic", &self.observation_topic),
+            ("action_topic", &self.action_topic),
+            ("operator_topic", &self.operator_topic),
+        ] {
+            if t.is_empty() {
+                return Err(ConfigError::Invalid {
+                    name: n.into(),
+                    detail: "empty topic name".into(),
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The velocity command's filter (`command.rs`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct CommandGroup {
     pub cmd_timeout_s: f64,
     /// How far a TwistStamped's stamp may lead the node's clock (s).
     pub cmd_stamp_tolerance_s: f64,
     pub cmd_max_rate: Vec<f64>,
+}
 
-    /// The robot's joint names; when non-empty the contract's joint set must equal it.
-    pub expected_joints: Vec<String>,
-    /// The robot's MJCF (`contract`: the file the contract names; `""`: none); when set its
-    /// sha256 must equal the contract's `mjcf.sha256` and its
-    /// actuated joints the contract's joint set.
-    pub mjcf_path: String,
+impl Default for CommandGroup {
+    fn default() -> Self {
+        CommandGroup {
+            cmd_timeout_s: 0.5,
+            cmd_stamp_tolerance_s: 0.1,
+            cmd_max_rate: vec![1.0, 1.0, 2.0],
+        }
+    }
+}
 
-    /// Real time (`realtime.rs`): SCHED_FIFO priority 1..=99 of the control loop's
-    /// thread; 0 = off.
+impl CommandGroup {
+    /// The core's parameters (`cmd_max_rate` has 3 values: [`NodeConfig::validate`]).
+    pub fn params(&self) -> CommandParams {
+        let r = |i: usize| self.cmd_max_rate.get(i).copied().unwrap_or(f64::NAN);
+        CommandParams {
+            timeout_s: self.cmd_timeout_s,
+            max_rate: [r(0), r(1), r(2)],
+            stamp_tolerance_s: self.cmd_stamp_tolerance_s,
+        }
+    }
+}
+
+/// Real time (`realtime.rs`).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct RealtimeGroup {
+    /// SCHED_FIFO priority 1..=99 of the control loop's thread; 0 = off.
     pub sched_fifo_priority: i64,
     /// CPUs the control loop's thread runs on; empty = any.
     pub cpu_affinity: Vec<i64>,
     /// Lock the node's memory (mlockall), so a page fault never stalls a tick.
     pub lock_memory: bool,
+}
 
+impl RealtimeGroup {
+    /// The real-time settings asked for (checked).
+    pub fn settings(&self) -> Result<RealtimeSettings, ConfigError> {
+        RealtimeSettings::from_params(
+            self.sched_fifo_priority,
+            &self.cpu_affinity,
+            self.lock_memory,
+        )
+        .map_err(|(name, detail)| ConfigError::Invalid {
+            name: name.into(),
+            detail,
+        })
+    }
+}
+
+/// The IMU's mount, its start-up check and its frame.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct ImuGroup {
     /// The IMU frame's rotation in `base_link`: `[]` (it reports in `base_link`), `[roll,
     /// pitch, yaw]` (rad, URDF rpy) or `[x, y, z, w]`.
     pub imu_mount: Vec<f64>,
@@ -110,12 +223,67 @@ pub struct NodeConfig {
     /// `walk` (gravity cannot show a yaw error of the mount; the frame can show a mix-up).
     /// Empty = not checked.
     pub imu_frame_id: String,
-    /// The identification's excitation (`excite` on the operator topic) may be played.
+}
+
+impl Default for ImuGroup {
+    fn default() -> Self {
+        ImuGroup {
+            imu_mount: Vec::new(),
+            imu_mount_check: CheckMode::Check,
+            imu_mount_check_limit_deg: 2.0,
+            imu_mount_check_window_s: 0.5,
+            imu_frame_id: String::new(),
+        }
+    }
+}
+
+impl ImuGroup {
+    /// The `imu_mount_check*` parameters.
+    pub fn check_params(&self) -> CheckParams {
+        CheckParams {
+            mode: self.imu_mount_check,
+            limit_rad: self.imu_mount_check_limit_deg.to_radians(),
+            window_s: self.imu_mount_check_window_s,
+        }
+    }
+}
+
+/// The identification's excitation (`excitation.rs`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct ExcitationGroup {
+    /// The excitation (`excite` on the operator topic) may be played.
     pub excitation_enabled: bool,
     /// Its peak offset of every leg joint (rad, at most 0.03).
     pub excitation_amplitude_rad: f64,
     /// Its length including both 1 s tapers (s).
     pub excitation_duration_s: f64,
+}
+
+impl Default for ExcitationGroup {
+    fn default() -> Self {
+        ExcitationGroup {
+            excitation_enabled: false,
+            excitation_amplitude_rad: crate::core::excitation::MAX_AMPLITUDE_RAD,
+            excitation_duration_s: 12.0,
+        }
+    }
+}
+
+impl ExcitationGroup {
+    pub fn params(&self) -> ExcitationParams {
+        ExcitationParams {
+            enabled: self.excitation_enabled,
+            amplitude_rad: self.excitation_amplitude_rad,
+            duration_s: self.excitation_duration_s,
+        }
+    }
+}
+
+/// The emergency stop.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct EstopGroup {
     /// std_msgs/Bool; `true` = emergency stop: DAMPING at once, latched (an operator `reset`
     /// is refused while it stays true). Empty = not subscribed.
     pub estop_topic: String,
@@ -123,7 +291,16 @@ pub struct NodeConfig {
     /// included) is a fault, as stale sensors are: no STANDING, and STANDING or WALKING →
     /// DAMPING. 0 = off (the relay only speaks on a change). Needs `estop_topic`.
     pub estop_timeout_s: f64,
-    /// Limit how fast targets move (per joint, `target_max_rate`).
+}
+
+/// Where the targets go and how fast they may move.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct TargetGroup {
+    /// Limit how fast targets move (per joint, `target_max_rate`). Off by default: training
+    /// had no such limit, so on our stand-in it would only make the node's targets differ
+    /// from the policy's (the parity tests); a real robot's profile (config/reemc_pal.yaml)
+    /// turns it on.
     pub target_rate_limit: bool,
     /// rad/s: `[]` = the URDF velocity limits (`profiles/reemc_velocity_limits.yaml`), one
     /// value for every joint, or one per joint in policy order.
@@ -132,11 +309,22 @@ pub struct NodeConfig {
     /// trajectory_msgs/JointTrajectory on `/<controller>/command`. As ROS parameters:
     /// `controller_joints.<controller>`. Empty = none.
     pub controller_joints: BTreeMap<String, Vec<String>>,
+}
 
-    /// `--ros-args -r` rules and the node they resolve names for; not parameters. Set by
-    /// [`NodeConfig::resolve_topics`], kept by [`NodeConfig::set`].
-    #[serde(skip)]
-    pub names: Option<(NodeIdentity, Vec<Remap>)>,
+impl TargetGroup {
+    /// The JointTrajectoryControllers of `controller_joints`, checked against the policy.
+    pub fn controllers(
+        &self,
+        policy_joints: &[String],
+        control_period_s: f64,
+    ) -> Result<ControllerMap, TrajectoryError> {
+        let entries: Vec<(String, Vec<String>)> = self
+            .controller_joints
+            .iter()
+            .map(|(c, j)| (c.clone(), j.clone()))
+            .collect();
+        ControllerMap::new(&entries, policy_joints, control_period_s)
+    }
 }
 
 impl Default for NodeConfig {
@@ -147,51 +335,17 @@ impl Default for NodeConfig {
             use_sim_time: false,
             node_name: "policy_node".into(),
             namespace: "/".into(),
-            joint_states_topic: "/joint_states".into(),
-            imu_topic: "/imu/data".into(),
-            cmd_vel_topic: "/cmd_vel".into(),
-            cmd_vel_stamped_topic: "/cmd_vel_stamped".into(),
-            joint_commands_topic: "/joint_commands".into(),
-            publish_forward_commands: false,
-            forward_commands_topic: "/leg_position_controller/commands".into(),
-            state_topic: "/policy/state".into(),
-            observation_topic: "/policy/observation".into(),
-            action_topic: "/policy/action".into(),
-            operator_topic: "/policy/operator".into(),
-            base_height_topic: String::new(),
+            topics: Topics::default(),
             state_rate_hz: 10.0,
-            sensor_timeout_s: 0.1,
-            stand_ramp_s: 2.0,
-            stand_settle_s: 0.5,
-            stand_snap_rad: 0.05,
-            auto_walk: true,
-            max_tilt_rad: -1.0,
-            min_base_height_m: -1.0,
-            damping: DampingBehavior::Soften,
-            cmd_timeout_s: 0.5,
-            cmd_stamp_tolerance_s: 0.1,
-            cmd_max_rate: vec![1.0, 1.0, 2.0],
+            safety: SafetyParams::NODE_DEFAULTS,
+            command: CommandGroup::default(),
             expected_joints: Vec::new(),
             mjcf_path: MJCF_FROM_CONTRACT.into(),
-            sched_fifo_priority: 0,
-            cpu_affinity: Vec::new(),
-            lock_memory: false,
-            imu_mount: Vec::new(),
-            imu_mount_check: CheckMode::Check,
-            imu_mount_check_limit_deg: 2.0,
-            imu_mount_check_window_s: 0.5,
-            imu_frame_id: String::new(),
-            excitation_enabled: false,
-            excitation_amplitude_rad: crate::core::excitation::MAX_AMPLITUDE_RAD,
-            excitation_duration_s: 12.0,
-            estop_topic: String::new(),
-            estop_timeout_s: 0.0,
-            // off by default: training had no such limit, so on our stand-in it would only
-            // make the node's targets differ from the policy's (the parity tests); a real
-            // robot's profile (config/reemc_pal.yaml) turns it on
-            target_rate_limit: false,
-            target_max_rate: Vec::new(),
-            controller_joints: BTreeMap::new(),
+            realtime: RealtimeGroup::default(),
+            imu: ImuGroup::default(),
+            excitation: ExcitationGroup::default(),
+            estop: EstopGroup::default(),
+            targets: TargetGroup::default(),
             names: None,
         }
     }
@@ -276,7 +430,9 @@ impl NodeConfig {
                     name: name.into(),
                     detail: format!("expected a list of joint names: {e}"),
                 })?;
-            self.controller_joints.insert(controller.to_owned(), joints);
+            self.targets
+                .controller_joints
+                .insert(controller.to_owned(), joints);
             return Ok(());
         }
         let mut map = match serde_yaml::to_value(&*self) {
@@ -318,8 +474,8 @@ impl NodeConfig {
             );
         }
         for (n, v) in [
-            ("sensor_timeout_s", self.sensor_timeout_s),
-            ("cmd_timeout_s", self.cmd_timeout_s),
+            ("sensor_timeout_s", self.safety.sensor_timeout_s),
+            ("cmd_timeout_s", self.command.cmd_timeout_s),
             ("state_rate_hz", self.state_rate_hz),
         ] {
             if !(v.is_finite() && v > 0.0) {
@@ -327,50 +483,57 @@ impl NodeConfig {
             }
         }
         for (n, v) in [
-            ("stand_ramp_s", self.stand_ramp_s),
-            ("stand_settle_s", self.stand_settle_s),
-            ("stand_snap_rad", self.stand_snap_rad),
-            ("cmd_stamp_tolerance_s", self.cmd_stamp_tolerance_s),
-            ("estop_timeout_s", self.estop_timeout_s),
+            ("stand_ramp_s", self.safety.stand_ramp_s),
+            ("stand_settle_s", self.safety.stand_settle_s),
+            ("stand_snap_rad", self.safety.stand_snap_rad),
+            ("cmd_stamp_tolerance_s", self.command.cmd_stamp_tolerance_s),
+            ("estop_timeout_s", self.estop.estop_timeout_s),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return bad(n, format!("must be finite and ≥ 0, found {v}"));
             }
         }
-        if self.estop_timeout_s > 0.0 && self.estop_topic.is_empty() {
+        if self.estop.estop_timeout_s > 0.0 && self.estop.estop_topic.is_empty() {
             return bad(
                 "estop_timeout_s",
                 "a heartbeat needs its topic: set estop_topic (or estop_timeout_s 0)".into(),
             );
         }
-        if self.cmd_max_rate.len() != 3
+        if self.command.cmd_max_rate.len() != 3
             || self
+                .command
                 .cmd_max_rate
                 .iter()
                 .any(|v| !(v.is_finite() && *v > 0.0))
         {
             return bad(
                 "cmd_max_rate",
-                format!("need 3 finite values > 0, found {:?}", self.cmd_max_rate),
+                format!(
+                    "need 3 finite values > 0, found {:?}",
+                    self.command.cmd_max_rate
+                ),
             );
         }
-        ImuMount::from_param(&self.imu_mount).map_err(|e| ConfigError::Invalid {
+        ImuMount::from_param(&self.imu.imu_mount).map_err(|e| ConfigError::Invalid {
             name: "imu_mount".into(),
             detail: e.to_string(),
         })?;
-        self.excitation()
+        self.excitation
+            .params()
             .check()
             .map_err(|e| ConfigError::Invalid {
                 name: "excitation".into(),
                 detail: e,
             })?;
-        self.mount_check_params()
+        self.imu
+            .check_params()
             .check()
             .map_err(|e| ConfigError::Invalid {
                 name: "imu_mount_check".into(),
                 detail: e,
             })?;
         if self
+            .targets
             .target_max_rate
             .iter()
             .any(|v| !(v.is_finite() && *v > 0.0))
@@ -379,66 +542,24 @@ impl NodeConfig {
                 "target_max_rate",
                 format!(
                     "need finite rates > 0 (rad/s), found {:?}",
-                    self.target_max_rate
+                    self.targets.target_max_rate
                 ),
             );
         }
-        self.realtime()?;
-        for (n, t) in [
-            ("joint_states_topic", &self.joint_states_topic),
-            ("imu_topic", &self.imu_topic),
-            ("cmd_vel_topic", &self.cmd_vel_topic),
-            ("joint_commands_topic", &self.joint_commands_topic),
-            ("state_topic", &self.state_topic),
-            ("observation_topic", &self.observation_topic),
-            ("action_topic", &self.action_topic),
-            ("operator_topic", &self.operator_topic),
-        ] {
-            if t.is_empty() {
-                return bad(n, "empty topic name".into());
-            }
-        }
+        self.realtime.settings()?;
+        self.topics.check()?;
         Ok(())
     }
 
-    /// Safety parameters, with the contract's hints where the config says "from contract".
-    pub fn safety(&self, contract: &Contract) -> SafetyParams {
-        let base = SafetyParams::from_contract(contract);
+    /// Safety parameters, with the contract's hints where the config says "from contract"
+    /// (a negative `max_tilt_rad` or `min_base_height_m`).
+    pub fn safety_for(&self, contract: &Contract) -> SafetyParams {
+        let hints = SafetyParams::from_contract(contract);
+        let own = |v: f64, hint: f64| if v >= 0.0 { v } else { hint };
         SafetyParams {
-            sensor_timeout_s: self.sensor_timeout_s,
-            stand_ramp_s: self.stand_ramp_s,
-            stand_settle_s: self.stand_settle_s,
-            stand_snap_rad: self.stand_snap_rad,
-            auto_walk: self.auto_walk,
-            max_tilt_rad: if self.max_tilt_rad >= 0.0 {
-                self.max_tilt_rad
-            } else {
-                base.max_tilt_rad
-            },
-            min_base_height_m: if self.min_base_height_m >= 0.0 {
-                self.min_base_height_m
-            } else {
-                base.min_base_height_m
-            },
-            damping: self.damping,
-        }
-    }
-
-    /// The `excitation*` parameters.
-    pub fn excitation(&self) -> ExcitationParams {
-        ExcitationParams {
-            enabled: self.excitation_enabled,
-            amplitude_rad: self.excitation_amplitude_rad,
-            duration_s: self.excitation_duration_s,
-        }
-    }
-
-    /// The `imu_mount_check*` parameters.
-    pub fn mount_check_params(&self) -> CheckParams {
-        CheckParams {
-            mode: self.imu_mount_check,
-            limit_rad: self.imu_mount_check_limit_deg.to_radians(),
-            window_s: self.imu_mount_check_window_s,
+            max_tilt_rad: own(self.safety.max_tilt_rad, hints.max_tilt_rad),
+            min_base_height_m: own(self.safety.min_base_height_m, hints.min_base_height_m),
+            ..self.safety
         }
     }
 
@@ -448,7 +569,7 @@ impl NodeConfig {
         mjcf: &Path,
         policy_joints: &[String],
     ) -> Result<Option<MountCheck>, ConfigError> {
-        let p = self.mount_check_params();
+        let p = self.imu.check_params();
         if p.mode == CheckMode::Off {
             return Ok(None);
         }
@@ -460,45 +581,6 @@ impl NodeConfig {
         let soles = Soles::from_tree(&tree, policy_joints)
             .map_err(|e| invalid(format!("the legs' kinematics in {}: {e}", mjcf.display())))?;
         Ok(Some(MountCheck::new(p, soles)))
-    }
-
-    /// The JointTrajectoryControllers of `controller_joints`, checked against the policy.
-    pub fn controllers(
-        &self,
-        policy_joints: &[String],
-        control_period_s: f64,
-    ) -> Result<ControllerMap, TrajectoryError> {
-        let entries: Vec<(String, Vec<String>)> = self
-            .controller_joints
-            .iter()
-            .map(|(c, j)| (c.clone(), j.clone()))
-            .collect();
-        ControllerMap::new(&entries, policy_joints, control_period_s)
-    }
-
-    /// The real-time settings asked for (checked).
-    pub fn realtime(&self) -> Result<RealtimeSettings, ConfigError> {
-        RealtimeSettings::from_params(
-            self.sched_fifo_priority,
-            &self.cpu_affinity,
-            self.lock_memory,
-        )
-        .map_err(|(name, detail)| ConfigError::Invalid {
-            name: name.into(),
-            detail,
-        })
-    }
-
-    pub fn command(&self) -> CommandParams {
-        CommandParams {
-            timeout_s: self.cmd_timeout_s,
-            max_rate: [
-                self.cmd_max_rate[0],
-                self.cmd_max_rate[1],
-                self.cmd_max_rate[2],
-            ],
-            stamp_tolerance_s: self.cmd_stamp_tolerance_s,
-        }
     }
 
     /// Whether the controller's clock is ROS time (sensor stamps in lockstep, `/clock` with
@@ -549,7 +631,7 @@ impl NodeConfig {
                 .collect(),
             _ => Vec::new(),
         };
-        for (c, joints) in &self.controller_joints {
+        for (c, joints) in &self.targets.controller_joints {
             out.push((
                 format!("controller_joints.{c}"),
                 serde_yaml::to_value(joints).unwrap_or_default(),
@@ -590,61 +672,71 @@ impl NodeConfig {
                 "joint_states_topic",
                 "in",
                 "sensor_msgs/JointState",
-                &self.joint_states_topic,
+                &self.topics.joint_states_topic,
             ),
-            t("imu_topic", "in", "sensor_msgs/Imu", &self.imu_topic),
+            t("imu_topic", "in", "sensor_msgs/Imu", &self.topics.imu_topic),
             t(
                 "cmd_vel_topic",
                 "in",
                 "geometry_msgs/Twist",
-                &self.cmd_vel_topic,
+                &self.topics.cmd_vel_topic,
             ),
             t(
                 "cmd_vel_stamped_topic",
                 "in",
                 "geometry_msgs/TwistStamped",
-                &self.cmd_vel_stamped_topic,
+                &self.topics.cmd_vel_stamped_topic,
             ),
             t(
                 "operator_topic",
                 "in",
                 "std_msgs/String",
-                &self.operator_topic,
+                &self.topics.operator_topic,
             ),
-            t("estop_topic", "in", "std_msgs/Bool", &self.estop_topic),
+            t(
+                "estop_topic",
+                "in",
+                "std_msgs/Bool",
+                &self.estop.estop_topic,
+            ),
             t(
                 "base_height_topic",
                 "in",
                 "nav_msgs/Odometry",
-                &self.base_height_topic,
+                &self.topics.base_height_topic,
             ),
             t(
                 "joint_commands_topic",
                 "out",
                 "sensor_msgs/JointState",
-                &self.joint_commands_topic,
+                &self.topics.joint_commands_topic,
             ),
             t(
                 "forward_commands_topic",
                 "out",
                 "std_msgs/Float64MultiArray",
-                &self.forward_commands_topic,
+                &self.topics.forward_commands_topic,
             ),
-            t("state_topic", "out", "std_msgs/String", &self.state_topic),
+            t(
+                "state_topic",
+                "out",
+                "std_msgs/String",
+                &self.topics.state_topic,
+            ),
             t(
                 "observation_topic",
                 "out",
                 "std_msgs/Float32MultiArray",
-                &self.observation_topic,
+                &self.topics.observation_topic,
             ),
             t(
                 "action_topic",
                 "out",
                 "std_msgs/Float32MultiArray",
-                &self.action_topic,
+                &self.topics.action_topic,
             ),
         ];
-        if !self.publish_forward_commands {
+        if !self.topics.publish_forward_commands {
             out.retain(|u| u.param != "forward_commands_topic");
         }
         out.retain(|u| !u.topic.is_empty());
@@ -726,6 +818,7 @@ pub fn domain_id(var: Option<&str>) -> Result<u16, String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::core::safety::DampingBehavior;
 
     #[test]
     fn controller_clock_is_ros_time_in_lockstep_and_with_sim_time() {
@@ -751,17 +844,17 @@ mod tests {
         )
         .unwrap();
         assert_eq!(c.mode, LoopMode::Lockstep);
-        assert_eq!(c.stand_ramp_s, 1.5, "node section after /**");
+        assert_eq!(c.safety.stand_ramp_s, 1.5, "node section after /**");
         assert_eq!(c.policy_dir, "weights/x");
-        assert_eq!(c.cmd_max_rate, vec![0.5, 0.5, 1.0]);
+        assert_eq!(c.command.cmd_max_rate, vec![0.5, 0.5, 1.0]);
         c.apply_override("use_sim_time:=true").unwrap();
         c.apply_override("auto_walk=false").unwrap();
         c.apply_override("damping=hold").unwrap();
         c.apply_override("cmd_vel_topic=/teleop/cmd_vel").unwrap();
         c.apply_override("expected_joints=[a, b]").unwrap();
-        assert!(c.use_sim_time && !c.auto_walk);
-        assert_eq!(c.damping, DampingBehavior::Hold);
-        assert_eq!(c.cmd_vel_topic, "/teleop/cmd_vel");
+        assert!(c.use_sim_time && !c.safety.auto_walk);
+        assert_eq!(c.safety.damping, DampingBehavior::Hold);
+        assert_eq!(c.topics.cmd_vel_topic, "/teleop/cmd_vel");
         assert_eq!(c.expected_joints, vec!["a", "b"]);
         c.validate().unwrap();
     }
@@ -790,7 +883,7 @@ mod tests {
         assert!(e.contains("cpu_affinity"), "{e}");
         rt.apply_override("cpu_affinity=[1]").unwrap();
         rt.apply_override("lock_memory=true").unwrap();
-        let s = rt.realtime().unwrap();
+        let s = rt.realtime.settings().unwrap();
         assert_eq!(
             (s.sched_fifo_priority, s.cpu_affinity, s.lock_memory),
             (80, vec![1], true)
@@ -798,7 +891,7 @@ mod tests {
         assert!(c.apply_override("no_equals_sign").is_err());
         assert!(c.validate().unwrap_err().to_string().contains("policy_dir"));
         c.policy_dir = "x".into();
-        c.sensor_timeout_s = 0.0;
+        c.safety.sensor_timeout_s = 0.0;
         assert!(c
             .validate()
             .unwrap_err()
@@ -848,13 +941,13 @@ mod tests {
         assert_eq!(b.apply_ros_params(&table, "/reemc/policy_node").unwrap(), 1);
         assert_eq!(a, b);
         a.validate().unwrap();
-        assert_eq!(a.imu_topic, "/base_imu");
-        assert_eq!(a.joint_states_topic, "/joint_states");
-        let m = ImuMount::from_param(&a.imu_mount).unwrap();
+        assert_eq!(a.topics.imu_topic, "/base_imu");
+        assert_eq!(a.topics.joint_states_topic, "/joint_states");
+        let m = ImuMount::from_param(&a.imu.imu_mount).unwrap();
         let q = m.quaternion_xyzw();
         assert!((q[0].abs() - 1.0).abs() < 1e-12, "rpy (pi, 0, 0): {q:?}");
         let names = crate::test_support::leg_joint_names();
-        let map = a.controllers(&names, 0.02).unwrap();
+        let map = a.targets.controllers(&names, 0.02).unwrap();
         assert_eq!(
             map.topics(),
             [
@@ -863,15 +956,18 @@ mod tests {
             ]
         );
         assert_eq!(a.expected_joints, names);
-        assert_eq!(a.estop_topic, "/policy/estop");
+        assert_eq!(a.estop.estop_topic, "/policy/estop");
         assert!(
-            a.estop_timeout_s > 0.0,
+            a.estop.estop_timeout_s > 0.0,
             "the PAL profile watches its e-stop relay"
         );
-        assert!(a.target_rate_limit && a.target_max_rate.is_empty());
+        assert!(a.targets.target_rate_limit && a.targets.target_max_rate.is_empty());
         // the IMU mount check runs on the robot's profile: it needs the model, and the path
         // names the repository's own MJCF (relative to the root, where the node runs)
-        assert_eq!(a.imu_mount_check, crate::core::imu_check::CheckMode::Check);
+        assert_eq!(
+            a.imu.imu_mount_check,
+            crate::core::imu_check::CheckMode::Check
+        );
         let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
         assert_eq!(a.mjcf_path, MJCF_FROM_CONTRACT);
         let v2 = root.join("weights/reemc_walk_v2");
@@ -950,27 +1046,30 @@ mod tests {
             1
         );
         assert_eq!(c.policy_dir, "weights/reemc_walk_v1");
-        assert_eq!(c.imu_mount.len(), 3);
+        assert_eq!(c.imu.imu_mount.len(), 3);
         assert_eq!(
-            c.controller_joints["left_leg_controller"],
+            c.targets.controller_joints["left_leg_controller"],
             ["leg_left_1_joint"]
         );
-        c.state_topic = "policy/state".into();
+        c.topics.state_topic = "policy/state".into();
         c.resolve_topics(&id, &ros.remaps).unwrap();
-        assert_eq!(c.imu_topic, "/base_imu");
-        assert_eq!(c.joint_states_topic, "/joint_states", "absolute names stay");
+        assert_eq!(c.topics.imu_topic, "/base_imu");
         assert_eq!(
-            c.state_topic, "/reemc/state",
+            c.topics.joint_states_topic, "/joint_states",
+            "absolute names stay"
+        );
+        assert_eq!(
+            c.topics.state_topic, "/reemc/state",
             "relative names go into the namespace"
         );
-        assert_eq!(c.estop_topic, "", "off stays off");
+        assert_eq!(c.estop.estop_topic, "", "off stays off");
         let listed: Vec<String> = c.topics().into_iter().map(|t| t.topic).collect();
         assert!(listed.contains(&"/base_imu".to_string()));
         assert!(!listed.contains(&String::new()));
-        c.imu_mount = vec![1.0, 2.0];
+        c.imu.imu_mount = vec![1.0, 2.0];
         assert!(c.validate().unwrap_err().to_string().contains("imu_mount"));
-        c.imu_mount.clear();
-        c.target_max_rate = vec![0.0];
+        c.imu.imu_mount.clear();
+        c.targets.target_max_rate = vec![0.0];
         assert!(c
             .validate()
             .unwrap_err()
