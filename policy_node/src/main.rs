@@ -39,6 +39,9 @@ struct Cli {
     /// realtime or lockstep (parameter mode).
     #[arg(long)]
     mode: Option<String>,
+    /// dds (ROS 2, default) or ros1 (parameter transport).
+    #[arg(long)]
+    transport: Option<String>,
     /// Follow /clock (parameter use_sim_time).
     #[arg(long)]
     use_sim_time: bool,
@@ -87,6 +90,9 @@ fn config(cli: &Cli, ros: &RosArgs) -> Result<NodeConfig> {
     }
     if let Some(m) = &cli.mode {
         cfg.set("mode", serde_yaml::Value::String(m.clone()))?;
+    }
+    if let Some(t) = &cli.transport {
+        cfg.set("transport", serde_yaml::Value::String(t.clone()))?;
     }
     if cli.use_sim_time {
         cfg.use_sim_time = true;

@@ -11,7 +11,7 @@ use crate::core::trajectory::ControllerMap;
 use crate::io::dds::Dds;
 use crate::io::ports::{self, wall_time, Drain, Router, Transport};
 use crate::runtime::clock::ControllerClock;
-use crate::runtime::config::{DiscoveryRange, LoopMode, NodeConfig};
+use crate::runtime::config::{DiscoveryRange, LoopMode, NodeConfig, TransportKind};
 use crate::runtime::inbox::Inbox;
 use crate::runtime::realtime::{self, InForce};
 use crate::runtime::schedule::{Arrivals, Deadlines, Decision, Due, Lockstep, SensorState};
@@ -56,8 +56,27 @@ pub fn run(
         cfg.topics.joint_commands_topic
     );
     let (inputs, outputs) = (ports::inputs(&cfg), ports::outputs(&cfg, &controllers)?);
-    let transport = Dds::start(&cfg, range, domain, logger, &inputs, &outputs)?;
-    let router = Router::new(&cfg, inputs, &outputs, names, controllers);
+    let router = Router::new(&cfg, inputs.clone(), &outputs, names, controllers);
+    match cfg.transport {
+        TransportKind::Dds => {
+            let transport = Dds::start(&cfg, range, domain, logger, &inputs, &outputs)?;
+            serve(cfg, ctl, router, transport, stop)
+        }
+        TransportKind::Ros1 => Err(anyhow::anyhow!(
+            "transport ros1: not in this build yet (issue 32)"
+        )),
+    }
+}
+
+/// The loop of `cfg.mode` over `transport` until `stop` is set.
+fn serve<T: Transport>(
+    cfg: NodeConfig,
+    ctl: Controller,
+    router: Router,
+    transport: T,
+    stop: Arc<AtomicBool>,
+) -> Result<()> {
+    let period = Duration::from_secs_f64(ctl.policy().contract.control_period_s);
     // On the loop's own thread, now that the DDS threads exist (they keep the defaults).
     let realtime = realtime::apply(&cfg.realtime.settings()?, &mut realtime::Linux);
 

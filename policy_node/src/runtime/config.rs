@@ -33,6 +33,16 @@ pub enum LoopMode {
     Lockstep,
 }
 
+/// What carries the node's messages.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TransportKind {
+    /// ROS 2 over DDS (the default): `io/dds.rs`.
+    Dds,
+    /// ROS 1 (TCPROS, a rosmaster at `ROS_MASTER_URI`): `io/ros1.rs`.
+    Ros1,
+}
+
 /// `mjcf_path`'s default: the MJCF the policy's contract names (`NodeConfig::mjcf_file`).
 pub const MJCF_FROM_CONTRACT: &str = "contract";
 
@@ -44,6 +54,8 @@ pub const MJCF_FROM_CONTRACT: &str = "contract";
 pub struct NodeConfig {
     pub policy_dir: String,
     pub mode: LoopMode,
+    /// `dds` (ROS 2) or `ros1` (the robot's own ROS 1 graph, no bridge).
+    pub transport: TransportKind,
     pub use_sim_time: bool,
     pub node_name: String,
     pub namespace: String,
@@ -332,6 +344,7 @@ impl Default for NodeConfig {
         NodeConfig {
             policy_dir: String::new(),
             mode: LoopMode::Realtime,
+            transport: TransportKind::Dds,
             use_sim_time: false,
             node_name: "policy_node".into(),
             namespace: "/".into(),
