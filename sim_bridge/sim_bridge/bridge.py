@@ -1,7 +1,10 @@
-"""The DDS shell around `Sim`: ROS 2 topics in and out, lockstep and real-time loops.
+"""The shell around `Sim`: topics in and out, lockstep and real-time loops.
 
 Physics lives in `sim_bridge.sim`; this module only converts snapshots to messages, validates
-incoming commands (through `Sim.set_targets_by_name`) and paces the loop.
+incoming commands (through `Sim.set_targets_by_name`) and paces the loop. The loops talk to a
+`Transport`: ROS 2 over DDS (`BridgeIO`, here) or ROS 1 over TCPROS
+(`sim_bridge.ros1_io.Ros1BridgeIO`, issue 32); lockstep, its timeouts and republishing are
+the same code for both.
 """
 
 from __future__ import annotations
@@ -13,7 +16,7 @@ import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -202,6 +205,55 @@ class RateLimitedWarning:
         self._last[key] = now
         suffix = f" (+{n} similar suppressed)" if n else ""
         self.logger.warning(msg + suffix, *args)
+
+
+# --------------------------------------------------------------------------------------------
+# the transport
+
+
+class Transport(Protocol):
+    """What the loops need of a transport: publish a tick's messages, take the commands and
+    resets that arrived, say who is connected. Messages are `sim_bridge.msgs`' on both sides;
+    a transport converts them to its wire types. Implemented by `BridgeIO` (DDS) and
+    `sim_bridge.ros1_io.Ros1BridgeIO` (ROS 1)."""
+
+    topics: Topics
+    #: command topic -> the joints its trajectory controller owns (empty: no controllers)
+    trajectory_joints: dict[str, tuple[str, ...]]
+
+    def publish(
+        self,
+        m: Messages,
+        clock: bool = True,
+        ground_truth: bool = True,
+        sensors: bool = True,
+        imu: bool = True,
+    ) -> None: ...
+
+    def publish_variant(self, variant_json: str) -> None: ...
+
+    def publish_cmd_vel(self, cmd: tuple[float, float, float]) -> None: ...
+
+    def take_all_commands(self, timeout_s: float = 0.0) -> list[tuple[str, Any]]:
+        """(source, message): /joint_commands as ("", JointState), each trajectory controller
+        as (its topic, JointTrajectory); waits up to timeout_s for the first."""
+        ...
+
+    def take_resets(self) -> list[msgs.String]: ...
+
+    def matched_command_writers(self) -> int: ...
+
+    def matched_sensor_readers(self) -> int: ...
+
+    def matched_cmd_vel_readers(self) -> int: ...
+
+    def diagnose(self) -> str:
+        """Why no command writer is connected (a human sentence)."""
+        ...
+
+    def close(self, timeout_s: float = 3.0) -> bool:
+        """Release the transport within `timeout_s`; False: it is stuck (leave with os._exit)."""
+        ...
 
 
 # --------------------------------------------------------------------------------------------
@@ -428,7 +480,7 @@ class Bridge:
     def __init__(
         self,
         sim: Sim,
-        io: BridgeIO,
+        io: Transport,
         options: BridgeOptions | None = None,
         play: ScenarioPlay | None = None,
     ) -> None:

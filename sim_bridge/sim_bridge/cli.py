@@ -1,4 +1,5 @@
-"""`sim_bridge`: run the MuJoCo REEM-C stand-in on ROS 2 / DDS (loopback by default)."""
+"""`sim_bridge`: run the MuJoCo REEM-C stand-in on ROS 2 / DDS, or ROS 1 with `--transport ros1`
+(loopback by default either way)."""
 
 from __future__ import annotations
 
@@ -174,7 +175,22 @@ def build_parser() -> argparse.ArgumentParser:
         help="discard each valid command with probability P",
     )
 
-    g = p.add_argument_group("ROS 2 / DDS")
+    g = p.add_argument_group("ROS 2 / DDS, ROS 1")
+    g.add_argument(
+        "--transport",
+        choices=("dds", "ros1"),
+        default="dds",
+        help="dds: ROS 2 over Cyclone DDS (default); ros1: ROS 1 through Debian's rospy, "
+        "registered with the master in $ROS_MASTER_URI (loopback unless "
+        "ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET); the same topics, types and lockstep",
+    )
+    g.add_argument(
+        "--master-timeout",
+        type=float,
+        default=10.0,
+        metavar="S",
+        help="ros1: wait up to S for the master at start-up (default 10)",
+    )
     g.add_argument(
         "--domain", type=int, default=None, help="DDS domain (default $ROS_DOMAIN_ID or 0)"
     )
@@ -324,16 +340,19 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as e:
         print(f"sim_bridge: --profile: {e}", file=sys.stderr)
         return 2
-    from sim_bridge.bridge import Bridge, BridgeIO, BridgeOptions, Topics
+    from sim_bridge.bridge import Bridge, BridgeIO, BridgeOptions, Topics, Transport
     from sim_bridge.play import scenario_sim_config
     from sim_bridge.sim import FaultConfig, NoiseConfig, Push, Sim, SimConfig
 
-    try:
-        description = dds.configure_cyclone()
-        domain = args.domain if args.domain is not None else dds.domain_id_from_env()
-    except dds.DdsConfigError as e:
-        print(f"sim_bridge: {e}", file=sys.stderr)
-        return 2
+    domain = 0
+    description = ""
+    if args.transport == "dds":
+        try:
+            description = dds.configure_cyclone()
+            domain = args.domain if args.domain is not None else dds.domain_id_from_env()
+        except dds.DdsConfigError as e:
+            print(f"sim_bridge: {e}", file=sys.stderr)
+            return 2
 
     try:
         play, variant = _scenario_and_variant(args)
@@ -376,17 +395,38 @@ def main(argv: list[str] | None = None) -> int:
         sim = Sim(cfg, model=sim.base_model)
 
     topics = Topics().remap(prof.remap_rules() + args.remap)
-    io = BridgeIO(
-        domain,
-        topics,
-        node_name=args.node_name,
-        namespace=args.namespace,
-        sensor_reliable=args.sensor_reliable,
-        rosout=not args.no_rosout,
-        cmd_vel=play is not None,
-        profile=prof,
-        joint_names=sim.joint_names,
-    )
+    io: Transport
+    if args.transport == "ros1":
+        from sim_bridge import ros1
+        from sim_bridge.ros1_io import Ros1BridgeIO
+
+        try:
+            io = Ros1BridgeIO(
+                topics,
+                node_name=args.node_name,
+                namespace=args.namespace,
+                rosout=not args.no_rosout,
+                cmd_vel=play is not None,
+                profile=prof,
+                joint_names=sim.joint_names,
+                master_timeout_s=args.master_timeout,
+            )
+        except (ros1.Ros1Unavailable, ros1.Ros1ConfigError, TimeoutError) as e:
+            print(f"sim_bridge: {e}", file=sys.stderr)
+            return 2
+        description = io.description
+    else:
+        io = BridgeIO(
+            domain,
+            topics,
+            node_name=args.node_name,
+            namespace=args.namespace,
+            sensor_reliable=args.sensor_reliable,
+            rosout=not args.no_rosout,
+            cmd_vel=play is not None,
+            profile=prof,
+            joint_names=sim.joint_names,
+        )
     opts = BridgeOptions(
         lockstep=args.lockstep,
         lockstep_timeout_s=args.lockstep_timeout,
@@ -406,11 +446,12 @@ def main(argv: list[str] | None = None) -> int:
     if not sim.variant.is_nominal():
         log.info("robot variant %r: %s", sim.variant.name, sim.variant.to_json())
     log.info(
-        "%s: %s, domain %d, DDS %s; %d joints, control period %.4f s (%d x %.4f s physics)",
+        "%s: %s, %s; %d joints, control period %.4f s (%d x %.4f s physics)",
         args.node_name,
         "lockstep" if args.lockstep else "real time",
-        domain,
-        description,
+        f"domain {domain}, DDS {description}"
+        if args.transport == "dds"
+        else f"ROS 1 {description}",
         len(sim.joint_names),
         sim.control_period_s,
         sim.substeps,
