@@ -136,3 +136,89 @@ def test_stop_ends_the_whole_tree_of_a_process_that_ignores_its_signal(tmp_path)
         time.sleep(0.05)
     assert proctree.alive([p.pid, child]) == [], "a process of the tree outlived stop()"
     assert time.monotonic() - t0 < 10.0
+
+
+# --------------------------------------------------------------------------------------------
+# ROS 1: the rosmaster as the stack's first process (issue 32). Offline: a stand-in `rosmaster`
+# (a plain XML-RPC server on 127.0.0.1, no ROS) plays the master; the real one is started in a
+# private network namespace by tests/test_bridge_ros1.py.
+
+FAKE_MASTER = """#!{python}
+import sys
+from xmlrpc.server import SimpleXMLRPCServer
+assert sys.argv[1:3] == ["--core", "-p"], sys.argv
+server = SimpleXMLRPCServer(("127.0.0.1", int(sys.argv[3])), logRequests=False)
+server.register_function(lambda caller: [1, "current system state", [[], [], []]],
+                         "getSystemState")
+print("fake master up", flush=True)
+server.serve_forever()
+"""
+
+
+def _fake_rosmaster(bin_dir: Path, body: str) -> dict[str, str]:
+    bin_dir.mkdir()
+    exe = bin_dir / "rosmaster"
+    exe.write_text(body.format(python=sys.executable))
+    exe.chmod(0o755)
+    return {"PATH": f"{bin_dir}:/usr/bin:/bin", "ROS_HOSTNAME": "robot.lab", "KEEP": "1"}
+
+
+def test_child_env_points_ros1_at_a_master_on_loopback():
+    base = {"ROS_HOSTNAME": "robot.lab", "ROS_IP": "10.0.0.2", "KEEP": "1"}
+    env = stack.child_env(base, ros_master_uri="http://127.0.0.1:5000", ros_log_dir="/tmp/l")
+    assert env["ROS_MASTER_URI"] == "http://127.0.0.1:5000"
+    assert env["ROS_IP"] == "127.0.0.1"
+    assert "ROS_HOSTNAME" not in env  # it would win over ROS_IP
+    assert env["ROS_LOG_DIR"] == "/tmp/l"
+    assert env["KEEP"] == "1"
+    assert "ROS_MASTER_URI" not in stack.child_env({})  # ROS 1 only when asked
+    assert stack.rosmaster_argv(5000) == ["rosmaster", "--core", "-p", "5000"]
+
+
+def test_rosmaster_is_refused_outside_a_private_network_namespace(monkeypatch, tmp_path):
+    monkeypatch.setattr(stack.netns, "in_private_netns", lambda: False)
+    procs = stack.Stack(env=_fake_rosmaster(tmp_path / "bin", FAKE_MASTER))
+    with pytest.raises(stack.RosmasterError, match="private network namespace"):
+        procs.rosmaster()
+    assert procs.procs == []  # nothing started
+
+
+def test_rosmaster_starts_first_waits_until_it_answers_and_is_stopped_last(monkeypatch, tmp_path):
+    monkeypatch.setattr(stack.netns, "in_private_netns", lambda: True)
+    procs = stack.Stack(env=_fake_rosmaster(tmp_path / "bin", FAKE_MASTER), cwd=tmp_path)
+    with procs:
+        port = stack.free_port()
+        master = procs.rosmaster(port, tmp_path / "master.log", ready_s=20.0)
+        assert procs.master_uri == f"http://127.0.0.1:{port}"
+        # it answers now (the wait returned after its first answer)
+        assert stack.ros1.master_call(procs.master_uri, "getSystemState") == [[], [], []]
+        # what starts next joins it, on loopback
+        assert procs.env["ROS_MASTER_URI"] == procs.master_uri
+        assert procs.env["ROS_IP"] == "127.0.0.1"
+        assert "ROS_HOSTNAME" not in procs.env
+        procs.start("after", ["sleep", "30"], None)
+        with pytest.raises(stack.RosmasterError, match="first process"):
+            procs.rosmaster()
+        rcs = procs.stop()
+    assert list(rcs) == ["after", "rosmaster"]  # stopped last
+    assert master.returncode is not None
+    assert "fake master up" in (tmp_path / "master.log").read_text()
+
+
+def test_rosmaster_that_exits_early_is_reported_with_its_log(monkeypatch, tmp_path):
+    monkeypatch.setattr(stack.netns, "in_private_netns", lambda: True)
+    body = "#!/bin/sh\necho 'port in use' >&2\nexit 3\n"
+    procs = stack.Stack(env=_fake_rosmaster(tmp_path / "bin", body), cwd=tmp_path)
+    t0 = time.monotonic()
+    with pytest.raises(stack.RosmasterError, match=r"exited 3 before answering:\n.*port in use"):
+        procs.rosmaster(log=tmp_path / "master.log", ready_s=20.0)
+    assert time.monotonic() - t0 < 10.0  # did not wait the whole bound
+    assert procs.procs == []
+
+
+def test_wait_for_master_is_bounded_and_names_the_uri():
+    uri = stack.ros1.master_uri(stack.free_port())  # nothing listens there
+    t0 = time.monotonic()
+    with pytest.raises(TimeoutError, match=f"ROS_MASTER_URI={uri}"):
+        stack.ros1.wait_for_master(uri, timeout_s=0.3)
+    assert time.monotonic() - t0 < 3.0
