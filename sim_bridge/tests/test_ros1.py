@@ -5,12 +5,15 @@ Offline: no master, no network (the ROS 1 graph tests are tests/test_bridge_ros1
 
 from __future__ import annotations
 
+import importlib.util
 import io
+import json
 import math
 import re
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -115,3 +118,36 @@ def test_a_twin_goes_through_ros1_bytes_and_back_unchanged(m):
     back = type(r)()
     back.deserialize(buf.getvalue())
     assert ros1.from_ros1(back) == m
+
+
+def _golden() -> Any:
+    path = ROOT / "msgs" / "tests" / "ros1_golden.py"
+    spec = importlib.util.spec_from_file_location("ros1_golden", path)
+    assert spec is not None
+    assert spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_the_ros1_golden_fixtures_are_what_debians_genpy_writes():
+    """msgs/tests/ros1_golden.json and msgs/ros1/**/*.msg are the generator's output now
+    (`.venv/bin/python msgs/tests/ros1_golden.py` rewrites them)."""
+    assert _golden().main(["--check"]) == 0
+
+
+def test_each_golden_example_reads_back_as_its_value():
+    ros1.ensure()
+    g = _golden()
+    doc = json.loads((ROOT / "msgs" / "tests" / "ros1_golden.json").read_text())
+    assert set(g.EXAMPLES) <= set(doc["types"])
+    for name, t in doc["types"].items():
+        cls = ros1.message_class(name)
+        assert t["md5sum"] == cls._md5sum
+        assert (ROOT / t["msg_file"]).read_bytes() == (
+            Path("/usr/share") / name.split("/")[0] / "msg" / f"{name.split('/')[1]}.msg"
+        ).read_bytes()
+        for ex in t["examples"]:
+            m = cls()
+            m.deserialize(bytes.fromhex(ex["hex"]))
+            assert m == g.build(name, ex["value"]), (name, ex["name"])
