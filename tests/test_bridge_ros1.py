@@ -43,6 +43,11 @@ def test_pal_profile_over_ros1_flipped_imu_and_leg_controllers(ros1_graph):
     assert "INNER OK" in out
 
 
+def test_bridge_refuses_a_master_off_loopback_and_names_an_unreachable_one(ros1_graph):
+    out = ros1_graph.run_inner(MODULE, "inner_bad_master", timeout=120)
+    assert "INNER OK" in out
+
+
 # ======================================================================
 # inside the namespace
 
@@ -164,9 +169,10 @@ def inner_realtime() -> None:
 
 
 def inner_lockstep() -> None:
-    """A rospy node answers each /joint_states stamp on /joint_commands with that stamp; the
-    bridge steps once per answer: 100 ticks, 100 accepted, no timeout. A future-stamped command
-    is ignored; an answer held back 0.3 s holds the next tick back as long."""
+    """A rospy node answers each /joint_states message on /joint_commands with its stamp; the
+    bridge steps once per answer: 100 ticks, 100 accepted (a republished tick's repeated answer
+    is not applied twice), no timeout. A future-stamped command is ignored; an answer held back
+    0.3 s holds the next tick back as long."""
     _ros1.assert_in_graph()
     ros1.ensure()
     import rospy
@@ -192,9 +198,14 @@ def inner_lockstep() -> None:
         t = m.header.stamp.to_nsec()
         with lock:
             seqs.append(m.header.seq)
-            if t in first_seen:
-                return  # a republished tick: answered already
-            first_seen[t] = time.monotonic()
+            again = t in first_seen
+            if not again:
+                first_seen[t] = time.monotonic()
+        if again:
+            # a republished tick: answered again (as the node does), but the held one only late
+            if t != hold_at:
+                answer(m.header.stamp)
+            return
         if t == future_at:  # one tick ahead: counted, ignored
             ahead = rospy.Time(nsecs=t + PERIOD_NS)
             cmd.publish(JointState(header=Header(stamp=ahead), name=names, position=positions))
@@ -256,11 +267,11 @@ def inner_pal_lockstep() -> None:
     imus: list[Any] = []
 
     def on_js(m: Any) -> None:
-        t = m.header.stamp.to_nsec()
+        # every message answered, a republished tick's too (as the node does): rospy's
+        # publisher adds a connection after the subscriber's handshake, so an answer sent at
+        # once to a just-connected bridge can be lost; the bridge's republish recovers it
         with lock:
-            if t in seen:
-                return
-            seen.add(t)
+            seen.add(m.header.stamp.to_nsec())
         for side, joints in legs.items():
             point = JointTrajectoryPoint(
                 positions=[pose[j] for j in joints], time_from_start=rospy.Duration(0, PERIOD_NS)
@@ -292,4 +303,25 @@ def inner_pal_lockstep() -> None:
     z = sorted(m.linear_acceleration.z for m in imus)
     assert -10.6 < z[len(z) // 2] < -9.0, z
     assert "/imu/data" not in dict(pubs)
+    print("INNER OK")
+
+
+def inner_bad_master() -> None:
+    """No master at ROS_MASTER_URI: exit 2 within --master-timeout, naming it. A master off
+    loopback: refused before any connection (exit 2), unless the network is allowed."""
+    _ros1.assert_in_graph()
+    nobody = ros1.master_uri(stack.free_port())
+    base = [*stack.bridge_argv("--transport", "ros1", "--ticks", "1"), "--master-timeout", "1"]
+    for uri, what in (
+        (nobody, f"no ROS 1 master answered at ROS_MASTER_URI={nobody} within 1.0 s"),
+        ("http://10.68.0.1:11311", "is not on loopback: ROS 1 would leave this host"),
+    ):
+        env = dict(os.environ, ROS_MASTER_URI=uri)
+        t0 = time.monotonic()
+        r = subprocess.run(base, capture_output=True, text=True, env=env, timeout=60, check=False)
+        took = time.monotonic() - t0
+        assert r.returncode == 2, (r.returncode, r.stderr[-3000:])
+        assert what in r.stderr, r.stderr[-3000:]
+        print(f"{uri}: exit 2 in {took:.1f} s")
+        assert took < 30.0
     print("INNER OK")

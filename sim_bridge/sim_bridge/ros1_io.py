@@ -27,7 +27,11 @@ Lockstep over ROS 1 is lockstep over DDS, unchanged:
 * TCPROS is reliable and ordered per connection, so nothing replaces DDS's QoS: subscribers
   ask for `tcp_nodelay` (Nagle off on the node's side of the connection, as our publishers
   set it on ours) and keep an unbounded queue (`queue_size=None`), so an answer is never
-  dropped; a callback only puts the message on a `queue.Queue` the loop waits on.
+  dropped; a callback only puts the message on a `queue.Queue` the loop waits on;
+* a publisher that has just connected may lose its first messages (rospy's publisher answers
+  the subscriber's handshake before it adds the connection), so the node should answer every
+  sensor message, a republished tick's too, as over DDS: the bridge applies a repeated answer
+  once (`commands_repeated`) and the republish recovers a lost first one.
 
 rospy's `init_node` replaces the root logger's handlers with a file in `ROS_HOME/log`; they
 are restored at once, so the bridge logs to stderr as over DDS, and (unless `--no-rosout`) the
