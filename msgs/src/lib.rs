@@ -13,6 +13,7 @@ use serde::{Deserialize, Serialize};
 
 pub mod cdr;
 mod fixed_array;
+pub mod ros1;
 
 /// Facts about one ROS 2 message type.
 pub trait RosMessage: Serialize + for<'de> Deserialize<'de> {

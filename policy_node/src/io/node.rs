@@ -10,6 +10,7 @@ use crate::core::tick::{Controller, Note};
 use crate::core::trajectory::ControllerMap;
 use crate::io::dds::Dds;
 use crate::io::ports::{self, wall_time, Drain, Router, Transport};
+use crate::io::ros1::Ros1;
 use crate::runtime::clock::ControllerClock;
 use crate::runtime::config::{DiscoveryRange, LoopMode, NodeConfig, TransportKind};
 use crate::runtime::inbox::Inbox;
@@ -62,9 +63,10 @@ pub fn run(
             let transport = Dds::start(&cfg, range, domain, logger, &inputs, &outputs)?;
             serve(cfg, ctl, router, transport, stop)
         }
-        TransportKind::Ros1 => Err(anyhow::anyhow!(
-            "transport ros1: not in this build yet (issue 32)"
-        )),
+        TransportKind::Ros1 => {
+            let transport = Ros1::start(&cfg, range, &inputs, &outputs)?;
+            serve(cfg, ctl, router, transport, stop)
+        }
     }
 }
 
@@ -273,6 +275,7 @@ impl<T: Transport> Runtime<T> {
     }
 
     fn publish_state(&mut self, now: f64) {
+        self.stats.transport_dropped = self.transport.dropped();
         self.router.publish_state(
             &mut self.transport,
             &self.ctl,

@@ -231,6 +231,11 @@ pub trait Transport {
     fn drain(&mut self, how: Drain, feed: &mut dyn FnMut(usize, Received));
     /// Send `msg` on output port `port` (its index in [`outputs`]); false if it failed.
     fn send(&mut self, port: usize, msg: Outgoing) -> bool;
+    /// Messages the transport dropped because the loop fell behind (ROS 1's lagged
+    /// subscribers); DDS's bounded histories drop by QoS and count nothing here.
+    fn dropped(&self) -> u64 {
+        0
+    }
 }
 
 /// ROS time on the wall clock, as publishers stamp headers.

@@ -40,6 +40,9 @@ pub struct LoopStats {
     /// … and how long the drain before the tick took. Together they are the tick's start
     /// error (what its `/joint_commands` stamp shows): where a late tick's time went.
     pub drain_us: MicrosHistogram,
+    /// Messages the transport dropped because the loop fell behind (ROS 1: lagged
+    /// subscribers).
+    pub transport_dropped: u64,
 }
 
 /// Durations counted in fixed bins (µs); `/policy/state` shows `{"upper_us": [...], "counts":
