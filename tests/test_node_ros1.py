@@ -10,6 +10,7 @@ and rospy.
 from __future__ import annotations
 
 import json
+import os
 import re
 import subprocess
 import tempfile
@@ -64,7 +65,7 @@ def _tool(*argv: str, timeout_s: float = 30.0) -> str:
 
 
 def _wait_registered(node: str, topic: str, timeout_s: float = 60.0) -> None:
-    uri = ros1.master_uri()
+    uri = os.environ["ROS_MASTER_URI"]
     end = time.monotonic() + timeout_s
     while time.monotonic() < end:
         pubs, _subs, _srvs = ros1.master_call(uri, "getSystemState")
@@ -105,18 +106,27 @@ def inner_walk_lockstep() -> None:
     states, commands = _listen_state()
     st = _stack(d)
     try:
-        _node(st, d, "lockstep")
+        # as the preflight runs a scenario: the fall check on the ground truth, and the IMU
+        # mount check off (the battery's noise and IMU axes are what it tests the policy on)
+        _node(st, d, "lockstep", "base_height_topic=/sim/ground_truth", "imu_mount_check=off")
         _wait_registered("/policy_node", "/joint_commands")
         st.bridge(
             stack.bridge_argv(
                 "--transport", "ros1", "--lockstep", "--wait-for-peer", "30",
                 "--policy", str(POLICY), "--scenario", str(BATTERY),
-                "--scenario-name", "nominal-0__fwd1.0", "--duration", "6",
+                "--scenario-name", "nominal:0@fwd1.0", "--duration", "6",
                 "--stats-json", str(d / "stats.json"),
             ),
             d / "bridge.log",
         )  # fmt: skip
-        info = _tool("rosnode", "info", "/policy_node")
+        # rosnode info prints the master's view (publications, subscriptions), then asks the
+        # node for its connections (getBusInfo), which roslibrust 0.26 does not serve (HTTP
+        # 501): the lists are there, the command then fails (DEPLOYING §1, "not yet")
+        r = subprocess.run(
+            ["rosnode", "info", "/policy_node"], capture_output=True, text=True, timeout=30
+        )
+        info = r.stdout
+        print("rosnode info exit", r.returncode, r.stderr.strip().splitlines()[-1:])
         rc = st[stack.BRIDGE].wait(timeout=180)
         assert rc == 0, (d / "bridge.log").read_text()[-4000:]
     finally:
@@ -140,7 +150,7 @@ def inner_walk_lockstep() -> None:
     assert stats["ticks"] >= 290, stats  # 6 s at 50 Hz, tick 0 included
     assert stats.get("lockstep_timeouts", 0) == 0, stats
     modes = [s["mode"] for s in states]
-    assert "WALKING" in modes, modes[-5:]
+    assert "WALKING" in modes, (modes[-5:], log[-3000:])
     last = states[-1]
     assert last["mode"] == "WALKING", last
     assert last["command"][0] > 0.5, last["command"]  # the scenario's 1 m/s, ramped
@@ -154,6 +164,7 @@ def inner_realtime() -> None:
     """Real time on both sides: `rostopic hz` sees the node's `/joint_commands` at ~50 Hz and
     `rostopic echo` its state."""
     _ros1.assert_in_graph()
+    ros1.ensure()
     d = Path(tempfile.mkdtemp(prefix="node_ros1_rt_"))
     st = _stack(d)
     try:
@@ -175,14 +186,13 @@ def inner_realtime() -> None:
         assert rates, f"rostopic hz printed no rate:\n{r.stdout}\n{r.stderr}"
         print("rostopic hz /joint_commands:", rates)
         assert 45.0 <= rates[-1] <= 55.0, rates
-        state = json.loads(
-            _tool("rostopic", "echo", "-n", "1", "--noarr", "/policy/state")
-            .split("data: ", 1)[1]
-            .split("\n---")[0]
-            .strip()
-            .strip("'\"")
-            .replace("\\\"", '"')
-        )
+        echo = _tool("rostopic", "echo", "-n", "1", "/policy/state")
+        assert "data:" in echo and "mode" in echo, echo
+        import rospy
+        from std_msgs.msg import String
+
+        rospy.init_node("test_state", disable_signals=True, disable_rostime=True)
+        state = json.loads(rospy.wait_for_message("/policy/state", String, timeout=10).data)
         assert state["mode"] in ("STANDING", "WALKING"), state
         assert state["loop"]["transport_dropped"] == 0, state["loop"]
     finally:

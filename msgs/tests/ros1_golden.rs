@@ -4,8 +4,8 @@
 //! and the node's conversions to its ROS 2 structs and back keep every byte.
 
 use msgs::ros1::types::{
-    geometry_msgs as g1, nav_msgs as n1, rosgraph_msgs as r1, sensor_msgs as s1,
-    std_msgs as sm1, trajectory_msgs as t1,
+    geometry_msgs as g1, nav_msgs as n1, rosgraph_msgs as r1, sensor_msgs as s1, std_msgs as sm1,
+    trajectory_msgs as t1,
 };
 use msgs::ros1::{incoming, outgoing};
 use roslibrust::RosMessageType;
@@ -154,7 +154,10 @@ fn the_nodes_conversions_keep_every_byte() {
         assert_eq!(two.header.frame_id, m.header.frame_id);
         assert_eq!(two.orientation.w, m.orientation.w);
         assert_eq!(two.angular_velocity.z, m.angular_velocity.z);
-        assert_eq!(two.linear_acceleration_covariance[8], m.linear_acceleration_covariance[8]);
+        assert_eq!(
+            two.linear_acceleration_covariance[8],
+            m.linear_acceleration_covariance[8]
+        );
     }
     for m in check::<n1::Odometry>(&g) {
         let two = incoming::odometry(&m);
