@@ -4,6 +4,7 @@ policy_node:
   ros__parameters:
     policy_dir: weights/random_init      # folder with policy.json + policy.safetensors
     mode: lockstep                       # realtime | lockstep
+    transport: dds                       # dds (ROS 2) | ros1 (a ROS 1 robot's own master: ROS_MASTER_URI; docs/DEPLOYING.md §1)
     use_sim_time: false                  # follow /clock (rosgraph_msgs/Clock)
     node_name: policy_node
     namespace: /

@@ -12,6 +12,7 @@
   ros__parameters:
     policy_dir: weights/reemc_walk_v2
     mode: realtime
+    transport: dds              # a ROS 1 REEM-C: ros1, or --transport ros1 (docs/DEPLOYING.md §1)
     # PAL's topics
     joint_states_topic: /joint_states     # all joints; ours are matched by name
     imu_topic: /base_imu                  # sensor_msgs/Imu from imu_sensor_controller

@@ -1016,7 +1016,8 @@ mod tests {
         assert!(e.iter().any(|(k, _)| k == "policy_dir"));
         assert!(e.iter().any(|(k, _)| k == "cmd_max_rate"));
         assert!(e.iter().any(|(k, _)| k == "cmd_stamp_tolerance_s"));
-        assert_eq!(e.len(), 46, "controller_joints is empty: no entry");
+        assert!(e.iter().any(|(k, _)| k == "transport"));
+        assert_eq!(e.len(), 47, "controller_joints is empty: no entry");
         let mut c = NodeConfig::default();
         c.set(
             "controller_joints.left_leg_controller",
