@@ -138,6 +138,27 @@ def assert_in_graph() -> None:
     assert "ROS_HOSTNAME" not in os.environ
 
 
+def tool(*argv: str, timeout_s: float = 30.0) -> str:
+    """A ROS 1 command-line tool's stdout (`rostopic`, `rosnode`); it must exit 0."""
+    r = subprocess.run(argv, capture_output=True, text=True, timeout=timeout_s, check=False)
+    assert r.returncode == 0, f"{argv} exited {r.returncode}:\n{r.stdout}\n{r.stderr}"
+    return r.stdout
+
+
+def wait_registered(node: str, topic: str, timeout_s: float = 60.0) -> None:
+    """Until the master at ROS_MASTER_URI lists `node` as a publisher of `topic`."""
+    from sim_bridge import ros1
+
+    uri = os.environ["ROS_MASTER_URI"]
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        pubs, _subs, _srvs = ros1.master_call(uri, "getSystemState")
+        if node in dict(pubs).get(topic, []):
+            return
+        time.sleep(0.1)
+    raise AssertionError(f"{node} never registered {topic} with the master")
+
+
 def _serve() -> int:
     """The holder: in the namespace, a rosmaster until stdin closes (or SIGTERM)."""
     import signal

@@ -72,26 +72,8 @@ def _finish(st: stack.Stack, d: Path, timeout_s: float = 120.0) -> dict[str, Any
     return json.loads((d / "stats.json").read_text())
 
 
-def _wait_registered(node: str, topic: str, timeout_s: float = 60.0) -> None:
-    """Until the master lists `node` as a publisher of `topic`."""
-    uri = _ros_master()
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        pubs, _subs, _srvs = ros1.master_call(uri, "getSystemState")
-        if node in dict(pubs).get(topic, []):
-            return
-        time.sleep(0.1)
-    raise AssertionError(f"{node} never registered {topic} with the master")
-
-
 def _ros_master() -> str:
     return os.environ["ROS_MASTER_URI"]
-
-
-def _tool(*argv: str, timeout_s: float = 30.0) -> str:
-    r = subprocess.run(argv, capture_output=True, text=True, timeout=timeout_s, check=False)
-    assert r.returncode == 0, f"{argv} exited {r.returncode}:\n{r.stdout}\n{r.stderr}"
-    return r.stdout
 
 
 def _joint_names() -> list[str]:
@@ -114,7 +96,7 @@ def inner_realtime() -> None:
     _ros1.assert_in_graph()
     st, d = _start_bridge("--duration", "25")
     try:
-        _wait_registered("/sim_bridge", "/joint_states")
+        _ros1.wait_registered("/sim_bridge", "/joint_states")
         # rostopic hz runs until interrupted: SIGINT after 6 s, it prints its windows
         r = subprocess.run(
             ["timeout", "-s", "INT", "6", "rostopic", "hz", "-w", "50", "/joint_states"],
@@ -128,7 +110,7 @@ def inner_realtime() -> None:
         print("rostopic hz /joint_states:", rates)
         assert 45.0 <= rates[-1] <= 55.0, rates
 
-        echo = _tool("rostopic", "echo", "-n", "1", "/joint_states")
+        echo = _ros1.tool("rostopic", "echo", "-n", "1", "/joint_states")
         js = yaml.safe_load(echo.split("\n---")[0])
         names = _joint_names()
         assert js["name"] == names  # every joint, in the model's order
@@ -136,11 +118,12 @@ def inner_realtime() -> None:
         assert js["header"]["seq"] > 0
         assert (js["header"]["stamp"]["nsecs"] % PERIOD_NS) == 0  # a tick's sim time
 
-        imu = yaml.safe_load(_tool("rostopic", "echo", "-n", "1", "/imu/data").split("\n---")[0])
+        echo_imu = _ros1.tool("rostopic", "echo", "-n", "1", "/imu/data")
+        imu = yaml.safe_load(echo_imu.split("\n---")[0])
         assert imu["header"]["frame_id"] == "base_link"
         assert 9.0 < imu["linear_acceleration"]["z"] < 10.6  # standing, gravity up in base_link
 
-        info = _tool("rosnode", "info", "/sim_bridge")
+        info = _ros1.tool("rosnode", "info", "/sim_bridge")
         pubs = info.split("Publications:")[1].split("Subscriptions:")[0]
         subs = info.split("Subscriptions:")[1].split("Services:")[0]
         for topic, typ in (
@@ -158,7 +141,7 @@ def inner_realtime() -> None:
         assert " * /joint_commands [" in subs, info
         assert " * /sim/reset [" in subs, info
         # latched: a late subscriber still learns the robot played
-        variant = _tool("rostopic", "echo", "-n", "1", "/sim/variant")
+        variant = _ros1.tool("rostopic", "echo", "-n", "1", "/sim/variant")
         assert "data:" in variant
     finally:
         st[stack.BRIDGE].send_signal(2)  # SIGINT: a clean stop, stats written

@@ -10,7 +10,6 @@ and rospy.
 from __future__ import annotations
 
 import json
-import os
 import re
 import subprocess
 import tempfile
@@ -58,23 +57,6 @@ def _node(st: stack.Stack, d: Path, mode: str, *params: str) -> stack.Proc:
     return st.node(argv, d / "node.log")
 
 
-def _tool(*argv: str, timeout_s: float = 30.0) -> str:
-    r = subprocess.run(argv, capture_output=True, text=True, timeout=timeout_s, check=False)
-    assert r.returncode == 0, f"{argv} exited {r.returncode}:\n{r.stdout}\n{r.stderr}"
-    return r.stdout
-
-
-def _wait_registered(node: str, topic: str, timeout_s: float = 60.0) -> None:
-    uri = os.environ["ROS_MASTER_URI"]
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        pubs, _subs, _srvs = ros1.master_call(uri, "getSystemState")
-        if node in dict(pubs).get(topic, []):
-            return
-        time.sleep(0.1)
-    raise AssertionError(f"{node} never registered {topic} with the master")
-
-
 def _listen_state() -> tuple[list[dict[str, Any]], list[Any]]:
     """`/policy/state` (parsed) and `/joint_commands` as they come, from a rospy listener."""
     import rospy
@@ -109,7 +91,7 @@ def inner_walk_lockstep() -> None:
         # as the preflight runs a scenario: the fall check on the ground truth, and the IMU
         # mount check off (the battery's noise and IMU axes are what it tests the policy on)
         _node(st, d, "lockstep", "base_height_topic=/sim/ground_truth", "imu_mount_check=off")
-        _wait_registered("/policy_node", "/joint_commands")
+        _ros1.wait_registered("/policy_node", "/joint_commands")
         st.bridge(
             stack.bridge_argv(
                 "--transport", "ros1", "--lockstep", "--wait-for-peer", "30",
@@ -173,7 +155,7 @@ def inner_realtime() -> None:
             d / "bridge.log",
         )
         _node(st, d, "realtime")
-        _wait_registered("/policy_node", "/joint_commands")
+        _ros1.wait_registered("/policy_node", "/joint_commands")
         time.sleep(3.0)  # STANDING is publishing by now
         r = subprocess.run(
             ["timeout", "-s", "INT", "6", "rostopic", "hz", "-w", "50", "/joint_commands"],
@@ -186,7 +168,7 @@ def inner_realtime() -> None:
         assert rates, f"rostopic hz printed no rate:\n{r.stdout}\n{r.stderr}"
         print("rostopic hz /joint_commands:", rates)
         assert 45.0 <= rates[-1] <= 55.0, rates
-        echo = _tool("rostopic", "echo", "-n", "1", "/policy/state")
+        echo = _ros1.tool("rostopic", "echo", "-n", "1", "/policy/state")
         assert "data:" in echo and "mode" in echo, echo
         import rospy
         from std_msgs.msg import String
@@ -233,7 +215,7 @@ def inner_faults() -> None:
     st = _stack(d)
     try:
         node = _node(st, d, "lockstep")
-        _wait_registered("/policy_node", "/joint_commands")
+        _ros1.wait_registered("/policy_node", "/joint_commands")
         end = time.monotonic() + 30
         log = ""
         while time.monotonic() < end:
